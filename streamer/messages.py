@@ -161,10 +161,13 @@ class LimbSegment(Record):
     [β1 f1 β2 f2] (1/s, Hz); ``primitive`` = nearest-centroid label (-1 without a model).
     ``descriptor`` (v2) = kinematic summary of the segment in the limb frame, layout
     :data:`streamer.descriptor.LAYOUT` (empty = not computed).
+    ``provisional`` (v3): True = the limb's current segment while it rests, not closed yet:
+    no cut falls before ``end_frame`` (so a consumer may use ``primitive`` up to there); later
+    records with the same ``seg_index`` supersede it, the last one with ``provisional`` False.
     """
 
     TYPE: ClassVar[str] = "LimbSegment"
-    VERSION: ClassVar[int] = 2
+    VERSION: ClassVar[int] = 3
     stamp_ns: int
     limb: str
     seg_index: int
@@ -177,6 +180,7 @@ class LimbSegment(Record):
     plane: np.ndarray = arr("float32", (4,))
     features: np.ndarray = arr("float32", (4,))
     descriptor: np.ndarray = arr("float32", (None,))
+    provisional: bool = False
 
 
 @register

@@ -115,6 +115,9 @@ class LimbSegmenter:
         self._hist_v = self._hist[:, H_V]
         self._vmax: tuple[int, float] | None = None  # last confirmed speed maximum
         self._vmin: tuple[int, float] | None = None  # confirmed minimum after it
+        self._rest: int | None = None     # early: first frame count of the current rest (stop cut made)
+        self._below: int | None = None    # early: first frame count of the current run below threshold
+        self._prov_end = 0                # early: end (frame count) of the last provisional record
         self._hist_f = np.zeros(H, np.int64)
         self._hist_ns = np.zeros(H, np.int64)
         self._gap = 0
@@ -146,7 +149,8 @@ class LimbSegmenter:
             self._gap = 0
             if n - self._seg_start >= self.params.max_len and self._planes.tentative is None:
                 return self._force_cut(n + 1)
-            return []
+            if not (self.params.early and self.params.cues & 4):
+                return []
         if ev & EV_MISSING:
             self._gap += 1
             self.stats["missing_frames"] += 1
@@ -167,16 +171,82 @@ class LimbSegmenter:
             self._queue += [(c, "plane") for c in pcuts]
         if ev & EV_PEAK and self.params.cues & 2:
             self._queue.append((int(self._ist[IS_PEAK]) - self.params.ar_offset, "ar"))
+        early = self.params.early and self.params.cues & 4
         if ev & EV_VEXT:
             ext = (int(self._ist[IS_EXT_T]), float(self._fst[FS_EXT_V]))
             if self._ist[IS_EXT_K] == 0:
                 self._vmin = ext
             else:
                 if self._vmin is not None:
-                    self._queue += [(c, "speed") for c in self._dip_cuts(self._vmax, self._vmin, ext)]
+                    self._queue += [(c, "speed") for c in self._resolve(self._vmax, self._vmin, ext)]
                 self._vmax, self._vmin = ext, None
+        if early:
+            self._early(n - self.params.speed_half_window)
         out += self._process_queue()
+        if early and self._rest is not None:
+            out += self._provisional(n - self.params.speed_half_window)
         return out
+
+    # ------------------------------------------------------------------ low-latency speed cuts
+    def _thr(self, peak: tuple[int, float] | None) -> float:
+        p = self.params
+        return max(p.v_floor, p.edge_frac * peak[1]) if peak is not None else p.v_floor
+
+    def _resolve(self, prev, mn, nxt) -> list[int]:
+        """Cuts of the dip ``mn`` after ``prev``; ``nxt`` = next maximum or, early, the
+        frame/speed that proved the rise. After a rest whose stop was already cut only the
+        start cut remains (decided at the next maximum, as :meth:`_dip_cuts` would)."""
+        if self._rest is None:
+            return self._dip_cuts(prev, mn, nxt)
+        p, thr = self.params, self._thr(nxt)
+        v = self._hist_v[self._ring_idx(mn[0], nxt[0] + 1)]
+        low = np.flatnonzero(v < thr)
+        self._rest = None
+        if not len(low):
+            return []
+        # never before the end promised by a provisional record (its threshold was the previous peak's)
+        return [max(mn[0] + int(low[-1]) + p.edge_offset - p.speed_offset, self._prov_end)]
+
+    def _early(self, t: int) -> None:
+        """Per frame (speed known up to frame count t): cut a stop once the limb rests, a dip
+        once the speed rose clearly out of it (``SegmentParams.early``)."""
+        if t < 0:
+            return
+        p = self.params
+        v = float(self._hist_v[t % p.history])
+        thr = self._thr(self._vmax)
+        if self._vmin is not None:                       # a confirmed minimum, next max pending
+            mn = self._vmin
+            if self._rest is not None:                 # a start after a rest: cut at the next peak
+                self._below = None
+            elif self._vmax is not None and v >= max(thr, mn[1] / p.dip, mn[1] + p.v_margin):
+                # the next peak is not known yet: its edge threshold is taken from the previous one
+                nxt = (t + 1, max(v, self._vmax[1]))
+                self._queue += [(c, "speed") for c in self._resolve(self._vmax, mn, nxt)]
+                self._vmin = None
+                self._below = None
+            return
+        if v >= thr:
+            self._below = None
+            return
+        if self._below is None:
+            self._below = t
+        if self._rest is None and t - self._below >= p.run_split and self._fst[FS_MODE] == 0.0:
+            pk = self._vmax
+            self._rest = self._below        # still since the stream (re)started or a small move
+            if pk is not None and pk[1] - thr > p.v_margin and self._below > pk[0]:   # a stop
+                a = max(pk[0] + 1, int(self._ist[IS_N]) - p.history + 1)
+                left = a + int(np.argmax(self._hist_v[self._ring_idx(a, t + 1)] < thr))  # as _dip_cuts
+                self._rest = left
+                self._queue.append((left - p.edge_offset - p.speed_offset, "speed"))
+
+    def _provisional(self, t: int) -> list[LimbSegment]:
+        """The resting limb's open segment, every ``open_every`` frames."""
+        p = self.params
+        if self._below is None or t + 1 - self._seg_start < p.min_len or t % max(p.open_every, 1):
+            return []
+        self._prov_end = t + 1
+        return self._emit(self._seg_start, t + 1, provisional=True)
 
     def reset_kernel_keep_numbering(self) -> None:
         idx = self.seg_index
@@ -192,7 +262,7 @@ class LimbSegmenter:
         self._queue.sort()
         tentative = self._planes.tentative
         horizon = tentative if tentative is not None and self.params.cues & 1 else 1 << 62
-        if self.params.cues & 4:  # future speed cuts lie after the last confirmed maximum
+        if self.params.cues & 4 and not self.params.early:  # future speed cuts lie after the last confirmed maximum
             horizon = min(horizon, self._vmax[0] + 1 if self._vmax is not None else 0)
         ml = self.params.min_len
         keep = []
@@ -276,10 +346,11 @@ class LimbSegmenter:
                 return self._pieces(a, j, depth + 1) + self._pieces(j, b, depth + 1)
         return [(a, b, theta, resid)]
 
-    def _emit(self, a: int, b: int) -> list[LimbSegment]:
+    def _emit(self, a: int, b: int, provisional: bool = False) -> list[LimbSegment]:
         out = []
         H = self.params.history
-        for s, e, theta, resid in self._pieces(a, b):
+        pieces = [(a, b, *self._ar_fit(a, b))] if provisional else self._pieces(a, b)
+        for s, e, theta, resid in pieces:
             plane = self._planes.plane_for(s, e)
             feats = np.empty(4)
             ar_features_theta(theta, self.fps, feats)
@@ -295,9 +366,15 @@ class LimbSegmenter:
                 start_ns=int(self._hist_ns[s % H]),
                 end_ns=int(self._hist_ns[last]) + self._period_ns, primitive=prim,
                 residual=float(resid), plane=plane.astype(np.float32),
-                features=feats.astype(np.float32), descriptor=desc.astype(np.float32)))
-            self.seg_index += 1
+                features=feats.astype(np.float32), descriptor=desc.astype(np.float32),
+                provisional=provisional))
+            if not provisional:
+                self.seg_index += 1
         return out
+
+    def _ar_fit(self, a: int, b: int) -> tuple[np.ndarray, float]:
+        theta = np.empty((4, 2))
+        return theta, ar2_fit_ring(self._hist_x, a, b, 1e-6, theta)
 
     def _end(self, n: int) -> list[LimbSegment]:
         """Close everything at count ``n`` (exclusive): pending merge, queued cuts, open segment."""
@@ -308,10 +385,10 @@ class LimbSegmenter:
             mn = self._vmin
             if mn is None and self._fst[FS_MODE] == 0.0 and np.isfinite(self._fst[FS_MN]):
                 mn = (int(self._ist[IS_MNT]), float(self._fst[FS_MN]))
-            if mn is not None and self._vmax is not None:
+            if mn is not None and self._vmax is not None and self._rest is None:
                 self._queue += [(c, "speed") for c in self._dip_cuts(self._vmax, mn, None)]
             self._vmax = (n, 0.0)  # release the horizon
-            self._vmin = None
+            self._vmin = self._rest = self._below = None
         out = self._process_queue()
         if n - self._seg_start >= self.params.min_len:
             out += self._emit(self._seg_start, n)

@@ -56,6 +56,12 @@ class SegmentParams:
         long it gives two cuts (stop at edge − edge_offset, start at edge + edge_offset),
         else one in its middle. speed_offset [frames]: all speed cuts are moved this much
         earlier.
+        early: 1 = decide speed cuts without waiting for the next maximum (low latency):
+        a stop is cut once the speed stayed below max(v_floor, edge_frac·previous peak) for
+        run_split frames, a dip once the speed rose past that threshold, past min/dip and
+        by v_margin; while a limb rests its open segment is published every ``open_every``
+        frames as a provisional record. 0 = the original look-ahead rule (the next maximum
+        must be confirmed first).
     Cut sources
         cues: bit mask — 1 plane boundaries, 2 AR-change peaks (the seed: 1 | 2 = 3),
         4 speed minima. Nearby cuts (< min_len apart): speed beats plane beats AR.
@@ -97,6 +103,8 @@ class SegmentParams:
     edge_offset: int = 1
     speed_offset: int = 0
     run_split: int = 3
+    early: int = 1
+    open_every: int = 3
     cues: int = 4
     min_len: int = 5
     max_len: int = 600
@@ -122,7 +130,7 @@ class SegmentParams:
         """The seed's cut sources only (plane boundaries + AR-change peaks, ``cues = 3``) with
         the AR/plane parameters tuned for them on the tuning seeds (tools/tune_segmentation.py
         --seed-mode); the default (speed minima) is more accurate — see the module docs."""
-        base = dict(cues=3, d_th=0.05, k=5, cutoff_hz=14.0, lam=0.8, lam_d=0.3, peak_lag=3,
+        base = dict(cues=3, early=0, d_th=0.05, k=5, cutoff_hz=14.0, lam=0.8, lam_d=0.3, peak_lag=3,
                     peak_rel=0.5, ar_offset=4, min_len=8)
         return cls(**{**base, **over})
 

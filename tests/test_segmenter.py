@@ -63,7 +63,8 @@ KEYS = [(0, 0, 10, 0, 0), (80, 0, 20, 0.8, 0.5), (80, 0, 100, 0.5, 0.0), (10, 0,
 
 
 def _limb_bounds(segs, limb, T):
-    return sorted({f for s in segs if s.limb == limb for f in (s.start_frame, s.end_frame) if 0 < f < T})
+    return sorted({f for s in segs if s.limb == limb and not s.provisional
+                   for f in (s.start_frame, s.end_frame) if 0 < f < T})
 
 
 def test_ar_features_recover_damped_oscillations():
@@ -91,6 +92,8 @@ def test_boundaries_of_a_constructed_arm_motion():
     for t, j in enumerate(J):
         segs += ls.update(t, t, j)
     segs += ls.flush()
+    prov = [s for s in segs if s.provisional]
+    segs = [s for s in segs if not s.provisional]
     pred = np.array(_limb_bounds(segs, "left_arm", len(J)))
     # every true boundary found within ±4 frames, and no more than one spurious cut
     d = np.abs(pred[:, None] - truth[None, :])
@@ -100,6 +103,13 @@ def test_boundaries_of_a_constructed_arm_motion():
     assert segs[0].start_frame == 0 and segs[-1].end_frame == len(J)
     assert all(a.end_frame == b.start_frame for a, b in zip(segs, segs[1:]))
     assert all(s.primitive == -1 and np.isfinite(s.features).all() for s in segs)
+    # the rests between moves were published while open: each provisional record promises no
+    # cut before its end and is superseded by the closed segment with its seg_index and start
+    assert len({s.seg_index for s in prov}) >= 3
+    closed = {s.seg_index: s for s in segs}
+    for s in prov:
+        c = closed[s.seg_index]
+        assert c.start_frame == s.start_frame and c.end_frame >= s.end_frame, (s, c)
 
 
 def test_segment_planes_in_limb_frame():
@@ -132,7 +142,7 @@ def test_missing_limb_emits_nothing_while_missing_and_others_unaffected():
         a = [s for s in ref if s.limb == limb]
         b = [s for s in got if s.limb == limb]
         assert len(a) == len(b) and all(x.equals(y) for x, y in zip(a, b))
-    la = [s for s in got if s.limb == "left_arm"]
+    la = [s for s in got if s.limb == "left_arm" and not s.provisional]
     assert la, "the left arm resumes after the gap"
     gap = SegmentParams().max_gap  # the first max_gap missing frames are bridged
     assert all(s.end_frame <= 60 + gap or s.start_frame >= 150 for s in la)

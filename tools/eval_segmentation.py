@@ -102,6 +102,7 @@ def evaluate(params: SegmentParams, seeds, noise_mm: float = 3.0, tol: int = 5,
         for t, j in enumerate(s.joints):
             segs += bs.update(t, int(round(t * 1e9 / s.fps)), j)
         segs += bs.flush()
+        segs = [x for x in segs if not x.provisional]   # provisional = a resting limb's open segment
         plane_cuts = {ls.limb.name: ls.stats["plane_cuts"] for ls in bs.limbs}
         T = s.n_frames
         lat += [x.stamp_ns * s.fps / 1e9 - (x.end_frame - 1) for x in segs if x.end_frame < T]

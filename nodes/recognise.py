@@ -27,6 +27,8 @@ class Recognise(Node):
         "model": Param(str, None, "model file from `streamer train`", required=True, path=True),
         "decoder": Param(str, "", f"override the model's decoder ({' or '.join(DECODERS)})"),
         "provisional": Param(bool, True, "publish provisional labels while a unit grows"),
+        "rest_final": Param(str, "", "override the model's rest_final: 'true' = a unit's final label as "
+                            "soon as every limb rests (low latency), 'false' = when the next unit begins"),
     }
 
     def open(self) -> None:
@@ -35,7 +37,10 @@ class Recognise(Node):
             raise ConfigError(f"recognise: decoder {dec!r} unknown", f"use one of {', '.join(DECODERS)}")
         self.model = load_model(self.p["model"])
         warm_up(self.model)
-        self.rec = Recognizer(self.model, decoder=dec, provisional=self.p["provisional"])
+        rf = {"": None, "true": True, "false": False}.get(str(self.p["rest_final"]).lower(), "bad")
+        if rf == "bad":
+            raise ConfigError(f"recognise: rest_final = {self.p['rest_final']!r}", "use 'true', 'false' or leave it out")
+        self.rec = Recognizer(self.model, decoder=dec, provisional=self.p["provisional"], rest_final=rf)
 
     def _out(self, labels):
         for lab in labels:

@@ -107,7 +107,9 @@ class Recognizer:
 
     def __init__(self, model: Model, decoder: str | None = None, lag: int | None = None,
                  switch_penalty: float | None = None, provisional: bool = True, exit_last: int | None = None,
-                 early_final: bool | None = None):
+                 early_final: bool | None = None, final_conf: float | None = None,
+                 final_min_obs: int | None = None, rest_final: bool | None = None,
+                 rest_obs: int | None = None):
         self.model = model
         self.decoder = decoder or model.decoder.get("decoder", "connected")
         if self.decoder not in DECODERS:
@@ -117,11 +119,21 @@ class Recognizer:
         pen = model.decoder.get("switch_penalty", 0.0) if switch_penalty is None else switch_penalty
         self.provisional = provisional
         self.early_final = bool(model.decoder.get("early_final", False) if early_final is None else early_final)
+        self.final_conf = float(model.decoder.get("final_conf", 0.0) if final_conf is None else final_conf)
+        self.rest_final = bool(model.decoder.get("rest_final", False) if rest_final is None else rest_final)
+        self.rest_margin = float(model.decoder.get("rest_margin", np.inf))
+        self.exit_weight = float(model.decoder.get("exit_weight", 1.0))
+        self.rest_obs = int(model.decoder.get("rest_obs", 2) if rest_obs is None else rest_obs)
+        self.final_min_obs = int(model.decoder.get("final_min_obs", 4) if final_min_obs is None else final_min_obs)
         self.bank = model.bank()
         self.classes = tuple(model.classes)
         self.fs = ForwardState(self.bank)
         self.log_start, self.log_trans = connected_hmm(model, float(pen), exit_last)
         self.n_states = self.bank.startprob.shape[1]
+        N = self.n_states
+        ex = np.concatenate([h.exitprob if h.exitprob is not None else np.full(N, 1.0 / N) for h in model.hmms])
+        with np.errstate(divide="ignore"):
+            self.log_exit = np.log(np.maximum(ex, 1e-12))    # (M,) log P(unit ends | state)
         self.reset()
 
     def reset(self) -> None:
@@ -139,6 +151,8 @@ class Recognizer:
         self.vt = 0
         self.prev_state = -1
         self.finalised = False      # the open unit's final label was already published
+        self.rest_buf: list = []    # (t, obs) of the current run of rest observations
+        self.silent = False         # resting after a unit closed at a rest
 
     # ---- public --------------------------------------------------------------------------
     def update(self, seg: LimbSegment) -> list[ActionLabel]:
@@ -147,10 +161,13 @@ class Recognizer:
             return []
         prim = self.model.primitives.assign(seg.limb, seg.plane, seg.features, seg.descriptor)
         self.ref, self.stamp = (seg.end_frame, seg.end_ns), seg.stamp_ns
-        return self._events(self.tracker.add(limb, seg.start_frame, seg.end_frame, prim))
+        return self._events(self.tracker.add(limb, seg.start_frame, seg.end_frame, prim, seg.provisional))
 
     def flush(self) -> list[ActionLabel]:
         out = self._events(self.tracker.flush())
+        if self.rest_buf:              # the stream ends resting: the open unit ended there
+            out += self._rest(self.rest_buf[0][0])
+            self.rest_buf = []
         if self.decoder == "connected":
             while self.backs:      # decide the last lag steps from the final best path
                 out += self._decide(final_flush=True)
@@ -170,15 +187,51 @@ class Recognizer:
 
     def _events(self, events) -> list[ActionLabel]:
         out: list[ActionLabel] = []
+        rest = False
         for kind, t, obs in events:
-            if self.decoder == "units":
-                if kind == "obs":
-                    out += self._unit_obs(t, obs)
-                else:
-                    out += self._close(t)
-            elif kind == "obs":
-                out += self._viterbi(t, obs)
+            if kind == "rest":
+                rest = self.rest_final
+                continue
+            if kind == "obs":
+                if rest:                  # every limb rests at t
+                    rest = False
+                    if self.silent:       # a rest after a closed unit: no unit
+                        continue
+                    self.rest_buf.append((t, obs))
+                    if len(self.rest_buf) >= self.rest_obs and self._can_end():
+                        out += self._rest(self.rest_buf[0][0])   # the open unit is over
+                        self.rest_buf, self.silent = [], True
+                    continue
+                self.silent = False
+                held, self.rest_buf = self.rest_buf, []      # a pause inside a unit: decode it
+                for th, oh in held:
+                    out += self._obs(th, oh)
+                out += self._obs(t, obs)
+            elif self.decoder == "units":
+                out += self._close(t)
         return out
+
+    def _obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
+        return self._unit_obs(t, obs) if self.decoder == "units" else self._viterbi(t, obs)
+
+    def _can_end(self) -> bool:
+        """Whether a unit may end now: always for ``units``; for ``connected`` when the best
+        path ending a unit here is within ``rest_margin`` (log) of the best path at all (a
+        pause inside a unit — a held pose — is not its end)."""
+        if self.decoder != "connected" or self.vt == 0:
+            return True
+        return bool(np.max(self.delta + self.log_exit) >= np.max(self.delta) - self.rest_margin)
+
+    def _rest(self, t: int) -> list[ActionLabel]:
+        """A rest observation (``rest_final``): decide the buffered steps, close the open
+        unit at t, restart the decoder at the next moving observation."""
+        out: list[ActionLabel] = []
+        if self.decoder == "connected":
+            end = int(np.argmax(self.delta + self.exit_weight * self.log_exit))   # the path must end a unit here
+            while self.backs:
+                out += self._decide(final_flush=True, end_state=end)
+            self.vt, self.prev_state = 0, -1
+        return out + self._close(t)
 
     def _unit_obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
         if self.unit_start is None:
@@ -223,9 +276,21 @@ class Recognizer:
             out += self._decide()
         return out
 
-    def _decide(self, final_flush: bool = False) -> list[ActionLabel]:
-        """Trace back from the current best state to the oldest buffered step and commit it."""
-        s = int(np.argmax(self.delta))
+    def _certain(self, state: int, ll: np.ndarray) -> bool:
+        """Early final: the decided path is in its class's last state, or (``final_conf`` > 0)
+        that class's posterior over the unit's observations so far reached ``final_conf``
+        after at least ``final_min_obs`` observations."""
+        N = self.n_states
+        if state % N == N - 1:
+            return True
+        if self.final_conf <= 0 or self.fs.t < self.final_min_obs:
+            return False
+        return bool(softmax(ll)[state // N] >= self.final_conf)
+
+    def _decide(self, final_flush: bool = False, end_state: int | None = None) -> list[ActionLabel]:
+        """Trace back from the current best state (or ``end_state``) to the oldest buffered
+        step and commit it."""
+        s = int(np.argmax(self.delta)) if end_state is None else end_state
         path = [s]
         for _, _, back in reversed(list(self.backs)[1:]):
             s = int(back[s])
@@ -244,7 +309,7 @@ class Recognizer:
         ll = self.fs.update(obs)
         if self.finalised:
             return out
-        if self.early_final and state % N == N - 1:
+        if self.early_final and self._certain(state, ll):
             out.append(self._label(self.unit_start, t + self.model.lam, self.classes[state // N], True, ll))
             self.unit_index += 1
             self.finalised = True

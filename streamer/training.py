@@ -73,6 +73,8 @@ def limb_features(clips: list[SegmentedClip]) -> dict[str, tuple[np.ndarray, np.
     data: dict[str, tuple[list, list, list]] = {n: ([], [], []) for n in LIMB_NAMES}
     for c in clips:
         for s in c.segments:
+            if s.provisional:
+                continue
             data[s.limb][0].append(s.plane)
             data[s.limb][1].append(s.features)
             d = np.asarray(s.descriptor, np.float64)
@@ -84,7 +86,8 @@ def limb_features(clips: list[SegmentedClip]) -> dict[str, tuple[np.ndarray, np.
 def labelled(clip: SegmentedClip, prims) -> list[tuple[int, int, int, int]]:
     """(limb index, start, end, primitive) of every segment of a clip."""
     return [(LIMB_INDEX[s.limb], s.start_frame, s.end_frame,
-             prims.assign(s.limb, s.plane, s.features, s.descriptor)) for s in clip.segments]
+             prims.assign(s.limb, s.plane, s.features, s.descriptor)) for s in clip.segments
+            if not s.provisional]
 
 
 def sequences(clips: list[SegmentedClip], prims, lam: int) -> dict[str, list[np.ndarray]]:
@@ -125,7 +128,7 @@ def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitPar
     return Model(classes=classes, hmms=hmms, primitives=prims, fps=float(fps), units=units,
                  segment_params=sp, train_params={**params.to_dict(), "clusters": list(map(int, clusters)),
                                "plane_fraction": pf, "feature_set": feature_set},
-                 decoder=dict(decoder or {"decoder": "connected", "lag": 6, "switch_penalty": 0.0}))
+                 decoder=dict(decoder or {"decoder": "connected", "lag": 4, "switch_penalty": 0.0, "rest_final": True}))
 
 
 def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = None,

@@ -39,8 +39,10 @@ class UnitParams:
 class UnitTracker:
     """Online body action units from interleaved per-limb segments.
 
-    ``add(limb, start, end, primitive)`` and ``flush()`` return events in time order:
-    ``("obs", t, O_t (4,) int64)`` and ``("end", b, None)`` (a unit closed at frame b).
+    ``add(limb, start, end, primitive, provisional)`` and ``flush()`` return events in time
+    order: ``("obs", t, O_t (4,) int64)``, ``("end", b, None)`` (a unit closed at frame b) and
+    ``("rest", t, None)`` just before an observation at which every limb rests (its segment
+    at t was published as a provisional, resting one).
     """
 
     def __init__(self, params: UnitParams | None = None, n_limbs: int = N_LIMBS):
@@ -49,7 +51,8 @@ class UnitTracker:
         self.reset()
 
     def reset(self) -> None:
-        self.segs: list[list[tuple[int, int, int]]] = [[] for _ in range(self.n)]
+        # per limb: (start, end, primitive, provisional, rest = was published while resting)
+        self.segs: list[list[tuple[int, int, int, bool, bool]]] = [[] for _ in range(self.n)]
         self.progress = np.full(self.n, -1, np.int64)   # end frame of each limb's last segment
         self.ends: list[tuple[int, int]] = []            # unevaluated (end frame, limb)
         self.bounds: list[int] = []                      # decided, not yet emitted
@@ -59,17 +62,25 @@ class UnitTracker:
         self.dropped = 0
 
     # ---- input ---------------------------------------------------------------------------
-    def add(self, limb: int, start: int, end: int, primitive: int) -> list:
-        if end <= self.progress[limb] or end <= start:
+    def add(self, limb: int, start: int, end: int, primitive: int, provisional: bool = False) -> list:
+        """A segment [start, end) of ``limb``; ``provisional`` = the limb's open segment so
+        far (it may be extended and relabelled by later records with the same start; the
+        observations already emitted keep the label they were given)."""
+        s = self.segs[limb]
+        again = bool(s) and s[-1][0] == start and s[-1][3]    # supersedes a provisional record
+        if end <= start or (end <= self.progress[limb] and not again):
             self.dropped += 1          # out of order or empty: ignored
             return []
         if self.origin is None:
             self.origin = int(start) - int(start) % self.p.lam
             self.next_t = self.origin
             self.last_bound = self.origin
-        self.segs[limb].append((int(start), int(end), int(primitive)))
-        self.progress[limb] = end
-        self.ends.append((int(end), limb))
+        if again:
+            s.pop()
+        s.append((int(start), int(end), int(primitive), bool(provisional), bool(provisional or again)))
+        self.progress[limb] = max(int(end), int(self.progress[limb]))
+        if not provisional:
+            self.ends.append((int(end), limb))
         return self._advance(self._frontier())
 
     def flush(self) -> list:
@@ -111,16 +122,17 @@ class UnitTracker:
         self.bounds.append(b)
         self.last_bound = b
 
-    def _label(self, limb: int, t: int, at_flush: bool) -> int:
+    def _label(self, limb: int, t: int, at_flush: bool) -> tuple[int, bool]:
+        """(primitive, resting) of ``limb`` at frame t."""
         s = self.segs[limb]
         if not s or (self.progress[limb] <= t and not at_flush):
-            return UNKNOWN   # timed out: no closed segment of this limb reaches t
+            return UNKNOWN, False   # timed out: no closed segment of this limb reaches t
         i = 0
         while i + 1 < len(s) and s[i + 1][0] <= t:
             i += 1
         if i > 0:
             del s[:i]   # earlier segments are never needed again (t only grows)
-        return s[0][2]
+        return s[0][2], s[0][4] and t < s[0][1]
 
     def _advance(self, frontier: int, final_end: int | None = None) -> list:
         self._decide(frontier)
@@ -130,8 +142,10 @@ class UnitTracker:
             t = self.next_t
             while self.bounds and self.bounds[0] <= t:
                 out.append(("end", self.bounds.pop(0), None))
-            o = np.array([self._label(l, t, final_end is not None) for l in range(self.n)], np.int64)
-            out.append(("obs", t, o))
+            lab = [self._label(l, t, final_end is not None) for l in range(self.n)]
+            if all(r for _, r in lab):
+                out.append(("rest", t, None))     # every limb rests at t (the unit before is over)
+            out.append(("obs", t, np.array([x for x, _ in lab], np.int64)))
             self.next_t += self.p.lam
         if final_end is not None:
             while self.bounds:
@@ -162,7 +176,7 @@ def split_events(events, origin: int = 0) -> list[tuple[int, int, np.ndarray]]:
     for kind, t, o in events:
         if kind == "obs":
             cur.append(o)
-        else:
+        elif kind == "end":
             if cur:
                 units.append((start, t, np.array(cur, np.int64)))
             cur, start = [], t

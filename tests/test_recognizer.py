@@ -170,3 +170,46 @@ def test_early_final_labels_same_units_sooner(model):
     assert all(ib <= ia for (ia, _), (ib, _) in zip(a, b))
     assert np.mean([ia - ib for (ia, _), (ib, _) in zip(a, b)]) > 0
     assert match_units(truth, [(l.start_frame, l.end_frame, l.label) for _, l in b]).accuracy >= 0.9
+
+
+def rest_records(t0, t1, first_index, fps=30.0):
+    """Every limb rests over [t0, t1): provisional records every 3 frames, then the closed one."""
+    out = []
+    for end in list(range(t0 + 6, t1, 3)) + [t1]:
+        for l in range(4):
+            out.append(LimbSegment(stamp_ns=int(end * 1e9 / fps), limb=LIMB_NAMES[l], seg_index=first_index + l,
+                                   start_frame=t0, end_frame=end, start_ns=int(t0 * 1e9 / fps),
+                                   end_ns=int(end * 1e9 / fps), primitive=-1, residual=0.0,
+                                   plane=np.zeros(4, np.float32), features=np.array([50.0, 0, 0, 0], np.float32),
+                                   descriptor=np.zeros(0, np.float32), provisional=end < t1))
+    return out
+
+
+def test_rest_final_closes_a_unit_as_soon_as_every_limb_rests(model):
+    """rest_final: a unit followed by a rest gets its final label within the first
+    observations of the rest — before any segment of the next unit — the rest itself is
+    labelled by nobody, and the classes are those decoded without it."""
+    rng = np.random.default_rng(5)
+    recs, truth, t, unit_of = [], [], 0, []
+    for c in rng.integers(0, 3, 8):
+        segs, e = unit_segments(rng, int(c), t)
+        r = records(segs)
+        recs += r
+        unit_of += [len(truth)] * len(r)
+        truth.append((t, e, CLASSES[int(c)]))
+        gap = rest_records(e, e + 15, 1000 * len(truth))
+        recs += gap
+        unit_of += [len(truth) - 0.5] * len(gap)
+        t = e + 15
+    rec = Recognizer(model, decoder="connected", rest_final=True)
+    finals = []
+    for i, r in enumerate(recs):
+        finals += [(unit_of[i], l) for l in rec.update(r) if l.final]
+    finals += [(None, l) for l in rec.flush() if l.final]
+    labs = [(l.start_frame, l.end_frame, l.label) for _, l in finals]
+    m = match_units(truth, labs)
+    assert m.accuracy >= 0.9 and m.insertions <= 1, (labs, truth)
+    for k, (s, e, _) in enumerate(truth):
+        mine = [(at, l) for at, l in finals if min(e, l.end_frame) > max(s, l.start_frame)]
+        assert mine and all(at == k + 0.5 for at, _ in mine), (k, mine)   # published during its rest
+        assert all(l.end_frame <= e + 6 for _, l in mine)                  # and stops where it begins

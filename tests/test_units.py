@@ -86,3 +86,26 @@ def test_max_len_forces_a_boundary_and_out_of_order_is_dropped():
     tr = UnitTracker(p)
     tr.add(0, 0, 50, 1)
     assert tr.add(0, 10, 40, 2) == [] and tr.dropped == 1
+
+
+def test_provisional_rest_records_advance_time_and_mark_rest():
+    """A resting limb's open segment (provisional) lets observations through without waiting
+    for it to close; when every limb rests at t a ("rest", t) event precedes the observation;
+    the closed record superseding a provisional one is accepted (same start, end ≥ its end)."""
+    tr = UnitTracker(UnitParams(lam=5, window=1, min_limbs=4, min_len=10, timeout=0))
+    ev = []
+    for limb in range(4):
+        ev += tr.add(limb, 0, 40, limb)                      # one move per limb, ending at 40
+    for end in (45, 50, 55):                                 # then all rest, published while open
+        for limb in range(4):
+            ev += tr.add(limb, 40, end, 9, provisional=True)
+    assert [t for k, t, _ in ev if k == "obs"] == list(range(0, 55, 5))
+    assert [t for k, t, _ in ev if k == "rest"] == [40, 45, 50]
+    assert [t for k, t, _ in ev if k == "end"] == [40]       # provisional records end nothing
+    o = {t: x for k, t, x in ev if k == "obs"}
+    np.testing.assert_array_equal(o[45], [9, 9, 9, 9])
+    ev = tr.add(0, 40, 55, 8)                                # closes at the last promised end
+    assert tr.dropped == 0 and tr.segs[0][-1] == (40, 55, 8, False, True)
+    ev = tr.add(0, 55, 70, 1) + tr.add(1, 40, 70, 9) + tr.add(2, 40, 70, 9) + tr.add(3, 40, 70, 9)
+    assert [t for k, t, _ in ev if k == "rest"] == []         # limb 0 moves again from 55
+    assert [t for k, t, _ in ev if k == "obs"] == [55, 60, 65]

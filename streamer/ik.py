@@ -61,6 +61,13 @@ class IKParams:
     reproj_scale_px: float = 0.3     # triangulated joints: mobility 1 + (reproj / this)²
     one_view_bone_sd: float = 0.005   # m, bone-length term of the one-view depth fit
     one_view_pred_sd: float = 0.03    # m, prediction term of the one-view depth fit
+    pelvis_fit: bool = True           # pelvis + hips as one rigid body (streamer.ikfill)
+    pelvis_min_constraints: int = 3   # … enough evidence to keep unseen hips valid (and refresh the velocity)
+    fitted_mobility: float = 1000.0   # inverse weight of fitted (unseen) pelvis/hips in the sweeps
+    thorax_fit: bool = True           # chest, neck, shoulders as one rigid body (streamer.ikfill)
+    fit_one_view: bool = True         # one-view joints of a fitted body go to their ray's point nearest the fit
+    pelvis_follow_turn: float = 0.5   # predicted pelvis turns (about z) this share of the thorax's turn
+    pelvis_follow_move: float = 0.5   # … and moves this share of the chest's displacement (the rest: own velocity)
 
 
 @njit(cache=True)
@@ -285,7 +292,7 @@ def solve_limb(P, root, hinge, end, l1, l2, hinge_max, cone, down, target, chain
 
 @njit(cache=True)
 def correct(P, kind, ray_o, ray_d, lengths, pairs, pred, limbs, cones, anchors, alpha, hinge_max, iterations,
-            mobility, bone_sd, pred_sd):
+            mobility, bone_sd, pred_sd, placed=False):
     """Full correction of one frame in place (steps 1–4 of the module docstring).
 
     pairs : (C, 2) length constraints, ``pairs[j] = (parent(j), j)`` for the J bones first;
@@ -294,11 +301,14 @@ def correct(P, kind, ray_o, ray_d, lengths, pairs, pred, limbs, cones, anchors, 
     anchors : (A, 6) int (joint, a, b, c, d, override), alpha : (A,): a joint not seen by any
     view goes to m + α (x_c − x_d), m = (x_a + x_b)/2, d = −1 meaning m (see
     :data:`streamer.bones.ANCHORS`) and is flagged predicted — when it is missing (no
-    prediction left) and a…d are at least predicted, or (``override``) when a…d are measured.
+    prediction left) and a…d are at least predicted, or (``override``) when a…d are measured;
+    placed: the one-view joints are already on their rays (:func:`init_one_view` was called).
     """
     J = P.shape[0]
     parents = pairs[:J, 0]
-    init_one_view(P, kind, ray_o, ray_d, lengths, pairs, pred, bone_sd, pred_sd)
+    if not placed:
+        init_one_view(P, kind, ray_o, ray_d, lengths, pairs, pred, bone_sd, pred_sd)
+    anchored = np.zeros(J, np.bool_)
     for i in range(anchors.shape[0]):
         j, a, b, c, d = anchors[i, 0], anchors[i, 1], anchors[i, 2], anchors[i, 3], anchors[i, 4]
         worst = max(max(kind[a], kind[b]), max(kind[c], kind[d] if d >= 0 else 0))
@@ -306,9 +316,10 @@ def correct(P, kind, ray_o, ray_d, lengths, pairs, pred, limbs, cones, anchors, 
             m = 0.5 * (P[a] + P[b])
             P[j] = m + alpha[i] * (P[c] - (m if d < 0 else P[d]))
             kind[j] = 2
+            anchored[j] = True
     w = mobility.copy()
     for j in range(J):
-        if kind[j] == 2:      # anchored joints became predicted above
+        if anchored[j]:      # anchored joints became predicted above
             w[j] = max(w[j], 1e3)
     project_bones(P, kind, ray_d, lengths, pairs, iterations, w)
     in_limb = np.zeros(J, np.bool_)

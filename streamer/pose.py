@@ -14,7 +14,8 @@ import numpy as np
 from .camera import Camera
 from .errors import ConfigError
 from .bones import ANCHORS, AnchorRatios, BoneLengths, constraint_pairs
-from .ik import IKParams, correct, limb_arrays, mobility
+from .ik import IKParams, correct, init_one_view, limb_arrays, mobility
+from .ikfill import BODY, THORAX, RigidFitParams, body_frame, pelvis_body, thorax_body
 from .markers import ArucoJointDetector, JointDetector, joints_from_detections, marker_lookup
 from .messages import Joints3D
 from .skeleton import DEFAULT_MARKER_IDS, N_JOINTS
@@ -45,6 +46,9 @@ class PoseEstimator:
         self.pairs = constraint_pairs()
         self.anchors = AnchorRatios(n=self.params.n_length_frames)
         self.limbs, self.cones = limb_arrays(self.params)
+        self.pelvis = pelvis_body(RigidFitParams(), self.params.velocity_decay)
+        self.thorax = thorax_body(None, self.params.velocity_decay)
+        self.no_pelvis_anchor = self.anchors.anchors[:, 0] != BODY[0]
         self.stats: Counter = Counter()
         self.bones = BoneLengths(self.pairs, self.params.n_length_frames, self.params.min_length_samples,
                                  self.params.length_max_frames, self.params.proportion_prior)
@@ -55,6 +59,8 @@ class PoseEstimator:
         if bones:
             self.bones.reset()
             self.anchors.reset()
+        self.pelvis.reset()
+        self.thorax.reset()
         self.last = np.full((N_JOINTS, 3), np.nan)
         self.vel = np.zeros((N_JOINTS, 3))
         self.unseen = np.full(N_JOINTS, 1 << 30, np.int64)
@@ -110,17 +116,69 @@ class PoseEstimator:
             ray_o[j], ray_d[j] = origins[v], dirs[v, j]
         P = np.where((kind == 0)[:, None], X, np.nan)
         P[kind == 2] = pred[kind == 2]
-        correct(P, kind, ray_o, ray_d, lengths, self.pairs, pred, self.limbs, self.cones, self.anchors.anchors, alpha,
-                np.radians(p.hinge_max_deg), p.iterations, mobility(kind, reproj, p), p.one_view_bone_sd,
-                p.one_view_pred_sd)
+        init_one_view(P, kind, ray_o, ray_d, lengths, self.pairs, pred, p.one_view_bone_sd, p.one_view_pred_sd)
+        mob = mobility(kind, reproj, p)
+        anchors, alpha = self.anchors.anchors, alpha
+        strong_t = strong = -1
+        ev = kind.copy()
+        turn, move = 0.0, None
+        if p.thorax_fit:
+            self.thorax.learn(X, kind == 0)
+            strong_t = self._fit_body(self.thorax, P, kind, ev, ray_o, ray_d, lengths, mob)
+            if strong_t >= p.pelvis_min_constraints:
+                turn = p.pelvis_follow_turn * self._thorax_turn(P)
+                if self.thorax.R is not None:
+                    move = P[THORAX[0]] - self.thorax.t       # the chest's displacement
+                ev[THORAX] = np.minimum(ev[THORAX], 1)    # a fitted chest is as good as a one-view one
+        if p.pelvis_fit:
+            strong = self._fit_body(self.pelvis, P, kind, ev, ray_o, ray_d, lengths, mob, turn, move)
+            if p.thorax_fit and strong >= p.pelvis_min_constraints and (kind[THORAX] >= 2).any():
+                ev[BODY[0]] = 1     # second thorax pass: the chest also held at the lower spine from the pelvis
+                ev[THORAX] = kind[THORAX]
+                strong_t = self._fit_body(self.thorax, P, kind, ev, ray_o, ray_d, lengths, mob)
+        if strong >= 0:
+            anchors, alpha = anchors[self.no_pelvis_anchor], alpha[self.no_pelvis_anchor]
+        correct(P, kind, ray_o, ray_d, lengths, self.pairs, pred, self.limbs, self.cones, anchors, alpha,
+                np.radians(p.hinge_max_deg), p.iterations, mob, p.one_view_bone_sd, p.one_view_pred_sd, True)
         kind[~np.isfinite(P).all(axis=1)] = 3
         P[kind == 3] = np.nan
         self.bones.update_weak(P, kind <= 2)
         self._advance(P, kind)
+        if p.pelvis_fit:
+            self.pelvis.update(P, strong >= p.pelvis_min_constraints)
+        if p.thorax_fit:
+            self.thorax.update(P, strong_t >= p.pelvis_min_constraints)
         self.stats.update({f"flag_{k}": int((kind == k).sum()) for k in range(4)})
         return Joints3D(stamp_ns=int(stamp_ns), frame_index=int(frame_index), joints=P.astype(np.float32),
                         valid=kind != 3, flags=kind.astype(np.uint8),
                         reproj_px=np.where(kind == 0, reproj, np.nan).astype(np.float32))
+
+    def _thorax_turn(self, P) -> float:
+        """Rotation (rad) of the thorax about world z since the last frame (0 if unknown)."""
+        f = body_frame(P, THORAX, False)
+        if f is None or self.thorax.R is None:
+            return 0.0
+        a, b = f[0][:2, 0], self.thorax.R[:2, 0]            # its x axis (shoulder line) in the floor plane
+        return float(np.arctan2(b[0] * a[1] - b[1] * a[0], b @ a))
+
+    def _fit_body(self, body, P, kind, ev, ray_o, ray_d, lengths, mob, turn=0.0, move=None) -> int:
+        """Joints of a rigid body from its fit (:mod:`streamer.ikfill`), in place: one-view ones
+        (``fit_one_view``) to their ray's point nearest the fit, predicted ones (and missing ones,
+        when ≥ ``pelvis_min_constraints`` constraints hold the body) to the fit; the pelvis joint
+        (never measured) whenever a hip is known. → number of strong constraints (−1: no fit)."""
+        X, strong = body.fit(P, ev, ray_o, ray_d, lengths, turn, move, self.params.pelvis_follow_move)
+        if X is None:
+            return -1
+        ok = strong >= self.params.pelvis_min_constraints
+        for i, j in reversed(list(enumerate(body.joints))):      # the pelvis (first) after its hips
+            if kind[j] == 1:
+                if self.params.fit_one_view:
+                    o, d = ray_o[j], ray_d[j]
+                    P[j] = o + ((X[i] - o) @ d) * d
+            elif kind[j] == 2 or (kind[j] == 3 and (ok or (j == BODY[0] and (kind[BODY[1:]] <= 2).any()))):
+                P[j], kind[j] = X[i], 2
+                mob[j] = self.params.fitted_mobility
+        return strong
 
     def _advance(self, P: np.ndarray, kind: np.ndarray) -> None:
         """Update the prediction state.

@@ -27,9 +27,12 @@ ANCHORS: tuple[tuple[int, int, int, int, int, int], ...] = (
      JOINT_INDEX["l_shoulder"], 0),
     (JOINT_INDEX["l_hip"], JOINT_INDEX["r_hip"], JOINT_INDEX["r_hip"], JOINT_INDEX["l_shoulder"],
      JOINT_INDEX["r_shoulder"], 0))
-#: default α of each anchor until it is measured (typical proportions: the pelvis joint ≈ 5 cm
-#: above the hip centres, the neck ≈ 2 cm above the shoulder line, hips ≈ 0.55 shoulder width)
-ANCHOR_ALPHA: tuple[float, ...] = (0.15, 0.1, 0.55, 0.55)
+#: default α of each anchor until it is measured (typical proportions: the pelvis joint 0.03 H above
+#: the hip centres, the chest 0.15 H above the pelvis — streamer.synth.performer's body, so
+#: α = 0.03 / 0.18; the neck ≈ 2 cm above the shoulder line, hips ≈ 0.55 shoulder width). The
+#: pelvis wears no marker in the compact layout, so its α (and with it the pelvis–hip lengths of
+#: the rigid pelvis, streamer.ikfill) stays this default.
+ANCHOR_ALPHA: tuple[float, ...] = (0.165, 0.1, 0.55, 0.55)
 
 
 class AnchorRatios:

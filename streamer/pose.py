@@ -133,11 +133,12 @@ class PoseEstimator:
         if p.pelvis_fit:
             strong = self._fit_body(self.pelvis, P, kind, ev, ray_o, ray_d, lengths, mob, turn, move)
             if p.thorax_fit and strong >= p.pelvis_min_constraints and (kind[THORAX] >= 2).any():
-                ev[BODY[0]] = 1     # second thorax pass: the chest also held at the lower spine from the pelvis
+                ev[BODY[0]] = 0     # second thorax pass: the chest also held at the lower spine from the pelvis
                 ev[THORAX] = kind[THORAX]
                 strong_t = self._fit_body(self.thorax, P, kind, ev, ray_o, ray_d, lengths, mob)
         if strong >= 0:
             anchors, alpha = anchors[self.no_pelvis_anchor], alpha[self.no_pelvis_anchor]
+            self._knee_targets(P, kind, pred)
         correct(P, kind, ray_o, ray_d, lengths, self.pairs, pred, self.limbs, self.cones, anchors, alpha,
                 np.radians(p.hinge_max_deg), p.iterations, mob, p.one_view_bone_sd, p.one_view_pred_sd, True)
         kind[~np.isfinite(P).all(axis=1)] = 3
@@ -153,6 +154,16 @@ class PoseEstimator:
                         valid=kind != 3, flags=kind.astype(np.uint8),
                         reproj_px=np.where(kind == 0, reproj, np.nan).astype(np.float32))
 
+    def _knee_targets(self, P, kind, pred) -> None:
+        """A missing knee with no prediction left goes in front of its hip–foot line (knees point
+        forward: −y of the pelvis body), not on an arbitrary point of its circle (in place on pred)."""
+        f = None
+        for r, h, e in self.limbs[2:]:
+            if kind[h] == 3 and not np.isfinite(pred[h]).all() and kind[r] <= 2 and kind[e] <= 2:
+                f = f or body_frame(P, BODY, True) or (self.pelvis.R, None)
+                if f[0] is not None:
+                    pred[h] = 0.5 * (P[r] + P[e]) - 0.2 * f[0][:, 1]
+
     def _thorax_turn(self, P) -> float:
         """Rotation (rad) of the thorax about world z since the last frame (0 if unknown)."""
         f = body_frame(P, THORAX, False)
@@ -164,8 +175,8 @@ class PoseEstimator:
     def _fit_body(self, body, P, kind, ev, ray_o, ray_d, lengths, mob, turn=0.0, move=None) -> int:
         """Joints of a rigid body from its fit (:mod:`streamer.ikfill`), in place: one-view ones
         (``fit_one_view``) to their ray's point nearest the fit, predicted ones (and missing ones,
-        when ≥ ``pelvis_min_constraints`` constraints hold the body) to the fit; the pelvis joint
-        (never measured) whenever a hip is known. → number of strong constraints (−1: no fit)."""
+        when ≥ ``pelvis_min_constraints`` constraints hold the body or, for the pelvis body, one of
+        its joints is known) to the fit. → number of strong constraints (−1: no fit)."""
         X, strong = body.fit(P, ev, ray_o, ray_d, lengths, turn, move, self.params.pelvis_follow_move)
         if X is None:
             return -1
@@ -175,7 +186,7 @@ class PoseEstimator:
                 if self.params.fit_one_view:
                     o, d = ray_o[j], ray_d[j]
                     P[j] = o + ((X[i] - o) @ d) * d
-            elif kind[j] == 2 or (kind[j] == 3 and (ok or (j == BODY[0] and (kind[BODY[1:]] <= 2).any()))):
+            elif kind[j] == 2 or (kind[j] == 3 and (ok or (body.is_pelvis and (kind[BODY] <= 2).any()))):
                 P[j], kind[j] = X[i], 2
                 mob[j] = self.params.fitted_mobility
         return strong

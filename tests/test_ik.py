@@ -228,6 +228,7 @@ def test_never_seen_pelvis_falls_back_to_its_anchor(session):
 def test_anchor_ratio_is_learned_when_measured():
     rng = np.random.default_rng(9)
     X = motion(rng, T=40)
+    X[:, JI["pelvis"], 2] += 0.03            # a pelvis higher than the default proportion
     ar = AnchorRatios(n=10)
     for k in range(40):
         ar.update(X[k], np.ones(16, bool))

@@ -155,7 +155,8 @@ def body_frame(P: np.ndarray, joints: np.ndarray, pelvis: bool) -> tuple[np.ndar
     if np.linalg.norm(z) < 1e-6:
         z = np.array([0.0, 0.0, 1.0]) - x[2] * x
     z = z / np.linalg.norm(z)
-    return np.stack([x, np.cross(z, x), z], axis=1), org
+    y = np.array([z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]])   # z × x
+    return np.stack([x, y, z], axis=1), org
 
 
 class RigidBody:
@@ -274,7 +275,7 @@ THORAX = np.array([_J["chest"], _J["neck"], _J["l_shoulder"], _J["r_shoulder"]],
 
 
 #: the thorax turns fast (a bend: ~0.05 rad per frame) and its markers pin its rotation well
-THORAX_FIT = RigidFitParams(sd_rot=0.3)
+THORAX_FIT = RigidFitParams(sd_rot=0.3, sd_bone=0.003)
 
 
 def thorax_body(params: RigidFitParams | None = None, velocity_decay: float = 0.6) -> RigidBody:

@@ -68,12 +68,28 @@ def distort_project(Xc: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarr
     return np.stack([K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=1)
 
 
+def intrinsic_std(jac, fun: np.ndarray, keep: np.ndarray, cols: list[np.ndarray]) -> list[np.ndarray]:
+    """Formal standard deviations of parameter groups from a least-squares solution:
+    σ² (JᵀJ)⁻¹ with σ² = Σ r² / (m − n) over the kept residuals (pseudo-inverse: gauge-free
+    directions get the minimum-norm value). ``cols``: per group, its column indices."""
+    rows = np.repeat(keep, 2)
+    J = jac[np.flatnonzero(rows)]
+    J = J.toarray() if hasattr(J, "toarray") else np.asarray(J)
+    dof = max(1, J.shape[0] - J.shape[1])
+    s2 = float(np.sum(fun[rows] ** 2)) / dof
+    cov = np.linalg.pinv(J.T @ J) * s2
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    return [sd[c] for c in cols]
+
+
 def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tuple[np.ndarray, np.ndarray]],
                   dets: list[list[Detection]], corners: np.ndarray, board_poses: dict[int, tuple[np.ndarray, np.ndarray]],
-                  outlier_px: float = 3.0, max_nfev: int = 200, free_intrinsics: bool = False
+                  outlier_px: float = 3.0, max_nfev: int = 200, free_intrinsics: bool = False,
+                  fix_aspect: bool | list[bool] = False, fix_principal_point: bool | list[bool] = False,
+                  loss: str = "linear", f_scale_px: float = 1.0
                   ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list, list, np.ndarray, dict]:
     """Refine camera poses (camera 0 fixed) and board poses (frames in ``board_poses``,
-    board → camera-0 frame) jointly; intrinsics fixed.
+    board → camera-0 frame) jointly; intrinsics fixed unless ``free_intrinsics``.
 
     Parameters
     ----------
@@ -84,16 +100,26 @@ def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tup
     free_intrinsics : also refine fx, fy, cx, cy and the distortion coefficients (the
         non-zero ones; a zero coefficient stays fixed, e.g. k3 of the ``k2`` model). ``Ks`` and
         ``dists`` are not modified; the refined ones are returned.
+    fix_aspect : (per camera, or for all) keep fy / fx at its initial value (one focal
+        parameter, like ``CALIB_FIX_ASPECT_RATIO``).
+    fix_principal_point : (per camera, or for all) keep (cx, cy) at their initial values.
+    loss : ``scipy.optimize.least_squares`` loss (``linear``, ``soft_l1``, ``huber``, …) with
+        scale ``f_scale_px`` (px).
 
     Returns
     -------
-    (refined poses, Ks, dists, per-camera RMS px (n_cams,), info dict)
+    (refined poses, Ks, dists, per-camera RMS px (n_cams,), info dict). With free intrinsics
+    ``info["intrinsic_std"]`` holds per camera the formal σ of (fx, fy, cx, cy) in px
+    (:func:`intrinsic_std`; fy's σ scales with fx's when the aspect is fixed, 0 for fixed ones;
+    with a robust loss, from least_squares' loss-weighted Jacobian: approximate).
     """
     dists = [np.asarray(d, np.float64).copy() for d in dists]
     n_cams = len(Ks)
     if any(d.size > 8 for d in dists):
         log.info("bundle adjustment skipped: distortion models beyond 8 coefficients")
         return poses, list(Ks), list(dists), np.full(n_cams, np.nan), {"skipped": True}
+    fix_aspect = [bool(fix_aspect)] * n_cams if isinstance(fix_aspect, bool) else list(fix_aspect)
+    fix_pp = [bool(fix_principal_point)] * n_cams if isinstance(fix_principal_point, bool) else list(fix_principal_point)
     frames = sorted(board_poses)
     fidx = {f: i for i, f in enumerate(frames)}
     cam_i, frame_i, pt_i, uv = [], [], [], []
@@ -107,11 +133,13 @@ def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tup
                 uv.append(d.uv)
     cam_i, frame_i, pt_i, uv = (np.concatenate(a) for a in (cam_i, frame_i, pt_i, uv))
     n_c = 6 * (n_cams - 1)
-    # intrinsic parameters per camera: fx fy cx cy + the free distortion coefficients
+    # intrinsic parameters per camera: fx [fy] [cx cy] + the free distortion coefficients
     dmask = [np.abs(d) > 0 for d in dists] if free_intrinsics else [np.zeros(d.size, bool) for d in dists]
-    n_in = [(4 if free_intrinsics else 0) + int(m.sum()) for m in dmask]
+    n_k = [(1 + (not fa) + 2 * (not fp)) if free_intrinsics else 0 for fa, fp in zip(fix_aspect, fix_pp)]
+    n_in = [k + int(m.sum()) for k, m in zip(n_k, dmask)]
     in_off = np.concatenate([[0], np.cumsum(n_in)]).astype(int)
     n_i = int(in_off[-1])
+    aspect = [K[1, 1] / K[0, 0] for K in Ks]
 
     def unpack(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         cr = np.vstack([np.zeros(3), x[:n_c].reshape(-1, 6)[:, :3]])
@@ -122,10 +150,13 @@ def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tup
     def intrinsics(x: np.ndarray, c: int) -> tuple[np.ndarray, np.ndarray]:
         if not free_intrinsics:
             return Ks[c], dists[c]
-        q = x[n_c + in_off[c]:n_c + in_off[c + 1]]
-        K = np.array([[q[0], Ks[c][0, 1], q[2]], [0, q[1], q[3]], [0, 0, 1.0]])
+        q = list(x[n_c + in_off[c]:n_c + in_off[c + 1]])
+        fx = q.pop(0)
+        fy = fx * aspect[c] if fix_aspect[c] else q.pop(0)
+        cx, cy = (Ks[c][0, 2], Ks[c][1, 2]) if fix_pp[c] else (q.pop(0), q.pop(0))
+        K = np.array([[fx, Ks[c][0, 1], cx], [0, fy, cy], [0, 0, 1.0]])
         d = dists[c].copy()
-        d[dmask[c]] = q[4:]
+        d[dmask[c]] = q
         return K, d
 
     def residuals(x: np.ndarray) -> np.ndarray:
@@ -141,8 +172,10 @@ def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tup
 
     x0 = [np.concatenate([cv2.Rodrigues(poses[c][0])[0].ravel(), poses[c][1]]) for c in range(1, n_cams)]
     if free_intrinsics:
-        x0 += [np.concatenate([[Ks[c][0, 0], Ks[c][1, 1], Ks[c][0, 2], Ks[c][1, 2]], dists[c][dmask[c]]])
-               for c in range(n_cams)]
+        for c in range(n_cams):
+            K = Ks[c]
+            q = [K[0, 0]] + ([] if fix_aspect[c] else [K[1, 1]]) + ([] if fix_pp[c] else [K[0, 2], K[1, 2]])
+            x0.append(np.concatenate([q, dists[c][dmask[c]]]))
     x0 += [np.concatenate([cv2.Rodrigues(board_poses[f][0])[0].ravel(), board_poses[f][1]]) for f in frames]
     x0 = np.concatenate(x0)
     sp = lil_matrix((2 * len(uv), len(x0)), dtype=np.int8)
@@ -157,11 +190,12 @@ def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tup
             for k in range(n_in[c]):
                 sp[r[mc], n_c + in_off[c] + k] = 1
     keep = np.ones(len(uv), bool)
-    res = least_squares(residuals, x0, jac_sparsity=sp, x_scale="jac", max_nfev=max_nfev, method="trf")
+    opts = dict(jac_sparsity=sp, x_scale="jac", max_nfev=max_nfev, method="trf", loss=loss, f_scale=f_scale_px)
+    res = least_squares(residuals, x0, **opts)
     err = np.linalg.norm(res.fun.reshape(-1, 2), axis=1)
     keep = err <= max(outlier_px, 5.0 * float(np.median(err)))
     if not keep.all():
-        res = least_squares(residuals, res.x, jac_sparsity=sp, x_scale="jac", max_nfev=max_nfev, method="trf")
+        res = least_squares(residuals, res.x, **opts)
     new_K, new_d = zip(*(intrinsics(res.x, c) for c in range(n_cams)))
     Rc, tc, _, _ = unpack(res.x)
     r = res.fun.reshape(-1, 2)
@@ -170,4 +204,15 @@ def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tup
     info = {"skipped": False, "nfev": int(res.nfev), "cost": float(res.cost), "n_obs": int(len(uv)),
             "n_outliers": int((~keep).sum()),
             "n_frames": len(frames), "status": int(res.status)}
+    if free_intrinsics:
+        cols = [n_c + in_off[c] + np.arange(n_k[c]) for c in range(n_cams)]
+        sds = intrinsic_std(res.jac, res.fun, keep, cols)
+        std = []
+        for c, sd in enumerate(sds):
+            q = list(sd)
+            sfx = q.pop(0)
+            sfy = sfx * aspect[c] if fix_aspect[c] else q.pop(0)
+            scx, scy = (0.0, 0.0) if fix_pp[c] else (q.pop(0), q.pop(0))
+            std.append(np.array([sfx, sfy, scx, scy]))
+        info["intrinsic_std"] = std
     return [(Rc[c], tc[c]) for c in range(n_cams)], list(new_K), list(new_d), rms, info

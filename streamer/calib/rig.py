@@ -23,7 +23,7 @@ import numpy as np
 
 from ..camera import Camera
 from .board import BoardSpec
-from .bundle import bundle_adjust, chain, spanning_tree
+from .bundle import bundle_adjust, chain, distort_project, spanning_tree
 from .detect import Detection
 from .solve import CalibrationError, Intrinsics, PairResult, calibrate_intrinsics, shared_views, stereo_pair, usable
 
@@ -32,6 +32,7 @@ log = logging.getLogger(__name__)
 #: board frame → z-up world frame for a board lying face-up on the floor (180° about x)
 FLOOR = np.diag([1.0, -1.0, -1.0])
 REFINE = ("all", "extrinsics", "none")
+ASPECT = ("free", "square")
 
 
 @dataclass
@@ -77,15 +78,76 @@ def _world_transform(world: str, poses: list[tuple[np.ndarray, np.ndarray]], det
     raise CalibrationError(f"world frame {world!r} is unknown", "use camera0, camera0-level or board:FRAME")
 
 
+def initial_board_poses(dets: list[list[Detection]], spec: BoardSpec, Ks: list[np.ndarray], dists: list[np.ndarray],
+                        poses: list[tuple[np.ndarray, np.ndarray]], min_cams: int = 1, reject_factor: float = 5.0,
+                        reject_floor_px: float = 3.0
+                        ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], list[list[Detection]], list[tuple[int, int]]]:
+    """Board poses (board → camera-0 frame) for the bundle adjustment, and the views that
+    contradict the initial rig.
+
+    For each frame seen by ≥ ``min_cams`` cameras, every camera's own ``solvePnP`` pose is
+    tried and the one whose median view RMS over the frame's cameras is lowest is kept. Views
+    whose RMS under it exceeds max(``reject_factor`` × median of all views, ``reject_floor_px``)
+    are emptied (a mis-ordered corner set, a frame not really synchronised, a bad detection):
+    a least-squares start that far off can drag the free intrinsics anywhere.
+
+    Returns
+    -------
+    (board poses by frame, the detections with rejected views emptied, rejected (camera, frame)).
+    """
+    n = len(dets)
+    corners = spec.corners_m()
+    out: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    view_rms: dict[tuple[int, int], float] = {}
+    for f in range(len(dets[0])):
+        seen = [c for c in range(n) if len(dets[c][f])]
+        if len(seen) < min_cams:
+            continue
+        best = None
+        for c in seen:
+            Rb, tb = board_pose(dets[c][f], spec, Ks[c], dists[c])
+            Rc, tc = poses[c]
+            R0, t0 = Rc.T @ Rb, Rc.T @ (tb - tc)                  # board → camera 0
+            errs = {}
+            for k in seen:
+                Rk, tk = poses[k]
+                X = (corners[dets[k][f].ids] @ R0.T + t0) @ Rk.T + tk
+                e = distort_project(X, Ks[k], dists[k]) - dets[k][f].uv if np.all(X[:, 2] > 0) else np.full((1, 2), 1e6)
+                errs[k] = float(np.sqrt(np.mean(np.sum(e ** 2, axis=1))))
+            score = float(np.median(list(errs.values())))
+            if best is None or score < best[0]:
+                best = (score, (R0, t0), errs)
+        out[f] = best[1]
+        view_rms.update({(k, f): e for k, e in best[2].items()})
+    if not view_rms:
+        return out, dets, []
+    thr = max(reject_factor * float(np.median(list(view_rms.values()))), reject_floor_px)
+    bad = sorted(k for k, e in view_rms.items() if e > thr)
+    clean = [list(dc) for dc in dets]
+    for c, f in bad:
+        clean[c][f] = Detection(dets[c][f].ids[:0], dets[c][f].uv[:0])
+    if bad:
+        log.info("bundle adjustment: %d of %d views dropped (RMS > %.2f px under the initial rig)",
+                 len(bad), len(view_rms), thr)
+    return out, clean, bad
+
+
 def calibrate_rig(dets: list[list[Detection]], spec: BoardSpec, sizes: list[tuple[int, int]],
                   names: list[str] | None = None, model: str = "k3", min_corners: int = 6,
-                  min_views: int = 4, max_views: int = 80, world: str = "camera0", refine: str = "extrinsics",
-                  intrinsics: list[Intrinsics] | None = None) -> RigResult:
+                  min_views: int = 4, max_views: int = 80, world: str = "camera0", refine: str = "all",
+                  intrinsics: list[Intrinsics] | None = None, aspect: str = "free",
+                  fix_principal_point: bool = False, loss: str = "linear") -> RigResult:
     """Calibrate N cameras. ``dets[c][f]``: camera c's detection in frame f (frames aligned in
     time across cameras). ``intrinsics``: skip per-camera solves and start from these.
 
-    ``refine``: ``"all"`` — a final bundle adjustment of every camera's intrinsics and pose and
-    every board pose over all views (the statistically best estimate); ``"extrinsics"`` — only
+    ``aspect``: ``"free"`` fx and fy; ``"square"`` fy = fx (given ``intrinsics`` keep their
+    fy/fx) — for weak data from a camera known to have square pixels. ``fix_principal_point``: (cx, cy) stay at the image centre (or the
+    given intrinsics'). ``loss``: the bundle adjustment's loss (:func:`bundle_adjust`).
+
+    ``refine``: ``"all"`` (default) — a final bundle adjustment of every camera's intrinsics and
+    pose and every board pose over all views (the statistically best estimate: the views one
+    camera shares with others constrain its focal length far better than its own
+    ``calibrateCamera`` — caliscope clip: worst focal error 4.9 → 2.2 %); ``"extrinsics"`` — only
     poses, intrinsics fixed (skipped for 2 cameras: ``stereoCalibrate`` already is that
     optimum); ``"none"`` — the chained pairwise poses.
     """
@@ -93,8 +155,12 @@ def calibrate_rig(dets: list[list[Detection]], spec: BoardSpec, sizes: list[tupl
     names = names or [f"cam_{i}" for i in range(n)]
     if len({len(d) for d in dets}) != 1:
         raise CalibrationError("cameras have different numbers of frames", "align the frames in time first")
+    if aspect not in ASPECT:
+        raise CalibrationError(f"aspect = {aspect!r} is unknown", f"use one of {', '.join(ASPECT)}")
     intr = intrinsics or [calibrate_intrinsics(dets[c], spec, sizes[c], model, min_corners, min_views, max_views,
-                                               name=names[c]) for c in range(n)]
+                                               name=names[c], fix_aspect=aspect == "square",
+                                               fix_principal_point=fix_principal_point) for c in range(n)]
+    fixed_aspect = [aspect == "square"] * n
     Ks, dists = [i.K for i in intr], [i.dist for i in intr]
     pairs: dict[tuple[int, int], PairResult] = {}
     for a in range(n):
@@ -110,25 +176,23 @@ def calibrate_rig(dets: list[list[Detection]], spec: BoardSpec, sizes: list[tupl
                                "(≥ 3 shared views needed)", "record views that overlap between cameras")
     rms = np.array([i.rms for i in intr])
     info: dict[str, Any] = {"pairs": {f"{p.a}-{p.b}": {"rms_px": p.rms, "views": len(p.views)} for p in pairs.values()},
-                            "tree": [f"{e.a}-{e.b}" for e in edges]}
+                            "tree": [f"{e.a}-{e.b}" for e in edges],
+                            "intrinsic_std": [i.std.tolist() for i in intr]}
     if refine not in REFINE:
         raise CalibrationError(f"refine = {refine!r} is unknown", f"use one of {', '.join(REFINE)}")
     if refine == "all" or (refine == "extrinsics" and n > 2):
         free = refine == "all"
-        board_poses = {}
-        for f in range(len(dets[0])):
-            seen = [c for c in range(n) if usable(dets[c][f], spec, min_corners)]
-            if len(seen) >= (1 if free else 2):
-                c = seen[0]
-                Rb, tb = board_pose(dets[c][f], spec, Ks[c], dists[c])
-                Rc, tc = poses[c]
-                board_poses[f] = (Rc.T @ Rb, Rc.T @ (tb - tc))
         clean = [[d if usable(d, spec, min_corners) else Detection(d.ids[:0], d.uv[:0]) for d in dc] for dc in dets]
-        poses, Ks, dists, ba_rms, info["bundle"] = bundle_adjust(Ks, dists, poses, clean, spec.corners_m(),
-                                                                 board_poses, free_intrinsics=free)
+        board_poses, clean, dropped = initial_board_poses(clean, spec, Ks, dists, poses, 1 if free else 2)
+        info["bundle_dropped_views"] = dropped
+        poses, Ks, dists, ba_rms, info["bundle"] = bundle_adjust(
+            Ks, dists, poses, clean, spec.corners_m(), board_poses, free_intrinsics=free, fix_aspect=fixed_aspect,
+            fix_principal_point=fix_principal_point, loss=loss)
         if not info["bundle"]["skipped"]:
             rms = ba_rms
         info["bundle_rms_px"] = ba_rms.tolist()
+        if "intrinsic_std" in info["bundle"]:
+            info["intrinsic_std"] = [s.tolist() for s in info["bundle"].pop("intrinsic_std")]
     Rw, tw = _world_transform(world, poses, dets, spec, Ks, dists)
     cams = []
     for c in range(n):

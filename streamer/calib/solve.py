@@ -72,7 +72,8 @@ def _subsample(idx: list[int], n: int) -> list[int]:
 def calibrate_intrinsics(dets: list[Detection], spec: BoardSpec, size: tuple[int, int], model: str = "k3",
                          min_corners: int = 6, min_views: int = 4, max_views: int = 80,
                          reject_factor: float = 3.0, reject_floor_px: float = 1.0, name: str = "camera",
-                         K_guess: np.ndarray | None = None) -> Intrinsics:
+                         K_guess: np.ndarray | None = None, fix_aspect: bool = False,
+                         fix_principal_point: bool = False) -> Intrinsics:
     """Calibrate one camera from its detections (one per frame; empty = not seen).
 
     Parameters
@@ -81,6 +82,8 @@ def calibrate_intrinsics(dets: list[Detection], spec: BoardSpec, size: tuple[int
     size : (width, height) px.
     model : distortion model, one of :data:`MODELS`.
     max_views : at most this many views (evenly spaced) enter the solve (cost grows ~ n³).
+    fix_aspect : square pixels, fy = fx (``CALIB_FIX_ASPECT_RATIO``; with ``K_guess``: its fy/fx).
+    fix_principal_point : (cx, cy) stays at the image centre (or ``K_guess``'s).
 
     Raises
     ------
@@ -99,11 +102,16 @@ def calibrate_intrinsics(dets: list[Detection], spec: BoardSpec, size: tuple[int
     flags = MODELS[model]
     if K_guess is not None:
         flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+    if fix_aspect:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if fix_principal_point:
+        flags |= cv2.CALIB_FIX_PRINCIPAL_POINT
     rejected: list[int] = []
     for _ in range(4):
         obj = [corners[dets[i].ids].astype(np.float32) for i in views]
         img = [dets[i].uv.astype(np.float32).reshape(-1, 1, 2) for i in views]
-        K0 = None if K_guess is None else K_guess.copy()
+        # without a guess OpenCV reads only fy/fx (FIX_ASPECT_RATIO) from the input matrix
+        K0 = K_guess.copy() if K_guess is not None else (np.eye(3) if fix_aspect else None)
         rms, K, dist, rvecs, tvecs, std_in, _, per_view = cv2.calibrateCameraExtended(
             obj, img, tuple(size), K0, None, flags=flags, criteria=_CRIT)
         per_view = per_view.ravel()

@@ -20,7 +20,7 @@ import numpy as np
 from ..calib import MODELS, BoardDetector, BoardSpec, CalibrationError, calibrate_rig, load_board
 from ..calib.board import board_from_dict
 from ..calib.detect import EMPTY
-from ..calib.rig import REFINE
+from ..calib.rig import ASPECT, REFINE
 from ..camera import save_calibration
 from ..capture import ImageSource, RecordingSource, VideoSource, frameset_images, source_images
 from ..errors import CaptureError, ConfigError
@@ -50,8 +50,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--every", type=int, default=1, help="use every N-th frame (default 1)")
     p.add_argument("--names", nargs="+", help="camera names (default cam_0, cam_1, …)")
     p.add_argument("--model", choices=sorted(MODELS), default="k3", help="distortion model (default k3)")
-    p.add_argument("--refine", choices=REFINE, default="extrinsics",
-                   help="final joint refinement: extrinsics (default), all (intrinsics too), none")
+    p.add_argument("--refine", choices=REFINE, default="all",
+                   help="final joint refinement: all (default: intrinsics and poses of all cameras together), "
+                        "extrinsics (poses only), none")
+    p.add_argument("--aspect", choices=ASPECT, default="free",
+                   help="pixel aspect: free (default: fx and fy) or square (fy = fx, for weak data)")
+    p.add_argument("--fix-principal-point", action="store_true",
+                   help="keep the principal point at the image centre (views that cover little of the image)")
     p.add_argument("--world", default="camera0",
                    help="world frame: camera0 (default, not z-up), camera0-level (z-up if camera 0 is level) "
                         "or board:FRAME (the board lies on the floor in that frame)")
@@ -161,13 +166,17 @@ def run(args: argparse.Namespace) -> int:
     seen = [sum(len(d) >= args.min_corners for d in dc) for dc in dets]
     log.info("detected the board in %s of %d frames (%.1f s)", seen, len(dets[0]), time.monotonic() - t0)
     res = calibrate_rig(dets, spec, sizes, names, model=args.model, min_corners=args.min_corners,
-                        min_views=args.min_views, world=args.world, refine=args.refine)
+                        min_views=args.min_views, world=args.world, refine=args.refine, aspect=args.aspect,
+                        fix_principal_point=args.fix_principal_point)
     meta = {"tool": "streamer calibrate", "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "source": source, "board": spec.kind, "board_columns": spec.columns, "board_rows": spec.rows,
             "board_square_m": spec.square_m, "board_marker_m": spec.marker_m, "board_dictionary": spec.dictionary,
-            "board_inverted": spec.inverted, "model": args.model, "refine": args.refine, "world": args.world,
+            "board_inverted": spec.inverted, "model": args.model, "refine": args.refine, "aspect": args.aspect,
+            "fix_principal_point": args.fix_principal_point,
+            "world": args.world,
             "frames": len(dets[0]), "views_detected": seen, "views_used": [len(i.views) for i in res.intrinsics],
             "intrinsic_rms_px": [round(i.rms, 4) for i in res.intrinsics],
+            "intrinsic_std_px": [[round(float(v), 3) for v in sd] for sd in res.info["intrinsic_std"]],
             "pairs": [f"{k} rms {v['rms_px']:.3f} px, {v['views']} views" for k, v in res.info["pairs"].items()]}
     save_calibration(args.out, res.cameras, meta)
     for c in res.cameras:

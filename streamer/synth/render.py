@@ -43,6 +43,11 @@ MARGIN_CELLS = 1  # white quiet zone around the black square, in marker cells
 #: full-size cards overlap there) and drops the pelvis marker, whose card would cover the hips'
 #: (derive the pelvis from the hips). Measured with tools/bench_render.py --detect at 3 m,
 #: 640×480: hips found 71–86 % of images instead of 30–72 %, all markers 80–86 % instead of 68–77 %.
+#: Larger hip markers do not pay although the pelvis card is gone: hips at 0.75 (10.5 cm) are found
+#: 1–7 points less often (0.85: 4–15 points less) and
+#: sessions 101–103 get hip errors 3.2/3.5 instead of 2.6/2.8 mm; 0.55 (7.7 cm) is a wash (+0–4
+#: points found, hip errors 2.5/2.7 mm, pelvis 4.4 instead of 3.7 mm). Measured with bench_render
+#: --detect (seeds 0–2, 400 frames) and the pose stage on re-rendered sessions.
 MARKER_LAYOUTS: dict[str, dict[str, float]] = {
     "uniform": {},
     "compact": {"pelvis": 0.0, "neck": 0.57, "l_hip": 0.64, "r_hip": 0.64, "chest": 0.71},

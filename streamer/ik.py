@@ -6,8 +6,11 @@ missing (unseen for too long). The correction, all kernels ``@njit``:
 
 1. one-view joints start on their ray at the depth that best keeps the bones to known
    neighbours at their lengths, near the prediction (:func:`init_one_view`);
-   Unseen torso joints fall back to anchors (pelvis from hips and chest, neck from shoulders
-   and head, a long-missing hip beside the other one; :data:`streamer.bones.ANCHORS`);
+   the pelvis and the thorax are fitted as rigid bodies (:mod:`streamer.ikfill`, called by
+   :class:`streamer.pose.PoseEstimator` between step 1 and :func:`correct` with ``placed``);
+   unseen torso joints not covered by that fall back to anchors (the pelvis from hips and
+   chest without the fit, neck from shoulders and head, a long-missing hip beside the other
+   one; :data:`streamer.bones.ANCHORS`);
 2. all bones (and the shoulder/hip girdles) are pulled to their lengths by Gauss-Seidel
    sweeps of weighted constraint projection (:func:`project_bones`):
    triangulated joints yield by their reprojection error, one-view joints slide along their

@@ -1,25 +1,33 @@
-"""The pelvis as one rigid body: pelvis and hips fitted together to all the evidence there is.
+"""The torso as two rigid bodies, each fitted to all the evidence there is (DESIGN §4.2).
 
 The pelvis joint wears no marker (``compact`` layout) and the hip markers are often hidden in
-one or both views (a squat hides both for up to ~1 s). Predicting each hip on its own by
-constant velocity leaves it where it was while the body moves (0.5 m off at the bottom of a
-squat). The pelvis bone is rigid, so :class:`PelvisBody` fits its pose — rotation R, translation
-t of the template (hips at (±w/2, 0, 0), pelvis at (0, 0, h) in body axes: x from the right hip
-to the left one, z from the hip centre towards the pelvis) — to
+one or both views (a squat hides both for up to ~1 s); the chest marker is hidden in bends.
+Predicting each joint on its own by constant velocity leaves it where it was while the body
+moves (hips 0.5 m off at the bottom of a squat). Two near-rigid bodies instead:
 
-- triangulated hips: the point (σ ``sd_point``),
-- one-view hips: their ray (the distance of the point from the ray, σ ``sd_ray``),
-- triangulated or placed knees: the thigh length |hip − knee| = l (σ ``sd_bone`` / ``sd_bone_one_view``),
-- the chest: the lower spine |pelvis − chest| = l (same σ),
-- the prediction: R close to the last rotation (σ ``sd_rot`` per frame) and t close to the last
-  translation plus its (decaying) velocity (σ ``sd_trans`` per frame), and a weak pull of the
-  body's z axis to world up (σ ``sd_up`` rad; the pelvis rotation about the hip axis is seen by
-  nothing else),
+- **pelvis**: pelvis, l_hip, r_hip; template from the bone lengths (hips at (±w/2, 0, 0), the
+  pelvis at (0, 0, h), h from the pelvis–hip length); neighbours chest (lower spine), knees (thighs);
+- **thorax**: chest, neck, l_shoulder, r_shoulder; template = median body coordinates over the
+  first frames with all four triangulated; neighbours pelvis (lower spine), head, elbows.
 
-by Gauss-Newton on the 6 pose increments (:func:`fit_rigid`). Lengths are the robust bone
-lengths of :class:`streamer.bones.BoneLengths` (pelvis–hip, hip–hip, hip–knee, pelvis–chest).
-The fitted hips replace predicted ones, one-view hips go to the nearest point of their ray,
-triangulated hips stay; the pelvis is always the fitted one (a pelvis consistent with the hips).
+Body axes: x from the right hip (shoulder) to the left one, z towards the pelvis (neck), y = z × x.
+:class:`RigidBody` fits the body's pose — rotation R, translation t of the template — by
+Gauss-Newton on the 6 pose increments (:func:`fit_rigid`) to
+
+- triangulated joints: the point (σ ``sd_point``),
+- one-view joints: their ray (the distance of the point from the ray, σ ``sd_ray``),
+- triangulated or one-view neighbours: the bone length |x − n| = l (σ ``sd_bone`` /
+  ``sd_bone_one_view``),
+- the prediction: R close to the last rotation (σ ``sd_rot`` per frame; the pelvis's turned by
+  part of the thorax's turn about z), t close to the last translation plus a blend of its own
+  decaying velocity and the chest's displacement (σ ``sd_trans`` per frame), and, for the pelvis,
+  a pull of its z axis to world up (σ ``sd_up`` rad: the rotation about the hip axis is seen by
+  nothing else).
+
+:class:`streamer.pose.PoseEstimator` fits the thorax, then the pelvis (the fitted chest as a
+neighbour), then the thorax again with the fitted pelvis as a neighbour when a thorax joint is
+unseen. Triangulated joints stay, one-view ones go to their ray's point nearest the fit,
+unseen ones take the fit (the pelvis joint always: a pelvis consistent with its hips).
 """
 from __future__ import annotations
 
@@ -39,9 +47,9 @@ NEIGHBOUR = np.array([_J["chest"], _J["l_knee"], _J["r_knee"]], np.int64)
 class RigidFitParams:
     """Standard deviations of the fit's terms (metres, radians per frame)."""
 
-    sd_point: float = 0.003          # triangulated hip
-    sd_ray: float = 0.003            # one-view hip: distance from its ray
-    sd_bone: float = 0.006           # thigh / lower spine length to a triangulated neighbour
+    sd_point: float = 0.003          # triangulated joint
+    sd_ray: float = 0.003            # one-view joint: distance from its ray
+    sd_bone: float = 0.006           # bone length to a triangulated neighbour (thigh, lower spine, …)
     sd_bone_one_view: float = 0.02   # … to a one-view (placed on its ray) neighbour
     sd_rot: float = 0.03             # rad per frame, rotation prior
     sd_trans: float = 0.03           # m per frame, translation prior (about the predicted one)

@@ -1,8 +1,10 @@
 """The pose stage: camera images (or 2D detections) in, one corrected 3D stick figure out.
 
 :class:`PoseEstimator` chains :mod:`streamer.markers` (2D joints), :mod:`streamer.triangulate`
-(undistort + DLT) and :mod:`streamer.ik` (bone lengths, prediction, IK correction) and keeps
-the per-joint state between frames (previous position, velocity, frames unseen).
+(undistort + DLT), :mod:`streamer.ikfill` (the pelvis and the thorax as rigid bodies fitted to
+points, rays and bone lengths: unseen torso joints) and :mod:`streamer.ik` (bone lengths,
+prediction, IK correction) and keeps the state between frames (per joint: previous position,
+velocity, frames unseen; per rigid body: its last pose and velocity).
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from .camera import Camera
 from .errors import ConfigError
 from .bones import ANCHORS, AnchorRatios, BoneLengths, constraint_pairs
 from .ik import IKParams, correct, init_one_view, limb_arrays, mobility
-from .ikfill import BODY, THORAX, RigidFitParams, body_frame, pelvis_body, thorax_body
+from .ikfill import BODY, THORAX, RigidFitParams, body_frame, fit_rigid, pelvis_body, thorax_body
 from .markers import ArucoJointDetector, JointDetector, joints_from_detections, marker_lookup
 from .messages import Joints3D
 from .skeleton import DEFAULT_MARKER_IDS, N_JOINTS
@@ -223,3 +225,7 @@ def warm_up() -> None:
     pairs = constraint_pairs()
     correct(P, kind, np.zeros((J, 3)), ray, np.full(len(pairs), 0.3), pairs, P.copy(), limbs, cones,
             np.array(ANCHORS, np.int64).reshape(-1, 6), np.full(len(ANCHORS), 0.1), 2.8, 2, np.ones(J), 0.005, 0.03)
+    init_one_view(P, kind, np.zeros((J, 3)), ray, np.full(len(pairs), 0.3), pairs, P.copy(), 0.005, 0.03)
+    n, z3 = 3, np.zeros((3, 3))
+    fit_rigid(np.eye(3), np.eye(3), np.zeros(3), np.zeros(3), z3, np.ones(n), z3, ray[:n], np.zeros(n), z3,
+              np.zeros(n), np.zeros(n), 1.0, 1.0, 1.0, 2)

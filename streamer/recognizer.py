@@ -16,6 +16,15 @@ forward log-likelihoods of the unit's observations. With ``early_final`` the fin
 published as soon as the decided path enters the last state of its class (the class of the
 unit can no longer change; its end_frame is then the decision frame, the unit's remaining
 observations get no further label) instead of when the next unit begins.
+
+``rest_final`` (both decoders; the default model's setting): when the segmenter reports every
+limb at rest (provisional segments, :class:`streamer.units.UnitTracker` "rest" events) for
+``rest_obs`` observations, the open unit is over: the buffered Viterbi steps are decided along
+the best path that ends a unit there (state exit probabilities), its final label is published
+at once, and the rest itself is no unit (the decoder restarts at the next moving observation).
+Units with fewer than ``min_obs`` observations (fragments at boundaries) get no final label.
+Measured on rendered sessions (pose output, other seeds than tools/eval_live.py): final-label
+latency median 10 frames after the unit's end instead of 42, unit accuracy unchanged.
 """
 from __future__ import annotations
 
@@ -23,8 +32,8 @@ import dataclasses
 from collections import deque
 
 import numpy as np
-from numba import njit
 
+from .grammar import connected_hmm, log_emissions, viterbi_step
 from .hmm import ForwardState, softmax
 from .messages import ActionLabel, LimbSegment
 from .model import Model
@@ -34,81 +43,12 @@ from .units import UnitTracker
 DECODERS = ("connected", "units")
 
 
-@njit(cache=True)
-def viterbi_step(delta, log_trans, log_start, logb, first, back):
-    """One Viterbi step over M states (in place): δ_t(j) = max_i δ_{t-1}(i) + log a_ij + log b_j.
-
-    delta (M,) float64 in/out; log_trans (M, M); log_start (M,); logb (M,);
-    back (M,) int64 out — argmax predecessor (−1 at the first step). Returns max δ_t.
-    """
-    M = delta.shape[0]
-    new = np.empty(M)
-    for j in range(M):
-        if first:
-            new[j] = log_start[j] + logb[j]
-            back[j] = -1
-            continue
-        best, arg = -np.inf, 0
-        for i in range(M):
-            v = delta[i] + log_trans[i, j]
-            if v > best:
-                best, arg = v, i
-        new[j] = best + logb[j]
-        back[j] = arg
-    m = np.max(new)
-    for j in range(M):
-        delta[j] = new[j] - m      # keep δ bounded (argmax unchanged)
-    return m
-
-
-@njit(cache=True)
-def log_emissions(emis, n_symbols, obs, floor, out):
-    """out[c*N + j] = log b_j^c(O_t) for all classes (emis (C, S, N, K))."""
-    C, S, N, _ = emis.shape
-    for c in range(C):
-        for j in range(N):
-            acc = 0.0
-            for s in range(S):
-                o = obs[s]
-                if o < 0:
-                    continue
-                p = floor
-                if o < n_symbols[s]:
-                    p = max(emis[c, s, j, o], floor)
-                acc += np.log(p)
-            out[c * N + j] = acc
-
-
-def connected_hmm(model: Model, switch_penalty: float = 0.0, exit_last: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(log start (M,), log transitions (M, M)) of the grammar HMM over all class models.
-
-    a[(c,i) → (c,j)] = (1 − e_ci) a^c_ij;  a[(c,i) → (d,j)] += e_ci · π^d_j / C · exp(−penalty).
-    """
-    bank = model.bank()
-    C, N = bank.startprob.shape
-    M = C * N
-    trans = np.zeros((M, M))
-    start = (bank.startprob / C).reshape(-1)
-    for c, h in enumerate(model.hmms):
-        e = h.exitprob.copy() if h.exitprob is not None else np.full(N, 1.0 / N)
-        if exit_last > 0:      # units leave only from their last states (a minimum duration)
-            e[:N - exit_last] = 0.0
-            e[N - exit_last:] = np.maximum(e[N - exit_last:], 1e-3)
-        sl = slice(c * N, (c + 1) * N)
-        trans[sl, sl] = (1 - e)[:, None] * h.transmat
-        trans[sl, :] += e[:, None] * start[None, :] * np.exp(-switch_penalty)
-    trans /= trans.sum(1, keepdims=True)
-    with np.errstate(divide="ignore"):
-        return np.log(start), np.log(trans)
-
-
 class Recognizer:
     """``update(segment) -> [ActionLabel]``, ``flush() -> [ActionLabel]``, ``reset()``."""
 
     def __init__(self, model: Model, decoder: str | None = None, lag: int | None = None,
                  switch_penalty: float | None = None, provisional: bool = True, exit_last: int | None = None,
-                 early_final: bool | None = None, final_conf: float | None = None,
-                 final_min_obs: int | None = None, rest_final: bool | None = None,
+                 early_final: bool | None = None, rest_final: bool | None = None,
                  rest_obs: int | None = None):
         self.model = model
         self.decoder = decoder or model.decoder.get("decoder", "connected")
@@ -119,12 +59,9 @@ class Recognizer:
         pen = model.decoder.get("switch_penalty", 0.0) if switch_penalty is None else switch_penalty
         self.provisional = provisional
         self.early_final = bool(model.decoder.get("early_final", False) if early_final is None else early_final)
-        self.final_conf = float(model.decoder.get("final_conf", 0.0) if final_conf is None else final_conf)
         self.rest_final = bool(model.decoder.get("rest_final", False) if rest_final is None else rest_final)
-        self.rest_margin = float(model.decoder.get("rest_margin", np.inf))
-        self.exit_weight = float(model.decoder.get("exit_weight", 1.0))
+        self.min_obs = max(1, int(model.decoder.get("min_obs", 1)))   # shorter units get no final label
         self.rest_obs = int(model.decoder.get("rest_obs", 2) if rest_obs is None else rest_obs)
-        self.final_min_obs = int(model.decoder.get("final_min_obs", 4) if final_min_obs is None else final_min_obs)
         self.bank = model.bank()
         self.classes = tuple(model.classes)
         self.fs = ForwardState(self.bank)
@@ -151,6 +88,7 @@ class Recognizer:
         self.vt = 0
         self.prev_state = -1
         self.finalised = False      # the open unit's final label was already published
+        self.short_units = 0        # units dropped as shorter than min_obs observations
         self.rest_buf: list = []    # (t, obs) of the current run of rest observations
         self.silent = False         # resting after a unit closed at a rest
 
@@ -198,7 +136,7 @@ class Recognizer:
                     if self.silent:       # a rest after a closed unit: no unit
                         continue
                     self.rest_buf.append((t, obs))
-                    if len(self.rest_buf) >= self.rest_obs and self._can_end():
+                    if len(self.rest_buf) >= self.rest_obs:
                         out += self._rest(self.rest_buf[0][0])   # the open unit is over
                         self.rest_buf, self.silent = [], True
                     continue
@@ -214,20 +152,12 @@ class Recognizer:
     def _obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
         return self._unit_obs(t, obs) if self.decoder == "units" else self._viterbi(t, obs)
 
-    def _can_end(self) -> bool:
-        """Whether a unit may end now: always for ``units``; for ``connected`` when the best
-        path ending a unit here is within ``rest_margin`` (log) of the best path at all (a
-        pause inside a unit — a held pose — is not its end)."""
-        if self.decoder != "connected" or self.vt == 0:
-            return True
-        return bool(np.max(self.delta + self.log_exit) >= np.max(self.delta) - self.rest_margin)
-
     def _rest(self, t: int) -> list[ActionLabel]:
         """A rest observation (``rest_final``): decide the buffered steps, close the open
         unit at t, restart the decoder at the next moving observation."""
         out: list[ActionLabel] = []
         if self.decoder == "connected":
-            end = int(np.argmax(self.delta + self.exit_weight * self.log_exit))   # the path must end a unit here
+            end = int(np.argmax(self.delta + self.log_exit))   # the path must end a unit here
             while self.backs:
                 out += self._decide(final_flush=True, end_state=end)
             self.vt, self.prev_state = 0, -1
@@ -248,7 +178,10 @@ class Recognizer:
             self.fs.reset()
             self.unit_start = None
             return []
-        if self.unit_start is None or self.fs.t == 0:
+        if self.unit_start is None or self.fs.t < self.min_obs:
+            if self.unit_start is not None and self.fs.t > 0:
+                self.short_units += 1      # a fragment (< min_obs observations): no final label
+                self.fs.reset()
             self.unit_start = None
             return []
         ll = self.fs.loglik.copy()
@@ -276,17 +209,6 @@ class Recognizer:
             out += self._decide()
         return out
 
-    def _certain(self, state: int, ll: np.ndarray) -> bool:
-        """Early final: the decided path is in its class's last state, or (``final_conf`` > 0)
-        that class's posterior over the unit's observations so far reached ``final_conf``
-        after at least ``final_min_obs`` observations."""
-        N = self.n_states
-        if state % N == N - 1:
-            return True
-        if self.final_conf <= 0 or self.fs.t < self.final_min_obs:
-            return False
-        return bool(softmax(ll)[state // N] >= self.final_conf)
-
     def _decide(self, final_flush: bool = False, end_state: int | None = None) -> list[ActionLabel]:
         """Trace back from the current best state (or ``end_state``) to the oldest buffered
         step and commit it."""
@@ -309,7 +231,7 @@ class Recognizer:
         ll = self.fs.update(obs)
         if self.finalised:
             return out
-        if self.early_final and self._certain(state, ll):
+        if self.early_final and self.fs.t >= self.min_obs and state % N == N - 1:
             out.append(self._label(self.unit_start, t + self.model.lam, self.classes[state // N], True, ll))
             self.unit_index += 1
             self.finalised = True

@@ -14,6 +14,8 @@ reach F1 ≈ 0.70 at ±5 frames after tuning, speed minima ≈ 0.93; the seed's 
 supplies the planes, the AR features and the residual re-split. Cuts are processed in time
 order (a cut closer than ``min_len`` to a stronger one is dropped: speed > plane > AR); a
 segment is emitted once its end cut is final, with the plane of the group covering most of it.
+The speed-cut decisions, including the low-latency rule and the provisional records of a
+resting limb, live in :mod:`streamer.speedcuts`.
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from .messages import LimbSegment
 from .planegroups import PlaneGroups
 from .planes import N_SUMS
 from .segparams import SegmentParams, butter2
+from .speedcuts import SpeedCuts
 from .segstep import (EV_EXIT, EV_MERGE_DUE, EV_MISSING, EV_PEAK, EV_VEXT, FP_AMEAN, FP_ASMEAN,
                       FP_BQ, FP_DELTA, FP_DTH, FP_FALL, FP_FLOOR, FP_FPS, FP_LAM, FP_LAMD, FP_REL,
                       FP_RISE, FP_SPREAD, FP_TRMAX, FP_VMARGIN, FS_MN, FS_MODE, FS_EXT_V, IP_H,
@@ -50,7 +53,7 @@ class PrimitiveAssigner(Protocol):
                descriptor: np.ndarray | None = None) -> int: ...
 
 
-class LimbSegmenter:
+class LimbSegmenter(SpeedCuts):
     """Online segmentation of one limb.
 
     Parameters
@@ -187,67 +190,6 @@ class LimbSegmenter:
             out += self._provisional(n - self.params.speed_half_window)
         return out
 
-    # ------------------------------------------------------------------ low-latency speed cuts
-    def _thr(self, peak: tuple[int, float] | None) -> float:
-        p = self.params
-        return max(p.v_floor, p.edge_frac * peak[1]) if peak is not None else p.v_floor
-
-    def _resolve(self, prev, mn, nxt) -> list[int]:
-        """Cuts of the dip ``mn`` after ``prev``; ``nxt`` = next maximum or, early, the
-        frame/speed that proved the rise. After a rest whose stop was already cut only the
-        start cut remains (decided at the next maximum, as :meth:`_dip_cuts` would)."""
-        if self._rest is None:
-            return self._dip_cuts(prev, mn, nxt)
-        p, thr = self.params, self._thr(nxt)
-        v = self._hist_v[self._ring_idx(mn[0], nxt[0] + 1)]
-        low = np.flatnonzero(v < thr)
-        self._rest = None
-        if not len(low):
-            return []
-        # never before the end promised by a provisional record (its threshold was the previous peak's)
-        return [max(mn[0] + int(low[-1]) + p.edge_offset - p.speed_offset, self._prov_end)]
-
-    def _early(self, t: int) -> None:
-        """Per frame (speed known up to frame count t): cut a stop once the limb rests, a dip
-        once the speed rose clearly out of it (``SegmentParams.early``)."""
-        if t < 0:
-            return
-        p = self.params
-        v = float(self._hist_v[t % p.history])
-        thr = self._thr(self._vmax)
-        if self._vmin is not None:                       # a confirmed minimum, next max pending
-            mn = self._vmin
-            if self._rest is not None:                 # a start after a rest: cut at the next peak
-                self._below = None
-            elif self._vmax is not None and v >= max(thr, mn[1] / p.dip, mn[1] + p.v_margin):
-                # the next peak is not known yet: its edge threshold is taken from the previous one
-                nxt = (t + 1, max(v, self._vmax[1]))
-                self._queue += [(c, "speed") for c in self._resolve(self._vmax, mn, nxt)]
-                self._vmin = None
-                self._below = None
-            return
-        if v >= thr:
-            self._below = None
-            return
-        if self._below is None:
-            self._below = t
-        if self._rest is None and t - self._below >= p.run_split and self._fst[FS_MODE] == 0.0:
-            pk = self._vmax
-            self._rest = self._below        # still since the stream (re)started or a small move
-            if pk is not None and pk[1] - thr > p.v_margin and self._below > pk[0]:   # a stop
-                a = max(pk[0] + 1, int(self._ist[IS_N]) - p.history + 1)
-                left = a + int(np.argmax(self._hist_v[self._ring_idx(a, t + 1)] < thr))  # as _dip_cuts
-                self._rest = left
-                self._queue.append((left - p.edge_offset - p.speed_offset, "speed"))
-
-    def _provisional(self, t: int) -> list[LimbSegment]:
-        """The resting limb's open segment, every ``open_every`` frames."""
-        p = self.params
-        if self._below is None or t + 1 - self._seg_start < p.min_len or t % max(p.open_every, 1):
-            return []
-        self._prov_end = t + 1
-        return self._emit(self._seg_start, t + 1, provisional=True)
-
     def reset_kernel_keep_numbering(self) -> None:
         idx = self.seg_index
         self.reset()
@@ -282,35 +224,6 @@ class LimbSegmenter:
             self._seg_start = c
         self._queue = keep
         return out
-
-    def _dip_cuts(self, prev: tuple[int, float] | None, mn: tuple[int, float],
-                  nxt: tuple[int, float] | None) -> list[int]:
-        """Cuts (frame counts) of a speed minimum between two maxima (None = stream edge)."""
-        p = self.params
-        ref = min(prev[1] if prev else np.inf, nxt[1] if nxt else np.inf)
-        if not (mn[1] < p.dip * ref and ref - mn[1] > p.v_margin):
-            return []
-        H = p.history
-        left = right = None
-        if prev is not None:
-            a = max(prev[0] + 1, int(self._ist[IS_N]) - H + 1)
-            v = self._hist_v[self._ring_idx(a, mn[0] + 1)]
-            low = np.flatnonzero(v < max(p.v_floor, p.edge_frac * prev[1]))
-            left = a + int(low[0]) if len(low) else None
-        if nxt is not None:
-            v = self._hist_v[self._ring_idx(mn[0], nxt[0])]
-            low = np.flatnonzero(v < max(p.v_floor, p.edge_frac * nxt[1]))
-            right = mn[0] + int(low[-1]) if len(low) else None
-        off, e = p.speed_offset, p.edge_offset
-        if left is not None and right is not None:
-            if right - left >= p.run_split:
-                return [left - e - off, right + e - off]
-            return [(left + right) // 2 - off]
-        if prev is None and right is not None:
-            return [right + e - off]
-        if nxt is None and left is not None:
-            return [left - e - off]
-        return [mn[0] - off]
 
     def _force_cut(self, n: int) -> list[LimbSegment]:
         a, ml = self._seg_start, self.params.min_len

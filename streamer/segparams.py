@@ -60,7 +60,8 @@ class SegmentParams:
         a stop is cut once the speed stayed below max(v_floor, edge_frac·previous peak) for
         run_split frames, a dip once the speed rose past that threshold, past min/dip and
         by v_margin; while a limb rests its open segment is published every ``open_every``
-        frames as a provisional record. 0 = the original look-ahead rule (the next maximum
+        frames as a provisional record. rest_floor [rad/s]: lowest threshold of that rest
+        band (a still limb seen through 2 mm joint noise and tremor shows 0.1–0.4 rad/s). 0 = the original look-ahead rule (the next maximum
         must be confirmed first).
     Cut sources
         cues: bit mask — 1 plane boundaries, 2 AR-change peaks (the seed: 1 | 2 = 3),
@@ -104,6 +105,7 @@ class SegmentParams:
     speed_offset: int = 0
     run_split: int = 3
     early: int = 1
+    rest_floor: float = 0.2
     open_every: int = 3
     cues: int = 4
     min_len: int = 5

@@ -124,10 +124,13 @@ def plane_embedding(plane: np.ndarray) -> np.ndarray:
 
 
 #: level-2 groups (descriptor slices + the seed's AR features) and their default weights,
-#: chosen on a validation split (tools/reproduce_seed_table.py --validate), never on test data
+#: chosen on validation data, never on test data: the seed-table validation split
+#: (tools/reproduce_seed_table.py --seed 1000) and, for hinge = 3 (was 1: punch and uppercut,
+#: a straight vs a bent elbow, shared primitives), 16 continuous skeleton sessions of other seeds
+#: × 6 training seeds: unit accuracy 0.946 → 0.997 (punch → uppercut errors 32 → 0)
 GROUPS = ("u_start", "u_end", "u_mean", "hinge", "rotation", "duration", "l_end", "l_start", "disp", "ar",
           "plane")
-DEFAULT_WEIGHTS = {"u_start": 1.0, "u_end": 1.0, "u_mean": 1.0, "hinge": 1.0, "rotation": 1.0,
+DEFAULT_WEIGHTS = {"u_start": 1.0, "u_end": 1.0, "u_mean": 1.0, "hinge": 3.0, "rotation": 1.0,
                    "duration": 0.5, "l_end": 1.0, "l_start": 0.5, "disp": 1.5, "ar": 0.5, "plane": 0.0}
 #: derived (not stored) groups, computed from the descriptor by :func:`derived`
 DERIVED = ("disp",)

@@ -128,7 +128,8 @@ def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitPar
     return Model(classes=classes, hmms=hmms, primitives=prims, fps=float(fps), units=units,
                  segment_params=sp, train_params={**params.to_dict(), "clusters": list(map(int, clusters)),
                                "plane_fraction": pf, "feature_set": feature_set},
-                 decoder=dict(decoder or {"decoder": "connected", "lag": 4, "switch_penalty": 0.0, "rest_final": True}))
+                 decoder=dict(decoder or {"decoder": "connected", "lag": 2, "switch_penalty": 0.0, "rest_final": True, "rest_obs": 1,
+                                          "early_final": True, "min_obs": 4}))
 
 
 def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = None,

@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     params = TrainParams(n_states=args.states, topology=args.topology, n_iter=args.iters,
                          n_restarts=args.restarts, seed=args.seed)
     model = train_model(seg, args.clusters, fps, units=UnitParams(lam=args.lam), params=params, seed=args.seed,
-                        decoder={"decoder": args.decoder, "lag": 4, "switch_penalty": 0.0, "rest_final": True},
+                        decoder={"decoder": args.decoder, "lag": 2, "switch_penalty": 0.0, "rest_final": True, "rest_obs": 1, "early_final": True, "min_obs": 4},
                         progress=lambda m: print(m, file=sys.stderr, flush=True),
                         feature_set=args.feature_set, plane_fraction=args.plane_fraction)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""

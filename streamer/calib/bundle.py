@@ -1,6 +1,7 @@
 """Multi-camera extrinsics: chain pairwise poses along a spanning tree, then refine all camera
-poses and board poses jointly (intrinsics fixed) by robust least squares on the reprojection
-error — a small bundle adjustment (scipy ``least_squares``, sparse Jacobian).
+poses and board poses jointly (and, with ``free_intrinsics``, every camera's K and distortion)
+by least squares on the reprojection error with one outlier-rejection pass — a small bundle
+adjustment (scipy ``least_squares``, sparse Jacobian).
 
 Poses here are world → camera (x_c = R x_w + t) with camera 0 as the world until the caller
 re-expresses them (:mod:`streamer.calib.rig`).

@@ -226,6 +226,8 @@ def test_cli_calibrate_images(session, tmp_path):
     assert len(got) == 2 and all(c.rms_px < 0.3 for c in got)
     meta = tomllib.loads(out.read_text())["metadata"]
     assert meta["board"] == "charuco" and meta["frames"] == len(views)
+    assert meta["refine"] == "all" and len(meta["intrinsic_std_px"]) == 2
+    assert all(0 < sd[0] < 0.01 * c.K[0, 0] for sd, c in zip(meta["intrinsic_std_px"], got))   # focal σ < 1 %
     vids = []
     for c in range(2):
         vids.append(str(tmp_path / f"v{c}.avi"))

@@ -177,6 +177,7 @@ def run(args: argparse.Namespace) -> int:
             "frames": len(dets[0]), "views_detected": seen, "views_used": [len(i.views) for i in res.intrinsics],
             "intrinsic_rms_px": [round(i.rms, 4) for i in res.intrinsics],
             "intrinsic_std_px": [[round(float(v), 3) for v in sd] for sd in res.info["intrinsic_std"]],
+            "views_dropped_before_bundle": len(res.info.get("bundle_dropped_views", [])),
             "pairs": [f"{k} rms {v['rms_px']:.3f} px, {v['views']} views" for k, v in res.info["pairs"].items()]}
     save_calibration(args.out, res.cameras, meta)
     for c in res.cameras:

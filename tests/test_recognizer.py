@@ -213,3 +213,18 @@ def test_rest_final_closes_a_unit_as_soon_as_every_limb_rests(model):
         mine = [(at, l) for at, l in finals if min(e, l.end_frame) > max(s, l.start_frame)]
         assert mine and all(at == k + 0.5 for at, _ in mine), (k, mine)   # published during its rest
         assert all(l.end_frame <= e + 6 for _, l in mine)                  # and stops where it begins
+
+
+def test_units_shorter_than_min_obs_get_no_final_label(model):
+    """min_obs: a unit needs that many observations for a final label (fragments are dropped
+    and counted); with min_obs ≤ the shortest unit nothing changes."""
+    import dataclasses
+    rng = np.random.default_rng(6)
+    segs, truth = stream(rng, rng.integers(0, 3, 6))
+    got = {}
+    for k in (1, 4, 1000):
+        rec = Recognizer(dataclasses.replace(model, decoder={**model.decoder, "min_obs": k}), decoder="connected")
+        fin = [l for r in records(segs) for l in rec.update(r) if l.final] + [l for l in rec.flush() if l.final]
+        got[k] = (fin, rec.short_units)
+    assert len(got[4][0]) == len(got[1][0]) and got[4][1] == got[1][1] == 0    # units have ≥ 4 obs
+    assert got[1000][0] == [] and got[1000][1] == len(got[1][0])

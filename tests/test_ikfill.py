@@ -95,3 +95,18 @@ def test_hidden_legs_and_hips_follow_the_chest_down():
     # only the chest's lower-spine sphere pins the pelvis: it goes down with the chest, while
     # the per-joint prediction (decaying velocity) stays behind
     assert dz[True].mean() < 0.6 * dz[False].mean() and dz[True].max() < 0.6 * dz[False].max()
+
+
+def test_hidden_chest_and_neck_stay_on_the_thorax():
+    cams, X, rng = _descent(drop=0.0)
+    uv = observe(cams, X, rng, sigma=0.3)
+    hidden = [JI["chest"], JI["neck"]]
+    uv[40:72][:, :, hidden] = np.nan                               # both views, ~1 s
+    out, J = _run(cams, X, uv, True)
+    # the thorax template (learned while all four were seen) on the shoulders, with the chest at
+    # the lower spine from the pelvis and the neck at its length from the head
+    assert all(o.valid[hidden].all() and (o.flags[hidden] == FLAG_PREDICTED).all() for o in out[40:72])
+    e = np.linalg.norm(J[40:72][:, hidden] - X[40:72][:, hidden], axis=-1)
+    assert e.max() < 0.035 and e.mean() < 0.012
+    L = np.linalg.norm(J[40:72, JI["l_shoulder"]] - J[40:72, JI["chest"]], axis=-1)
+    assert np.abs(L - np.linalg.norm(X[40:72, JI["l_shoulder"]] - X[40:72, JI["chest"]], axis=-1)).max() < 0.003

@@ -8,6 +8,9 @@ model's timeout so the others go on::
     [nodes.params]
     model = "configs/model-default.npz"   # from `streamer train` (see streamer/model.py)
     decoder = "connected"                 # or "units" (the seed's literal unit rule)
+    rest_final = "true"                   # final label as soon as every limb rests (model default)
+
+Provisional LimbSegments (a resting limb's open segment) advance time without closing anything.
 """
 from __future__ import annotations
 

@@ -65,8 +65,9 @@ class IKParams:
     one_view_bone_sd: float = 0.005   # m, bone-length term of the one-view depth fit
     one_view_pred_sd: float = 0.03    # m, prediction term of the one-view depth fit
     pelvis_fit: bool = True           # pelvis + hips as one rigid body (streamer.ikfill)
-    pelvis_min_constraints: int = 3   # … enough evidence to keep unseen hips valid (and refresh the velocity)
-    fitted_mobility: float = 1000.0   # inverse weight of fitted (unseen) pelvis/hips in the sweeps
+    fit_min_constraints: int = 3      # a rigid body held by this many (point 3, ray 2, bone 1) keeps its
+                                      # unseen joints valid and refreshes its velocity
+    fitted_mobility: float = 1000.0   # inverse weight of fitted (unseen) torso joints in the sweeps
     thorax_fit: bool = True           # chest, neck, shoulders as one rigid body (streamer.ikfill)
     fit_one_view: bool = True         # one-view joints of a fitted body go to their ray's point nearest the fit
     pelvis_follow_turn: float = 0.5   # predicted pelvis turns (about z) this share of the thorax's turn

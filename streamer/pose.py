@@ -127,14 +127,14 @@ class PoseEstimator:
         if p.thorax_fit:
             self.thorax.learn(X, kind == 0)
             strong_t = self._fit_body(self.thorax, P, kind, ev, ray_o, ray_d, lengths, mob)
-            if strong_t >= p.pelvis_min_constraints:
+            if strong_t >= p.fit_min_constraints:
                 turn = p.pelvis_follow_turn * self._thorax_turn(P)
                 if self.thorax.R is not None:
                     move = P[THORAX[0]] - self.thorax.t       # the chest's displacement
                 ev[THORAX] = np.minimum(ev[THORAX], 1)    # a fitted chest is as good as a one-view one
         if p.pelvis_fit:
             strong = self._fit_body(self.pelvis, P, kind, ev, ray_o, ray_d, lengths, mob, turn, move)
-            if p.thorax_fit and strong >= p.pelvis_min_constraints and (kind[THORAX] >= 2).any():
+            if p.thorax_fit and strong >= p.fit_min_constraints and (kind[THORAX] >= 2).any():
                 ev[BODY[0]] = 0     # second thorax pass: the chest also held at the lower spine from the pelvis
                 ev[THORAX] = kind[THORAX]
                 strong_t = self._fit_body(self.thorax, P, kind, ev, ray_o, ray_d, lengths, mob)
@@ -148,9 +148,9 @@ class PoseEstimator:
         self.bones.update_weak(P, kind <= 2)
         self._advance(P, kind)
         if p.pelvis_fit:
-            self.pelvis.update(P, strong >= p.pelvis_min_constraints)
+            self.pelvis.update(P, strong >= p.fit_min_constraints)
         if p.thorax_fit:
-            self.thorax.update(P, strong_t >= p.pelvis_min_constraints)
+            self.thorax.update(P, strong_t >= p.fit_min_constraints)
         self.stats.update({f"flag_{k}": int((kind == k).sum()) for k in range(4)})
         return Joints3D(stamp_ns=int(stamp_ns), frame_index=int(frame_index), joints=P.astype(np.float32),
                         valid=kind != 3, flags=kind.astype(np.uint8),
@@ -177,12 +177,12 @@ class PoseEstimator:
     def _fit_body(self, body, P, kind, ev, ray_o, ray_d, lengths, mob, turn=0.0, move=None) -> int:
         """Joints of a rigid body from its fit (:mod:`streamer.ikfill`), in place: one-view ones
         (``fit_one_view``) to their ray's point nearest the fit, predicted ones (and missing ones,
-        when ≥ ``pelvis_min_constraints`` constraints hold the body or, for the pelvis body, one of
+        when ≥ ``fit_min_constraints`` constraints hold the body or, for the pelvis body, one of
         its joints is known) to the fit. → number of strong constraints (−1: no fit)."""
         X, strong = body.fit(P, ev, ray_o, ray_d, lengths, turn, move, self.params.pelvis_follow_move)
         if X is None:
             return -1
-        ok = strong >= self.params.pelvis_min_constraints
+        ok = strong >= self.params.fit_min_constraints
         for i, j in reversed(list(enumerate(body.joints))):      # the pelvis (first) after its hips
             if kind[j] == 1:
                 if self.params.fit_one_view:

@@ -187,12 +187,14 @@ class RigidBody:
         self.n_template = int(n_template)
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, template: bool = True) -> None:
+        """Forget the pose and velocity and (``template``) the learned template."""
         self.R: np.ndarray | None = None
         self.t = np.full(3, np.nan)
         self.v = np.zeros(3)
-        self.samples: list[np.ndarray] = []
-        self.shape: np.ndarray | None = None
+        if template:
+            self.samples: list[np.ndarray] = []
+            self.shape: np.ndarray | None = None
 
     def learn(self, X: np.ndarray, good: np.ndarray) -> None:
         """Collect a template sample from triangulated joints (thorax only)."""

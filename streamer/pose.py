@@ -61,8 +61,8 @@ class PoseEstimator:
         if bones:
             self.bones.reset()
             self.anchors.reset()
-        self.pelvis.reset()
-        self.thorax.reset()
+        self.pelvis.reset(bones)
+        self.thorax.reset(bones)
         self.last = np.full((N_JOINTS, 3), np.nan)
         self.vel = np.zeros((N_JOINTS, 3))
         self.unseen = np.full(N_JOINTS, 1 << 30, np.int64)

@@ -110,3 +110,19 @@ def test_hidden_chest_and_neck_stay_on_the_thorax():
     assert e.max() < 0.035 and e.mean() < 0.012
     L = np.linalg.norm(J[40:72, JI["l_shoulder"]] - J[40:72, JI["chest"]], axis=-1)
     assert np.abs(L - np.linalg.norm(X[40:72, JI["l_shoulder"]] - X[40:72, JI["chest"]], axis=-1)).max() < 0.003
+
+
+def test_reset_keeps_the_template_unless_bones_are_reset():
+    cams, X, rng = _descent(T=40, drop=0.0)
+    uv = observe(cams, X, rng, sigma=0.3)
+    pe = PoseEstimator(cams)
+    for k in range(40):
+        pe.update(uv[k], stamp_ns=k, frame_index=k)
+    shape = pe.thorax.shape.copy()
+    pe.reset(bones=False)                      # upstream restart: motion state only
+    assert pe.thorax.R is None and pe.pelvis.R is None and np.array_equal(pe.thorax.shape, shape)
+    # the learned thorax template is the true one (all four joints rigid in this motion)
+    L = np.linalg.norm(shape[2] - shape[3])
+    assert abs(L - np.linalg.norm(X[0, JI["l_shoulder"]] - X[0, JI["r_shoulder"]])) < 0.002
+    pe.reset()
+    assert pe.thorax.shape is None

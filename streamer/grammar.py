@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .hmm import emission
 from .model import Model
 
 
@@ -42,19 +43,10 @@ def viterbi_step(delta, log_trans, log_start, logb, first, back):
 @njit(cache=True)
 def log_emissions(emis, n_symbols, obs, floor, out):
     """out[c*N + j] = log b_j^c(O_t) for all classes (emis (C, S, N, K))."""
-    C, S, N, _ = emis.shape
+    C, _, N, _ = emis.shape
     for c in range(C):
         for j in range(N):
-            acc = 0.0
-            for s in range(S):
-                o = obs[s]
-                if o < 0:
-                    continue
-                p = floor
-                if o < n_symbols[s]:
-                    p = max(emis[c, s, j, o], floor)
-                acc += np.log(p)
-            out[c * N + j] = acc
+            out[c * N + j] = np.log(emission(emis[c], n_symbols, obs, floor, j))
 
 
 def connected_hmm(model: Model, switch_penalty: float = 0.0, exit_last: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -25,6 +25,25 @@ FLOOR = 1e-4
 
 
 @njit(cache=True)
+def emission(emis, n_symbols, obs, floor, j):
+    """b_j(O_t) = Π_s max(b_j^(s)(O_t^(s)), floor) of one model (seed §3.4.6).
+
+    emis (S, N, K) float64; n_symbols (S,) int64; obs (S,) int64 — a symbol < 0 is unknown
+    (marginalised: factor 1), one ≥ K_s impossible (factor ``floor``); j: the state.
+    """
+    b = 1.0
+    for s in range(obs.shape[0]):
+        o = obs[s]
+        if o < 0:
+            continue
+        p = floor
+        if o < n_symbols[s]:
+            p = max(emis[s, j, o], floor)
+        b *= p
+    return b
+
+
+@njit(cache=True)
 def frame_probs(emis, n_symbols, obs, floor):
     """Per-frame emission probabilities b_j(O_t) of one model.
 
@@ -39,24 +58,12 @@ def frame_probs(emis, n_symbols, obs, floor):
     -------
     (T, N) float64.
     """
-    T, S = obs.shape
+    T = obs.shape[0]
     N = emis.shape[1]
-    out = np.ones((T, N))
+    out = np.empty((T, N))
     for t in range(T):
-        for s in range(S):
-            o = obs[t, s]
-            if o < 0:
-                continue
-            if o >= n_symbols[s]:
-                for j in range(N):
-                    out[t, j] *= floor
-                continue
-            for j in range(N):
-                p = emis[s, j, o]
-                if p < floor:
-                    p = floor
-                # b_j(O_t) = Π_s b_j^(s)(O_t^(s))     (seed §3.4.6)
-                out[t, j] *= p
+        for j in range(N):
+            out[t, j] = emission(emis, n_symbols, obs[t], floor, j)
     return out
 
 
@@ -131,7 +138,6 @@ def forward_step(startprob, transmat, emis, n_symbols, obs, floor, alpha, loglik
         a class at −inf stays there (out of the race).
     """
     C, N = startprob.shape
-    S = obs.shape[0]
     tmp = np.empty(N)
     for c in range(C):
         if t > 0 and loglik[c] == -np.inf:
@@ -144,18 +150,7 @@ def forward_step(startprob, transmat, emis, n_symbols, obs, floor, alpha, loglik
                 a = 0.0
                 for i in range(N):
                     a += alpha[c, i] * transmat[c, i, j]
-            b = 1.0
-            for s in range(S):
-                o = obs[s]
-                if o < 0:
-                    continue
-                p = floor
-                if o < n_symbols[s]:
-                    p = emis[c, s, j, o]
-                    if p < floor:
-                        p = floor
-                b *= p
-            tmp[j] = a * b
+            tmp[j] = a * emission(emis[c], n_symbols, obs, floor, j)
             tot += tmp[j]
         if not tot > 0.0:
             loglik[c] = -np.inf

@@ -1,6 +1,6 @@
 """Benchmark and accuracy of the pose stage over synthetic sessions.
 
-Renders sessions with :mod:`streamer.synth` (two 640×480 cameras ≈ 3 m away, 30 fps, image
+Renders sessions with :mod:`streamer.synth` (two 640×480 cameras, ``--resolution`` to change, ≈ 3 m away, 30 fps, image
 noise, JPEG), runs them through the pose stage frame by frame on one core and reports:
 
 * per frame pair median cost of JPEG decode, marker detection, undistort + triangulation,
@@ -59,14 +59,15 @@ np.save(sys.argv[2], out)
 """
 
 
-def make_session(path: Path, seed: int, seconds: float, dropout: float, layout: str = "compact"):
+def make_session(path: Path, seed: int, seconds: float, dropout: float, layout: str = "compact",
+                 resolution: tuple[int, int] = (640, 480)):
     rng = np.random.default_rng(seed)
     perf = random_performer(rng)
     m = generate_session(random_script(rng, 6), perf, rng)
     T = min(len(m.joints), int(seconds * 30))
     pel = m.joints[:T, JOINT_INDEX["pelvis"]]
     target = (float(np.nanmean(pel[:, 0])), float(np.nanmean(pel[:, 1])), 0.55 * perf.height)
-    cams = make_rig(rng, 2, distance_m=3.0, separation_deg=60.0, target=target)
+    cams = make_rig(rng, 2, distance_m=3.0, separation_deg=60.0, target=target, resolution=resolution)
     write_session(path, m.joints[:T], 30.0, cams, rng, dropout=dropout, seed=seed,
                   marker_m=marker_sizes(layout=layout))
     frames, truth = [], {}
@@ -189,6 +190,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--marker-layout", default="compact",
                     help="compact (streamer synth's default: smaller torso markers, none on the pelvis) | uniform")
+    ap.add_argument("--resolution", default="640x480", help="WIDTHxHEIGHT of both cameras (640x480, 1280x720)")
     ap.add_argument("--aniposelib", help="python of a venv with aniposelib (oracle comparison)")
     ap.add_argument("--json", help="also write all numbers to this file")
     ap.add_argument("--thresh-win", default=None, help="detector adaptive-threshold windows MIN,MAX,STEP")
@@ -204,13 +206,18 @@ def main(argv=None) -> int:
     params = IKParams(**{k: conv(k, v) for k, v in (o.split("=", 1) for o in a.ik)})
     det = ArucoJointDetector(thresh_win=tuple(int(x) for x in a.thresh_win.split(","))) if a.thresh_win else None
     report: dict = {"ik": params.__dict__, "thresh_win": a.thresh_win}
+    try:
+        resolution = tuple(int(v) for v in a.resolution.lower().split("x"))
+        assert len(resolution) == 2 and min(resolution) > 0
+    except (ValueError, AssertionError):
+        ap.error(f"--resolution must be WIDTHxHEIGHT, e.g. 1280x720, got {a.resolution!r}")
     times = {k: [] for k in ("decode", "detect", "triangulate", "ik", "total", "cv2")}
     with tempfile.TemporaryDirectory() as tmp:
         for cond, dropout in (("clean", 0.0), ("dropout20", 0.2)):
             summaries = []
             for s in range(a.sessions):
                 cams, frames, truth = make_session(Path(tmp) / f"{cond}{s}.mcap", a.seed + s, a.seconds, dropout,
-                                                   a.marker_layout)
+                                                   a.marker_layout, resolution)
                 t, res = run_session(cams, frames, truth, params, det)
                 if cond == "clean":
                     for k in times:

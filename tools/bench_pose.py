@@ -1,7 +1,8 @@
 """Benchmark and accuracy of the pose stage over synthetic sessions.
 
 Renders sessions with :mod:`streamer.synth` (two 640×480 cameras — ``--resolution`` to change —
-≈ 3 m away, 30 fps, image noise, JPEG), runs them through the pose stage frame by frame on one core and reports:
+≈ 3 m away, 30 fps, image noise, JPEG), runs them through the pose stage frame by frame on one
+core and reports:
 
 * per frame pair median cost of JPEG decode, marker detection, undistort + triangulation,
   IK, and the total; the cost of triangulation + IK as a ratio to ``cv2.triangulatePoints``

@@ -81,7 +81,8 @@ def oracle_segments(clip: Clip, joints: np.ndarray, fps: float, direction: bool 
         if cuts is None:
             b = sorted({0, T} | {int(f) for l, f in clip.primitive_bounds if l == li and 0 < f < T})
         else:   # the given segments' bounds (e.g. the online segmenter's)
-            b = sorted({0, T} | {int(x) for sg in cuts if sg.limb == limb.name for x in (sg.start_frame, sg.end_frame)})
+            b = sorted({0, T} | {int(x) for sg in cuts if sg.limb == limb.name and not sg.provisional
+                                 for x in (sg.start_frame, sg.end_frame)})
         up = np.einsum("tij,tj->ti", R, joints[:, limb.hinge] - joints[:, limb.root])
         lo = np.einsum("tij,tj->ti", R, joints[:, limb.end] - joints[:, limb.hinge])
         for a, e in zip(b[:-1], b[1:]):

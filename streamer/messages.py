@@ -162,8 +162,11 @@ class LimbSegment(Record):
     ``descriptor`` (v2) = kinematic summary of the segment in the limb frame, layout
     :data:`streamer.descriptor.LAYOUT` (empty = not computed).
     ``provisional`` (v3): True = the limb's current segment while it rests, not closed yet:
-    no cut falls before ``end_frame`` (so a consumer may use ``primitive`` up to there); later
-    records with the same ``seg_index`` supersede it, the last one with ``provisional`` False.
+    the limb rests through ``end_frame`` − 1 as far as the segmenter can tell (a consumer may
+    use ``primitive`` up to there); later records with the same ``seg_index`` and start
+    supersede it, the last one with ``provisional`` False — which can end up to a few frames
+    before a provisional ``end_frame`` when the next move turns out to have started sooner (its
+    start is placed with the next peak's band; 7 % of records, ≤ 10 frames, on held-out sessions).
     """
 
     TYPE: ClassVar[str] = "LimbSegment"

@@ -120,7 +120,6 @@ class LimbSegmenter(SpeedCuts):
         self._vmin: tuple[int, float] | None = None  # confirmed minimum after it
         self._rest: int | None = None     # early: first frame count of the current rest (stop cut made)
         self._below: int | None = None    # early: first frame count of the current run below threshold
-        self._prov_end = 0                # early: end (frame count) of the last provisional record
         self._hist_f = np.zeros(H, np.int64)
         self._hist_ns = np.zeros(H, np.int64)
         self._gap = 0

@@ -116,5 +116,4 @@ class SpeedCuts:
         p = self.params
         if self._below is None or t + 1 - self._seg_start < p.min_len or t % max(p.open_every, 1):
             return []
-        self._prov_end = t + 1
         return self._emit(self._seg_start, t + 1, provisional=True)

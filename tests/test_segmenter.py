@@ -103,13 +103,13 @@ def test_boundaries_of_a_constructed_arm_motion():
     assert segs[0].start_frame == 0 and segs[-1].end_frame == len(J)
     assert all(a.end_frame == b.start_frame for a, b in zip(segs, segs[1:]))
     assert all(s.primitive == -1 and np.isfinite(s.features).all() for s in segs)
-    # the rests between moves were published while open: each provisional record promises no
-    # cut before its end and is superseded by the closed segment with its seg_index and start
+    # the rests between moves were published while open: each provisional record is superseded
+    # by the closed segment with its seg_index and start, which ends at most a few frames sooner
     assert len({s.seg_index for s in prov}) >= 3
     closed = {s.seg_index: s for s in segs}
     for s in prov:
         c = closed[s.seg_index]
-        assert c.start_frame == s.start_frame and c.end_frame >= s.end_frame, (s, c)
+        assert c.start_frame == s.start_frame and c.end_frame >= s.end_frame - 10, (s, c)
 
 
 def test_segment_planes_in_limb_frame():

@@ -39,11 +39,11 @@ class SpeedCuts:
         if prev is not None:
             a = max(prev[0] + 1, int(self._ist[IS_N]) - H + 1)
             v = self._hist_v[self._ring_idx(a, mn[0] + 1)]
-            low = np.flatnonzero(v < max(p.v_floor, p.edge_frac * prev[1]))
+            low = np.flatnonzero(v < self._thr(prev))
             left = a + int(low[0]) if len(low) else None
         if nxt is not None:
             v = self._hist_v[self._ring_idx(mn[0], nxt[0])]
-            low = np.flatnonzero(v < max(p.v_floor, p.edge_frac * nxt[1]))
+            low = np.flatnonzero(v < self._thr(nxt))
             right = mn[0] + int(low[-1]) if len(low) else None
         off, e = p.speed_offset, p.edge_offset
         if left is not None and right is not None:

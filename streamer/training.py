@@ -24,6 +24,10 @@ from .units import UnitParams, sample_observations
 
 log = logging.getLogger(__name__)
 
+#: decoder settings stored in a new model (see :mod:`streamer.recognizer`)
+DEFAULT_DECODER = {"decoder": "connected", "lag": 2, "switch_penalty": 0.0, "rest_final": True, "rest_obs": 1,
+                   "early_final": True, "min_obs": 4}
+
 
 @dataclass
 class SegmentedClip:
@@ -128,8 +132,7 @@ def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitPar
     return Model(classes=classes, hmms=hmms, primitives=prims, fps=float(fps), units=units,
                  segment_params=sp, train_params={**params.to_dict(), "clusters": list(map(int, clusters)),
                                "plane_fraction": pf, "feature_set": feature_set},
-                 decoder=dict(decoder or {"decoder": "connected", "lag": 2, "switch_penalty": 0.0, "rest_final": True, "rest_obs": 1,
-                                          "early_final": True, "min_obs": 4}))
+                 decoder=dict(decoder or DEFAULT_DECODER))
 
 
 def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = None,

@@ -55,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..training import segment, train_model
+    from ..training import DEFAULT_DECODER, segment, train_model
     if args.states < 1 or args.iters < 0 or args.lam < 1:
         raise ConfigError(f"--states {args.states}, --iters {args.iters}, --lambda {args.lam} out of range",
                           "use --states ≥ 1, --iters ≥ 0, --lambda ≥ 1")
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     params = TrainParams(n_states=args.states, topology=args.topology, n_iter=args.iters,
                          n_restarts=args.restarts, seed=args.seed)
     model = train_model(seg, args.clusters, fps, units=UnitParams(lam=args.lam), params=params, seed=args.seed,
-                        decoder={"decoder": args.decoder, "lag": 2, "switch_penalty": 0.0, "rest_final": True, "rest_obs": 1, "early_final": True, "min_obs": 4},
+                        decoder={**DEFAULT_DECODER, "decoder": args.decoder},
                         progress=lambda m: print(m, file=sys.stderr, flush=True),
                         feature_set=args.feature_set, plane_fraction=args.plane_fraction)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""

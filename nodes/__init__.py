@@ -2,7 +2,9 @@
 
 Each module defines exactly one :class:`streamer.runtime.node.Node` subclass whose ``kind``
 equals the module name. :func:`node_class` imports it lazily (so ``streamer plan`` does not
-import OpenCV/numba for kinds a pipeline does not use).
+import OpenCV/numba for kinds a pipeline does not use). :data:`KINDS` hands them to the runtime
+(``validate(pipeline, kinds=KINDS)``); ``python -m nodes CONFIG NODE_ID`` runs one node (the
+launcher's child processes).
 """
 from __future__ import annotations
 
@@ -10,7 +12,7 @@ import importlib
 import pkgutil
 
 from streamer.errors import ConfigError
-from streamer.runtime.node import Node
+from streamer.runtime.node import Node, NodeKinds
 
 
 def kinds() -> list[str]:
@@ -26,3 +28,7 @@ def node_class(kind: str) -> type[Node]:
     if len(found) != 1:
         raise ConfigError(f"nodes/{kind}.py must define exactly one Node subclass with kind = {kind!r}")
     return found[0]
+
+
+#: this project's node kinds, for :func:`streamer.runtime.plan.validate` and the runner
+KINDS = NodeKinds(resolve=node_class, entry="nodes")

@@ -25,8 +25,8 @@ import time
 
 import numpy as np
 
-from streamer.evaluation import match_units
 from streamer.messages import ActionLabel, TruthUnit
+from streamer.recognise.evaluation import match_units
 from streamer.runtime.node import Input, Node, Param
 
 

@@ -1,7 +1,7 @@
 """``pose``: frame sets of two (or more) cameras → a corrected 3D stick figure per set.
 
 ArUco markers (one per joint) are detected in every image, triangulated over the views that
-saw them and corrected by IK (:mod:`streamer.pose`). Bad input is counted and skipped, the
+saw them and corrected by IK (:mod:`streamer.pose.estimator`). Bad input is counted and skipped, the
 stream goes on: ``bad_image`` (does not decode / wrong size), ``missing_image`` (a camera
 delivered nothing), ``unknown_camera`` (name not in the calibration), ``unknown_marker``,
 ``bad_frame`` (no usable image at all)::
@@ -9,7 +9,7 @@ delivered nothing), ``unknown_camera`` (name not in the calibration), ``unknown_
     [nodes.params]
     calibration = "calibration.toml"          # or calibration_from_recording = "session.mcap"
     marker_ids = [0, 1, 2, ...]               # one per joint, JOINT_NAMES order
-    ik = { hinge_max_deg = 160.0 }            # streamer.ik.IKParams overrides
+    ik = { hinge_max_deg = 160.0 }            # streamer.pose.ik.IKParams overrides
 """
 from __future__ import annotations
 
@@ -18,13 +18,13 @@ import dataclasses
 import cv2
 import numpy as np
 
-from streamer.camera import load_calibration
-from streamer.io.replay import recording_calibration
 from streamer.errors import ConfigError
-from streamer.ik import IKParams
-from streamer.markers import ArucoJointDetector
+from streamer.geometry.camera import load_calibration
+from streamer.io.replay import recording_calibration
 from streamer.messages import FrameSet, Joints3D
-from streamer.pose import PoseEstimator, warm_up
+from streamer.pose.estimator import PoseEstimator, warm_up
+from streamer.pose.ik import IKParams
+from streamer.pose.markers import ArucoJointDetector
 from streamer.runtime.node import Input, Node, Param
 from streamer.skeleton import DEFAULT_MARKER_IDS
 
@@ -34,12 +34,12 @@ class Pose(Node):
     inputs = {"frames": Input(FrameSet, "latest")}
     outputs = {"joints": Joints3D}
     params = {
-        "calibration": Param(str, None, "aniposelib-style calibration TOML (see streamer/camera.py)", path=True),
+        "calibration": Param(str, None, "aniposelib-style calibration TOML (see streamer/geometry/camera.py)", path=True),
         "calibration_from_recording": Param(str, None, "use the calibration.toml attachment of this .mcap",
                                             path=True),
         "dictionary": Param(str, "DICT_4X4_50", "ArUco dictionary of the joint markers"),
         "marker_ids": Param(list, list(DEFAULT_MARKER_IDS), "marker id per joint, in JOINT_NAMES order"),
-        "ik": Param(dict, {}, "IK parameter overrides (streamer.ik.IKParams fields)"),
+        "ik": Param(dict, {}, "IK parameter overrides (streamer.pose.ik.IKParams fields)"),
     }
 
     def open(self) -> None:

@@ -6,7 +6,7 @@ grows, the final label when it closes. Segments of unknown limbs are counted
 model's timeout so the others go on::
 
     [nodes.params]
-    model = "configs/model-default.npz"   # from `streamer train` (see streamer/model.py)
+    model = "configs/model-default.npz"   # from `streamer train` (see streamer/recognise/model.py)
     decoder = "connected"                 # or "units" (the seed's literal unit rule)
     rest_final = "true"                   # final label as soon as every limb rests (model default)
 
@@ -16,8 +16,8 @@ from __future__ import annotations
 
 from streamer.errors import ConfigError
 from streamer.messages import ActionLabel, LimbSegment
-from streamer.model import load_model
-from streamer.recognizer import DECODERS, Recognizer, warm_up
+from streamer.recognise.model import load_model
+from streamer.recognise.recognizer import DECODERS, Recognizer, warm_up
 from streamer.runtime.node import Input, Node, Param
 from streamer.skeleton import LIMB_INDEX
 

@@ -1,9 +1,9 @@
 """segment: skeleton stream → per-limb motion segments (DESIGN §4.3, seed §3.2).
 
 Input ``joints`` (Joints3D, every frame in order); output ``segments`` (LimbSegment), one
-record per closed segment of any limb. Params: every :class:`streamer.segparams.SegmentParams`
+record per closed segment of any limb. Params: every :class:`streamer.segment.params.SegmentParams`
 field (unset = the model's value, else the built-in default), ``fps`` and an optional
-``model`` file (``streamer.model`` format) whose primitive centroids label the segments
+``model`` file (``streamer.recognise.model`` format) whose primitive centroids label the segments
 (without it primitive = -1).
 """
 from __future__ import annotations
@@ -14,8 +14,8 @@ import numpy as np
 
 from streamer.messages import Joints3D, LimbSegment
 from streamer.runtime.node import Input, Node, Param
-from streamer.segmenter import BodySegmenter, warm_joints
-from streamer.segparams import SegmentParams
+from streamer.segment.params import SegmentParams
+from streamer.segment.segmenter import BodySegmenter, warm_joints
 
 _SEG_PARAMS = {f.name: Param(float if f.type in (float, "float") else int, None,
                              f"segmentation param (built-in default {f.default}; see SegmentParams)")
@@ -37,7 +37,7 @@ class SegmentNode(Node):
     def open(self) -> None:
         primitives, seg_defaults, fps = None, {}, 30.0
         if self.p["model"]:
-            from streamer.model import load_model
+            from streamer.recognise.model import load_model
             m = load_model(self.p["model"])
             primitives, fps = m.primitives, float(m.fps)
             names = {f.name for f in dataclasses.fields(SegmentParams)}

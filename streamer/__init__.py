@@ -12,5 +12,5 @@ __version__ = "0.1.0"
 
 def subscribe(*args, **kwargs):
     """Iterate decoded records from a running pipeline; see :func:`streamer.runtime.subscribe.subscribe`."""
-    from .runtime.subscribe import subscribe as _subscribe
+    from streamer.runtime.subscribe import subscribe as _subscribe
     return _subscribe(*args, **kwargs)

@@ -12,8 +12,8 @@ import os
 import pkgutil
 import sys
 
-from . import commands
-from .errors import StreamerError
+from streamer import commands
+from streamer.errors import StreamerError
 
 
 def _command_modules() -> list[str]:

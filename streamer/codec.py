@@ -24,10 +24,11 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from . import codec_gen as gen
-from .codec_gen import ALLOWED_DTYPES as _ALLOWED_DTYPES, ENVELOPE_VERSION, EXT_NDARRAY  # noqa: F401
-from .errors import SchemaError
-from .messages import RECORD_TYPES, FieldSpec, Record
+from streamer import codec_gen as gen
+from streamer.codec_gen import ALLOWED_DTYPES as _ALLOWED_DTYPES  # noqa: F401
+from streamer.codec_gen import ENVELOPE_VERSION, EXT_NDARRAY
+from streamer.errors import SchemaError
+from streamer.messages import RECORD_TYPES, FieldSpec, Record
 
 _DTYPES, _SHAPES = gen.DTYPES, gen.SHAPES
 

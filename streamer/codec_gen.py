@@ -16,7 +16,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from .messages import RECORD_TYPES, Record
+from streamer.messages import RECORD_TYPES, Record
 
 ENVELOPE_VERSION = 1
 EXT_NDARRAY = 1
@@ -163,7 +163,7 @@ def compile_encoder(cls: type[Record]) -> Callable[[Record], bytes]:
         else:
             parts += [f"K{i}", f"*{f}(d[{spec.name!r}], pk)" if f else f"pk(d[{spec.name!r}])"]
     lines.append(f"    return _join(({', '.join(parts)},))")
-    exec(compile("\n".join(lines) + "\n", f"<encode {cls.__name__}>", "exec"), env)  # noqa: S102
+    exec(compile("\n".join(lines) + "\n", f"<encode {cls.__name__}>", "exec"), env)
     return env["encode"]
 
 
@@ -211,7 +211,7 @@ def compile_decoder(cls: type[Record], check: Callable[[Any, Any], Any]) -> tupl
         lines.append(f"    return C(**{{{fields}}})")
     else:  # a frozen dataclass without __post_init__: __init__ would only set these attributes
         lines += ["    r = _new(C)", f"    _set(r, '__dict__', {{{fields}}})", "    return r"]
-    exec(compile("\n".join(lines) + "\n", f"<decode {cls.__name__}>", "exec"), env)  # noqa: S102
+    exec(compile("\n".join(lines) + "\n", f"<decode {cls.__name__}>", "exec"), env)
     return frozenset(s.name for s in specs), env["build"]
 
 

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
+from streamer.errors import ConfigError
 
 RESTART_POLICIES = ("never", "on-failure", "always")
 

@@ -20,7 +20,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .skeleton import N_JOINTS
+from streamer.skeleton import N_JOINTS
 
 
 def arr(dtype: str, shape: tuple[int | None, ...]) -> Any:
@@ -73,7 +73,7 @@ class Record:
     def to_dict(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
-    def replace(self, **changes: Any) -> "Record":
+    def replace(self, **changes: Any) -> Record:
         return dataclasses.replace(self, **changes)
 
     def equals(self, other: object) -> bool:
@@ -160,7 +160,7 @@ class LimbSegment(Record):
     ``plane`` = (a, b, c, d) in the limb frame, sign-normalised; ``features`` =
     [β1 f1 β2 f2] (1/s, Hz); ``primitive`` = nearest-centroid label (-1 without a model).
     ``descriptor`` (v2) = kinematic summary of the segment in the limb frame, layout
-    :data:`streamer.descriptor.LAYOUT` (empty = not computed).
+    :data:`streamer.segment.descriptor.LAYOUT` (empty = not computed).
     ``provisional`` (v3): True = the limb's current segment while it rests, not closed yet:
     the limb rests through ``end_frame`` − 1 as far as the segmenter can tell (a consumer may
     use ``primitive`` up to there); later records with the same ``seg_index`` and start

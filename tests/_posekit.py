@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from streamer.camera import Camera
-from streamer.skeleton import JOINT_INDEX as JI, N_JOINTS
+from streamer.geometry.camera import Camera
+from streamer.skeleton import JOINT_INDEX as JI
+from streamer.skeleton import N_JOINTS
 
 REST = np.zeros((N_JOINTS, 3))
 for _n, _p in {"pelvis": (0, 0, 1.0), "chest": (0, 0, 1.25), "neck": (0, 0, 1.5), "head": (0, 0, 1.66),

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nodes import KINDS
 from nodes.relay import Relay
 from nodes.ticker import ticker_joints
 from streamer.config import load_pipeline
@@ -47,4 +48,4 @@ class CheckSink(Relay):
 if __name__ == "__main__":
     config, node_id, _flag, run_dir = sys.argv[1:5]
     logging.basicConfig(level=logging.INFO, format=f"%(levelname)s [{node_id}] %(message)s")
-    sys.exit(run_node(load_pipeline(config), node_id, run_dir, node_class=CheckSink))
+    sys.exit(run_node(load_pipeline(config), node_id, run_dir, kinds=KINDS, node_class=CheckSink))

@@ -51,13 +51,13 @@ def write_pipeline(path: Path, name: str, nodes: list[dict[str, Any]], **setting
 
 
 class NodeProc:
-    """A node running in a child process (``python -m streamer.runtime.runner``)."""
+    """A node running in a child process (``python -m nodes``)."""
 
     def __init__(self, config: Path, node_id: str, run_dir: Path, script: list[str] | None = None):
         self.id = node_id
         self.log_path = Path(run_dir) / f"{node_id}.log"
         self._log = open(self.log_path, "wb")
-        cmd = script or [sys.executable, "-m", "streamer.runtime.runner"]
+        cmd = script or [sys.executable, "-m", "nodes"]
         env = dict(os.environ, PYTHONUNBUFFERED="1", DEPTHAI_TELEMETRY="0")
         self.proc = subprocess.Popen(cmd + [str(config), node_id, "--run-dir", str(run_dir), "-v"],
                                      stdout=self._log, stderr=subprocess.STDOUT, cwd=REPO, env=env)
@@ -108,7 +108,7 @@ class Nodes:
         deadline = time.monotonic() + timeout
         return {k: p.wait(max(0.1, deadline - time.monotonic())) for k, p in self.procs.items()}
 
-    def __enter__(self) -> "Nodes":
+    def __enter__(self) -> Nodes:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -133,7 +133,7 @@ class HeartbeatLog:
     def _run(self) -> None:
         sub = self._sub
         while not self._stop.is_set():
-            got = sub._inputs.poll(50)  # noqa: SLF001 - poll directly to stop promptly
+            got = sub._inputs.poll(50)
             for _b, _h, rec in got:
                 self.latest[rec.node] = rec
                 if not self.states[rec.node] or self.states[rec.node][-1] != rec.state:

@@ -13,10 +13,10 @@ import pytest
 
 from streamer.calib import BoardDetector, BoardSpec, CalibrationError, Intrinsics, board_from_dict, calibrate_rig
 from streamer.calib.bundle import distort_project, rodrigues_batch
-from streamer.camera import Camera, load_calibration
 from streamer.capture import VideoSource, source_images
 from streamer.cli import main
 from streamer.errors import ConfigError
+from streamer.geometry.camera import Camera, load_calibration
 from streamer.synth.charuco import DEFAULT_BOARD, camera_board_poses, random_board_poses, render_charuco_views
 from streamer.synth.rig import look_at as rig_look_at
 

@@ -10,8 +10,16 @@ import numpy as np
 import pytest
 
 from nodes.camera import CameraNode
-from streamer.capture import (ApproxTimeSync, FrameSetAssembler, ImageSource, RecordingSource, V4L2Source,
-                              VideoSource, frameset_images, make_frameset)
+from streamer.capture import (
+    ApproxTimeSync,
+    FrameSetAssembler,
+    ImageSource,
+    RecordingSource,
+    V4L2Source,
+    VideoSource,
+    frameset_images,
+    make_frameset,
+)
 from streamer.capture.base import Frame
 from streamer.errors import CaptureError, ConfigError
 from streamer.io.recording import RecordingWriter
@@ -93,7 +101,7 @@ def test_spread_of_a_set_never_exceeds_slop_three_cameras():
     """Property over random streams: sets are time-ordered, within slop, use each frame once,
     and every frame is either matched, dropped or pending."""
     rng = np.random.default_rng(1)
-    for trial in range(20):
+    for _trial in range(20):
         streams = {}
         for name in ("a", "b", "c"):
             n = int(rng.integers(20, 60))

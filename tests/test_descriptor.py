@@ -1,11 +1,11 @@
-"""Segment descriptor (streamer.descriptor) against closed-form values, inside the online
+"""Segment descriptor (streamer.segment.descriptor) against closed-form values, inside the online
 segmenter, and its use by the primitives (directions the seed's features cannot tell apart)."""
 import numpy as np
 import pytest
 
-from streamer.descriptor import DIM, LAYOUT, describe, tls_plane
-from streamer.primitives import fit_limb
-from streamer.segmenter import LimbSegmenter, SegmentParams
+from streamer.recognise.primitives import fit_limb
+from streamer.segment.descriptor import DIM, LAYOUT, describe, tls_plane
+from streamer.segment.segmenter import LimbSegmenter, SegmentParams
 
 FPS = 30.0
 
@@ -119,7 +119,7 @@ def test_descriptor_primitives_separate_opposite_directions():
 
 
 def test_numba_ring_twin_matches_numpy_reference():
-    from streamer.descriptor import describe_ring, describe_ring_nb
+    from streamer.segment.descriptor import describe_ring, describe_ring_nb
     rng = np.random.default_rng(5)
     H = 64
     u = rng.standard_normal((H, 3))

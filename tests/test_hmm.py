@@ -4,9 +4,8 @@ import itertools
 import numpy as np
 import pytest
 
-from streamer.hmm import (MFSHMM, ForwardState, ModelBank, backward_scaling, forward_scaling,
-                          softmax)
-from streamer.hmm_train import TrainParams, fit, mix_uniform
+from streamer.recognise.hmm import MFSHMM, ForwardState, ModelBank, backward_scaling, forward_scaling, softmax
+from streamer.recognise.hmm_train import TrainParams, fit, mix_uniform
 
 hmmlearn = pytest.importorskip("hmmlearn.hmm")
 
@@ -44,7 +43,7 @@ def categorical(m, start, trans, emis):
 
 def test_one_stream_equals_hmmlearn_score():
     rng = np.random.default_rng(1)
-    for trial in range(5):
+    for _trial in range(5):
         m = random_model(rng, 4, [6])
         obs = sample(rng, m, 40)
         h = categorical(m, m.startprob, m.transmat, m.emis[0])

@@ -1,14 +1,15 @@
 """IK correction: limb kernel geometry, bone lengths, one-view fill, and accuracy on a small session."""
 import numpy as np
 import pytest
-
 from _posekit import make_cams, motion, observe
-from streamer.bones import ANCHOR_ALPHA, AnchorRatios, BoneLengths, constraint_pairs, hinge_angles
-from streamer.ik import IKParams, init_one_view, solve_limb
+
 from streamer.messages import FLAG_ONE_VIEW, FLAG_PREDICTED, FLAG_TRIANGULATED
-from streamer.pose import PoseEstimator
-from streamer.skeleton import BONES, JOINT_INDEX as JI, LIMBS, PARENTS
-from streamer.triangulate import triangulate_pixels, undistort_views, view_rays
+from streamer.pose.bones import ANCHOR_ALPHA, AnchorRatios, BoneLengths, constraint_pairs, hinge_angles
+from streamer.pose.estimator import PoseEstimator
+from streamer.pose.ik import IKParams, init_one_view, solve_limb
+from streamer.pose.triangulate import triangulate_pixels, undistort_views, view_rays
+from streamer.skeleton import BONES
+from streamer.skeleton import JOINT_INDEX as JI
 
 L1, L2 = 0.30, 0.26
 HMAX = np.radians(160.0)
@@ -179,7 +180,7 @@ def test_ik_beats_raw_dlt_and_keeps_bones_and_hinges(session):
 def test_dropouts_are_filled_and_flagged(session):
     cams, X, rng = session
     uv = observe(cams, X, rng, sigma=0.4, dropout=0.2)
-    pe, out = _run(cams, X, uv)
+    _pe, out = _run(cams, X, uv)
     J = np.stack([o.joints for o in out]).astype(float)
     valid = np.stack([o.valid for o in out])
     flags = np.stack([o.flags for o in out])
@@ -267,7 +268,7 @@ def test_long_missing_hip_is_placed_beside_the_other_hip(session):
 
 
 def test_proportion_prior_fills_unmeasured_bones():
-    from streamer.bones import nominal_ratios
+    from streamer.pose.bones import nominal_ratios
     rng = np.random.default_rng(5)
     X0 = motion(rng, T=1)[0]
     pairs = constraint_pairs()

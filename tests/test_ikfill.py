@@ -1,11 +1,11 @@
-"""Rigid pelvis / thorax fit (streamer.ikfill): the kernel against a known pose, and hidden hips tracked."""
+"""Rigid pelvis / thorax fit (streamer.pose.ikfill): the kernel against a known pose, and hidden hips tracked."""
 import numpy as np
-
 from _posekit import make_cams, motion, observe
-from streamer.ik import IKParams
-from streamer.ikfill import _rodrigues, body_frame, fit_rigid, BODY
+
 from streamer.messages import FLAG_PREDICTED
-from streamer.pose import PoseEstimator
+from streamer.pose.estimator import PoseEstimator
+from streamer.pose.ik import IKParams
+from streamer.pose.ikfill import BODY, _rodrigues, body_frame, fit_rigid
 from streamer.skeleton import JOINT_INDEX as JI
 
 

@@ -10,7 +10,8 @@ from streamer.errors import SchemaError
 from streamer.io.asfamc import forward_kinematics, read_amc, read_asf
 from streamer.io.clips import load_clip, save_clip
 from streamer.io.importers import MSR_ACTIONS, load_asf_amc, load_msr_action3d, load_utkinect, read_utkinect_labels
-from streamer.skeleton import BONES, JOINT_INDEX as J, torso_frame
+from streamer.skeleton import BONES, torso_frame
+from streamer.skeleton import JOINT_INDEX as J
 
 ASF = """:version 1.10
 :units

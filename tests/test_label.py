@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 
+from nodes import KINDS
 from nodes.ticker import make_record, ticker_joints
 from streamer.cli import main
 from streamer.config import load_pipeline
@@ -68,7 +69,7 @@ def test_label_is_deterministic_and_writes_files(session, capsys):
     first = subprocess.run([sys.executable, "-m", "streamer.cli", "label", *map(str, args)],
                            capture_output=True, text=True, timeout=60)
     assert first.returncode == 0, first.stderr
-    rc, rows = label(capsys, *args)
+    _rc, rows = label(capsys, *args)
     assert first.stdout == "".join(json.dumps(r) + "\n" for r in rows)  # byte-identical
     assert label(capsys, *args, "--out", session / "l.jsonl")[0] == 0
     assert (session / "l.jsonl").read_text() == first.stdout
@@ -121,7 +122,7 @@ def test_label_with_nothing_to_run_is_a_user_error(session, capsys):
 
 
 def test_inline_graph_routes_depth_first(session):
-    plan = validate(load_pipeline(session / "pipe.toml"))
+    plan = validate(load_pipeline(session / "pipe.toml"), kinds=KINDS)
     with InlineGraph(plan, ["pose", "pose2"]) as g:
         assert g.external == ["tick/out"]
         out = g.feed("tick/out", make_record("joints", 3, 3))

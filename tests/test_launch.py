@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from nodes import KINDS
 from streamer.config import load_pipeline
 from streamer.io.recording import read_all
 from streamer.runtime.launch import Launcher, backoff
@@ -95,7 +96,7 @@ def test_kill_middle_node_restarts_and_data_flows_again(tmp_path):
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and len(count_topic(rec, "pose/out") if rec.exists() else []) < 50:
             time.sleep(0.1)
-        before, reader_before = read_all(rec)  # readable while being written
+        before, _reader_before = read_all(rec)  # readable while being written
         assert len(before) >= 50
         t_kill = time.monotonic()
         os.kill(pid, signal.SIGKILL)
@@ -131,7 +132,7 @@ def test_kill_middle_node_restarts_and_data_flows_again(tmp_path):
     finally:
         if run.proc.poll() is None:
             run.finish(0.1)
-    final, reader = read_all(tmp_path / "rec-1.mcap")
+    _final, reader = read_all(tmp_path / "rec-1.mcap")
     assert not reader.truncated and "pipeline.toml" in reader.attachments  # closed on SIGINT
     assert "Traceback" not in run.text()
 
@@ -169,7 +170,7 @@ def test_node_failing_for_good_is_nonzero(tmp_path):
 def dummy_plan(tmp_path, restart="on-failure", max_restarts=2):
     cfg = tmp_path / "p.toml"
     cfg.write_text(CHAIN.format(count=1, rate=0.0, tick_restart=restart, tick_max=max_restarts))
-    return validate(load_pipeline(cfg))
+    return validate(load_pipeline(cfg), kinds=KINDS)
 
 
 class Lines:
@@ -235,7 +236,7 @@ def test_only_and_host_select_the_local_nodes(tmp_path):
     zmq.auth.create_certificates(tmp_path / "k", "server")
     cfg = tmp_path / "p.toml"
     cfg.write_text(text)
-    plan = validate(load_pipeline(cfg))
+    plan = validate(load_pipeline(cfg), kinds=KINDS)
     assert [n.id for n in local_nodes(plan)] == ["rec", "pose"]  # tick runs on camerabox
     assert [n.id for n in local_nodes(plan, host="camerabox")] == ["rec", "pose", "tick"]
     assert [n.id for n in local_nodes(plan, only="tick,pose", host="camerabox")] == ["pose", "tick"]

@@ -51,7 +51,7 @@ def session(tmp_path_factory):
 
 
 def test_labels_reach_a_consumer_provisional_first_then_final(session):
-    ev, truth, live, offline, a, n_frames = session
+    _ev, truth, _live, _offline, a, n_frames = session
     assert len(truth) == N_UNITS
     assert a["finals"] >= 1 and a["provisional"] >= 1
     assert a["prov_before_final"] == a["provisional"]  # every provisional precedes its unit's final
@@ -60,7 +60,7 @@ def test_labels_reach_a_consumer_provisional_first_then_final(session):
 
 
 def test_final_labels_are_ordered_and_cover_the_session(session):
-    ev, truth, live, offline, a, n_frames = session
+    ev, truth, live, _offline, a, _n_frames = session
     assert a["ordered"]
     assert a["coverage"] >= 0.9, a
     sc = ev.match_units(truth, [(r.start_frame, r.end_frame, r.label) for _, r in live.finals()])
@@ -72,7 +72,7 @@ def test_final_labels_are_ordered_and_cover_the_session(session):
 
 
 def test_live_equals_offline_when_pose_keeps_up(session):
-    ev, truth, live, offline, a, n_frames = session
+    _ev, _truth, live, offline, a, n_frames = session
     processed = a["pose_recv"]                         # frames pose took (the others were dropped)
     assert processed + a["pose_dropped"] == n_frames
     live_finals = [(r.start_frame, r.end_frame, r.label) for _, r in live.finals()]
@@ -94,7 +94,7 @@ def _label(unit, s, e, label, final, classes=("bend", "kick", "punch")):
 def test_monitor_marks_labels_and_scores_like_match_units(capsys):
     """In-process (no sockets): the monitor's verdicts and summary agree with match_units."""
     from nodes.monitor import Monitor
-    from streamer.evaluation import match_units
+    from streamer.recognise.evaluation import match_units
     from streamer.runtime.node import NodeContext, run_inline
     truth = [(0, 30, "kick"), (30, 60, "bend"), (60, 90, "punch")]
     finals = [(0, 28, "kick"), (28, 40, "punch"), (40, 65, "bend"), (65, 95, "kick")]

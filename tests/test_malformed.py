@@ -11,9 +11,9 @@ from collections import Counter
 import msgpack
 import numpy as np
 import zmq
+from runtime_helpers import Nodes, rss_kb, short_run_dir, write_pipeline
 
 from nodes.ticker import make_record, ticker_joints
-from runtime_helpers import Nodes, rss_kb, short_run_dir, write_pipeline
 from streamer import codec, subscribe
 from streamer.messages import Heartbeat, LimbSegment
 

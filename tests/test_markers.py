@@ -2,11 +2,16 @@
 import cv2
 import numpy as np
 import pytest
-
 from _posekit import render_markers
+
 from streamer.errors import ConfigError
-from streamer.markers import (ArucoJointDetector, aruco_dictionary, joints_from_detections, marker_centres,
-                              marker_lookup)
+from streamer.pose.markers import (
+    ArucoJointDetector,
+    aruco_dictionary,
+    joints_from_detections,
+    marker_centres,
+    marker_lookup,
+)
 
 
 def grid(rng, n=16):

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from streamer.errors import ModelError
-from streamer.hmm_train import TrainParams, fit
-from streamer.model import FORMAT_VERSION, Model, load_model, save_model
-from streamer.primitives import PrimitiveModel
-from streamer.units import UnitParams
+from streamer.recognise.hmm_train import TrainParams, fit
+from streamer.recognise.model import FORMAT_VERSION, Model, load_model, save_model
+from streamer.recognise.primitives import PrimitiveModel
+from streamer.recognise.units import UnitParams
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def test_round_trip(tmp_path, model):
 
 
 def test_round_trip_descriptor_primitives(tmp_path, model):
-    from streamer.descriptor import DIM
+    from streamer.segment.descriptor import DIM
     rng = np.random.default_rng(4)
     data = {n: (rng.standard_normal((40, 4)), rng.standard_normal((40, 4)), rng.standard_normal((40, DIM)))
             for n in ("left_arm", "right_arm", "left_leg", "right_leg")}

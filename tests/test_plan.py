@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+from nodes import KINDS
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
 from streamer.messages import FrameSet, Joints3D
@@ -75,7 +76,7 @@ def _tiny_recording() -> bytes:
 def test_bad_config_one_clear_line(tmp_path, case, text, parts):
     cfg = write(tmp_path, text)
     with pytest.raises(ConfigError) as ei:
-        validate(load_pipeline(cfg), tmp_path / "run")
+        validate(load_pipeline(cfg), tmp_path / "run", kinds=KINDS)
     msg = str(ei.value)
     assert "\n" not in msg
     assert msg.startswith("pipe.toml: ") or "pipe.toml" in msg, msg  # names the file
@@ -88,7 +89,7 @@ def test_bad_config_one_clear_line(tmp_path, case, text, parts):
 def test_ipc_path_too_long(tmp_path):
     cfg = write(tmp_path, GOOD)
     with pytest.raises(ConfigError, match=r"ipc path .* characters") as ei:
-        validate(load_pipeline(cfg), tmp_path / ("r" * 100))
+        validate(load_pipeline(cfg), tmp_path / ("r" * 100), kinds=KINDS)
     assert "'pose'" in str(ei.value) or "'tick'" in str(ei.value) or "'rec'" in str(ei.value)
 
 
@@ -115,7 +116,7 @@ def test_cli_run_bad_config_starts_nothing(tmp_path):
 
 def test_good_plan_order_types_and_text(tmp_path):
     cfg = write(tmp_path, GOOD.replace(REC, REC.replace('["pose/out"]', '["pose/out", "tick/out"]')))
-    plan = validate(load_pipeline(cfg), tmp_path / "run")
+    plan = validate(load_pipeline(cfg), tmp_path / "run", kinds=KINDS)
     assert [n.id for n in plan.nodes] == ["rec", "pose", "tick"]  # consumers before producers
     assert [n.level for n in plan.nodes] == [0, 1, 2]
     rec = plan.node("rec")
@@ -133,6 +134,6 @@ def test_good_plan_order_types_and_text(tmp_path):
 def test_frames_pipeline_type_flows_through_relay(tmp_path):
     text = GOOD.replace(TICK, TICK + 'params = { payload = "frames" }\n').replace(
         RELAY, RELAY + 'params = { record = "FrameSet", policy = "latest" }\n')
-    plan = validate(load_pipeline(write(tmp_path, text)), tmp_path / "run")
+    plan = validate(load_pipeline(write(tmp_path, text)), tmp_path / "run", kinds=KINDS)
     assert plan.node("pose").inputs["in"].policy == "latest"
     assert plan.node("rec").inputs["pose/out"].record is FrameSet

@@ -14,11 +14,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
 from _posekit import REST, make_cams, render_markers
+
 from nodes.pose import Pose
-from streamer.camera import dumps_calibration, save_calibration
 from streamer.errors import ConfigError
+from streamer.geometry.camera import dumps_calibration, save_calibration
 from streamer.io.recording import RecordingWriter, read_all
 from streamer.messages import FLAG_TRIANGULATED, FrameSet
 from streamer.runtime.node import NodeContext, run_inline

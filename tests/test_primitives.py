@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from streamer.primitives import PrimitiveModel, fit_limb, kmeans, plane_embedding, split_counts
+from streamer.recognise.primitives import PrimitiveModel, fit_limb, kmeans, plane_embedding, split_counts
 
 
 def blobs(rng, centres, n, sd):
@@ -23,7 +23,7 @@ def test_kmeans_recovers_separated_blobs_and_is_deterministic():
     assert purity(lab, y) == 1.0
     # the inertia equals the sum of squared distances to the centroids it returns
     assert inertia == pytest.approx(np.sum((x - c[lab]) ** 2))
-    c2, lab2, _ = kmeans(x, 5, seed=3)
+    c2, _lab2, _ = kmeans(x, 5, seed=3)
     np.testing.assert_array_equal(c, c2)
     # k-means++ with restarts beats (or ties) a single restart
     assert inertia <= kmeans(x, 5, n_init=1, seed=11)[2] + 1e-9
@@ -64,8 +64,8 @@ def test_primitive_model_counts_per_limb():
 
 
 def test_derived_displacement_and_level2_layout():
-    from streamer.descriptor import DIM, LAYOUT
-    from streamer.primitives import derived, level_vectors, weight_vector
+    from streamer.recognise.primitives import derived, level_vectors, weight_vector
+    from streamer.segment.descriptor import DIM, LAYOUT
     rng = np.random.default_rng(3)
     d = rng.standard_normal((6, DIM))
     # punch-like: both limb vectors start down (−z) and end forward (+x) → hand moves (+2, 0, +2)
@@ -73,7 +73,7 @@ def test_derived_displacement_and_level2_layout():
     d[0, LAYOUT["u_end"]] = d[0, LAYOUT["l_end"]] = [1, 0, 0]
     assert np.allclose(derived(d)[0], [2, 0, 2])
     assert np.allclose(derived(d[1]), d[1, 3:6] + d[1, 15:18] - d[1, 0:3] - d[1, 22:25])
-    planes, x2 = level_vectors(np.tile([0, 0, 1, 0.0], (6, 1)), rng.standard_normal((6, 4)), d, "descriptor")
+    _planes, x2 = level_vectors(np.tile([0, 0, 1, 0.0], (6, 1)), rng.standard_normal((6, 4)), d, "descriptor")
     assert x2.shape[1] == len(weight_vector())
     i = x2.shape[1] - 4 - 9 - 3          # [stored groups | disp | ar (4) | plane embedding (9)]
     assert np.allclose(x2[:, i:i + 3], derived(d))
@@ -81,8 +81,8 @@ def test_derived_displacement_and_level2_layout():
 
 
 def test_assign_fast_path_equals_level_vectors():
-    from streamer.descriptor import DIM
-    from streamer.primitives import level_vectors
+    from streamer.recognise.primitives import level_vectors
+    from streamer.segment.descriptor import DIM
     rng = np.random.default_rng(4)
     n = 60
     planes = np.tile([0, 0, 1, 0.0], (n, 1)) + 0.01 * rng.standard_normal((n, 4))

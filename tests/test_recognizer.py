@@ -2,14 +2,14 @@
 import numpy as np
 import pytest
 
-from streamer.evaluation import match_units
-from streamer.hmm_train import TrainParams, fit
 from streamer.messages import LimbSegment
-from streamer.model import Model
-from streamer.primitives import LimbPrimitives, PrimitiveModel
-from streamer.recognizer import Recognizer
+from streamer.recognise.evaluation import match_units
+from streamer.recognise.hmm_train import TrainParams, fit
+from streamer.recognise.model import Model
+from streamer.recognise.primitives import LimbPrimitives, PrimitiveModel
+from streamer.recognise.recognizer import Recognizer
+from streamer.recognise.units import UnitParams, sample_observations
 from streamer.skeleton import LIMB_NAMES
-from streamer.units import UnitParams, sample_observations
 
 K, CLASSES = 6, ("a", "b", "c")
 
@@ -18,7 +18,7 @@ def primitives():
     # label k ⇔ features (10 k, 0, 0, 0): nearest-centroid recovers k exactly
     lp = LimbPrimitives(np.zeros((1, 9)), np.zeros(4), np.ones(4),
                         [np.array([[10.0 * k, 0, 0, 0] for k in range(K)])])
-    return PrimitiveModel({n: lp for n in LIMB_NAMES})
+    return PrimitiveModel(dict.fromkeys(LIMB_NAMES, lp))
 
 
 def unit_segments(rng, c, t0):
@@ -129,7 +129,7 @@ def test_silent_limb_does_not_stall_recognition(model):
 def test_recognise_node_inline(model, tmp_path):
     from nodes import node_class
     from streamer.errors import ConfigError
-    from streamer.model import save_model
+    from streamer.recognise.model import save_model
     from streamer.runtime.node import NodeContext, run_inline
     path = tmp_path / "m.npz"
     save_model(path, model)
@@ -220,7 +220,7 @@ def test_units_shorter_than_min_obs_get_no_final_label(model):
     and counted); with min_obs ≤ the shortest unit nothing changes."""
     import dataclasses
     rng = np.random.default_rng(6)
-    segs, truth = stream(rng, rng.integers(0, 3, 6))
+    segs, _truth = stream(rng, rng.integers(0, 3, 6))
     got = {}
     for k in (1, 4, 1000):
         rec = Recognizer(dataclasses.replace(model, decoder={**model.decoder, "min_obs": k}), decoder="connected")

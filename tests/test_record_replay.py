@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from nodes import KINDS
 from streamer.config import load_pipeline
 from streamer.io.recording import RecordingWriter, read_all
 from streamer.io.replay import Pacer, recording_channels
@@ -73,7 +74,7 @@ params = {{ path = "out.mcap", topics = ["pose/joints"{extra}] }}
 def test_round_trip_in_process(tmp_path):
     make_recording(tmp_path / "in.mcap")
     cfg = write_config(tmp_path, REPLAY_RECORD.format(speed=0, extra=""))
-    plan = validate(load_pipeline(cfg))
+    plan = validate(load_pipeline(cfg), kinds=KINDS)
     assert plan.node("rec").inputs["pose/joints"].record is Joints3D  # resolved from the recording
     assert [n.id for n in plan.nodes] == ["rec", "pose"]  # consumers first
     out = run_graph(plan)
@@ -99,7 +100,7 @@ id = "replay"
 kind = "replayer"
 params = { path = "in.mcap", speed = 0, rename = { "camera/frames" = "images" } }
 """)
-    plan = validate(load_pipeline(cfg))
+    plan = validate(load_pipeline(cfg), kinds=KINDS)
     assert plan.node("replay").outputs == {"images": FrameSet, "joints": Joints3D}  # no heartbeat
     out = run_graph(plan)
     assert [t for t, _ in out] == ["replay/joints", "replay/images"] * 3
@@ -125,7 +126,7 @@ params = {{ path = "cut{k}.mcap", speed = 0, topics = [] }}
         cut(src, tmp_path / f"cut{k}.mcap", int(off))
         caplog.clear()
         with caplog.at_level(logging.INFO):
-            plan = validate(load_pipeline(cfg))  # plan-time channel scan must not log
+            plan = validate(load_pipeline(cfg), kinds=KINDS)  # plan-time channel scan must not log
             assert not caplog.records
             out = run_graph(plan)
         complete = sum(e <= off for e in ends)
@@ -158,7 +159,7 @@ def test_speed_is_roughly_honoured(tmp_path):
         for i in range(21):  # 1 s of log time
             w.write("pose/joints", joints(i))
     cfg = write_config(tmp_path, REPLAY_RECORD.format(speed=2.0, extra=""))
-    plan = validate(load_pipeline(cfg))
+    plan = validate(load_pipeline(cfg), kinds=KINDS)
     from nodes.replayer import Replayer
     node = Replayer("pose", dict(plan.node("pose").config.params), _ctx(tmp_path))
     node.open()
@@ -261,6 +262,7 @@ def test_recorder_attaches_calibration_and_config(tmp_path):
 
 def test_replayer_loops(tmp_path):
     import itertools
+
     from nodes.replayer import Replayer
     with RecordingWriter(tmp_path / "in.mcap") as w:
         for i in range(4):
@@ -278,13 +280,13 @@ def test_example_configs_are_valid(tmp_path, name):
         (tmp_path / "recordings").mkdir()
         with RecordingWriter(tmp_path / "recordings" / "example.mcap") as w:
             w.write("tick/out", joints(0))
-    plan = validate(load_pipeline(write_config(tmp_path, text)), tmp_path / "run")
+    plan = validate(load_pipeline(write_config(tmp_path, text)), tmp_path / "run", kinds=KINDS)
     assert [n.id for n in plan.nodes] == ["rec", "pose", "tick"]
 
 
 def test_recording_calibration_intact_truncated_and_bad(tmp_path):
-    from streamer.camera import Camera, dumps_calibration
     from streamer.errors import ConfigError
+    from streamer.geometry.camera import Camera, dumps_calibration
     from streamer.io.replay import recording_calibration
     cams = [Camera(f"c{i}", (640, 480), [[600, 0, 320], [0, 600, 240], [0, 0, 1]], [0.1 * i, 0, 0, 0, 0],
                    np.eye(3), [0.2 * i, 0, 3]) for i in range(2)]

@@ -1,7 +1,7 @@
-"""RLS with forgetting (streamer.rls) against least-squares oracles (seed eq. 3.2–3.3)."""
+"""RLS with forgetting (streamer.segment.rls) against least-squares oracles (seed eq. 3.2–3.3)."""
 import numpy as np
 
-from streamer.rls import RLS, rls1_update, rls_run
+from streamer.segment.rls import RLS, rls1_update, rls_run
 
 
 def _data(rng, T=200, p=4, q=2, noise=0.1):
@@ -43,7 +43,7 @@ def test_forgetting_equals_weighted_lstsq():
     rng = np.random.default_rng(2)
     phi, y = _data(rng, T=150)
     lam, delta = 0.95, 1e-3
-    theta, _, hist = _run(phi, y, lam, delta)
+    _theta, _, hist = _run(phi, y, lam, delta)
     for t in (10, 70, 149):
         w = lam ** (t - np.arange(t + 1))
         sw = np.sqrt(w)[:, None]
@@ -72,7 +72,7 @@ def test_stable_over_20000_steps_with_idle_periods():
         x[t] = 1.6 * x[t - 1] - 0.8 * x[t - 2] + rng.normal(size=2) * (0.0 if 2500 <= t % 5000 < 4000 else 1.0)
     phi = np.hstack([x[1:-1], x[:-2]])
     y = x[2:]
-    theta, P, hist = _run(phi, y, 0.99, 1e-2, trace_max=1e8)
+    _theta, P, hist = _run(phi, y, 0.99, 1e-2, trace_max=1e8)
     assert np.all(np.isfinite(hist))
     assert np.allclose(P, P.T)
     assert np.all(np.linalg.eigvalsh(P) > 0)

@@ -10,8 +10,9 @@ import threading
 import time
 
 import pytest
-
 from runtime_helpers import REPO, HeartbeatLog, Nodes, short_run_dir, write_pipeline
+
+from nodes import KINDS
 
 SINK = [sys.executable, str(REPO / "tests" / "check_sink.py")]
 FAST = {"done_linger_s": 0.3, "ready_timeout_s": 8.0}
@@ -179,10 +180,10 @@ def test_in_process_run_node_counts_on_input_errors_and_keeps_going(run_dir):
 
     def go(node_id, cls=None):
         if node_id == "mid":  # keep the runner to look at its stats
-            r = runners[node_id] = NodeRunner(pl, node_id, run_dir, stops, cls)
+            r = runners[node_id] = NodeRunner(pl, node_id, run_dir, KINDS, stops, cls)
             codes[node_id] = r.run()
         else:
-            codes[node_id] = run_node(pl, node_id, run_dir, stops, node_class=cls)
+            codes[node_id] = run_node(pl, node_id, run_dir, stops, kinds=KINDS, node_class=cls)
 
     ts = [threading.Thread(target=go, args=a) for a in (("end", Count), ("mid", Flaky), ("src",))]
     for t in ts:
@@ -202,7 +203,7 @@ def test_stop_event_stops_a_source(run_dir):
     stop = threading.Event()
     threading.Timer(0.5, stop.set).start()
     t0 = time.monotonic()
-    assert run_node(load_pipeline(cfg), "src", run_dir, stop) == 0
+    assert run_node(load_pipeline(cfg), "src", run_dir, stop, kinds=KINDS) == 0
     assert time.monotonic() - t0 < 5
 
 
@@ -242,7 +243,7 @@ def test_exit_codes_of_failing_sources(run_dir):
 
     pl = load_pipeline(write_pipeline(run_dir / "p.toml", "codes", [
         {"id": "src", "kind": "ticker", "params": {"count": 3}}], **FAST))
-    assert run_node(pl, "src", run_dir, node_class=Crashing) == 1
-    assert run_node(pl, "src", run_dir, node_class=Gone) == 1
-    assert run_node(pl, "src", run_dir, node_class=BadOpen) == 2
-    assert run_node(pl, "src", run_dir, node_class=Ticker) == 0
+    assert run_node(pl, "src", run_dir, kinds=KINDS, node_class=Crashing) == 1
+    assert run_node(pl, "src", run_dir, kinds=KINDS, node_class=Gone) == 1
+    assert run_node(pl, "src", run_dir, kinds=KINDS, node_class=BadOpen) == 2
+    assert run_node(pl, "src", run_dir, kinds=KINDS, node_class=Ticker) == 0

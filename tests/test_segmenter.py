@@ -1,12 +1,13 @@
-"""Online limb segmentation (streamer.segmenter): AR features, boundaries, planes, robustness,
+"""Online limb segmentation (streamer.segment.segmenter): AR features, boundaries, planes, robustness,
 online == offline."""
 import numpy as np
 import pytest
 
-from streamer.features import ar_features, fit_ar2
 from streamer.messages import LimbSegment
-from streamer.segmenter import BodySegmenter, LimbSegmenter, SegmentParams, segment_clip
+from streamer.segment.features import ar_features, fit_ar2
+from streamer.segment.segmenter import BodySegmenter, LimbSegmenter, SegmentParams, segment_clip
 from streamer.skeleton import LIMBS
+import itertools
 
 FPS = 30.0
 BASE = np.array([[0, 0, 1.0], [0, 0, 1.3], [0, 0, 1.5], [0, 0, 1.7], [0.2, 0, 1.45],
@@ -27,7 +28,7 @@ def _rot(axis, a):
 def _arm_clip(keys, rng=None, noise=0.0):
     """Left arm through keyposes (flex about x, abduction about y, hinge, duration s, hold s)
     with minimum-jerk moves; returns joints (T, 16, 3) and the true boundary frames."""
-    poses, bounds, t = [], [], 0
+    _poses, bounds, t = [], [], 0
     q = np.array(keys[0][:3], float)
     seg = []
     for flex, abd, hinge, dur, hold in keys[1:]:
@@ -101,7 +102,7 @@ def test_boundaries_of_a_constructed_arm_motion():
     assert (d.min(axis=1) > 4).sum() <= 1, (pred, truth)
     # segments tile time, are labelled -1 without a model and carry finite features
     assert segs[0].start_frame == 0 and segs[-1].end_frame == len(J)
-    assert all(a.end_frame == b.start_frame for a, b in zip(segs, segs[1:]))
+    assert all(a.end_frame == b.start_frame for a, b in itertools.pairwise(segs))
     assert all(s.primitive == -1 and np.isfinite(s.features).all() for s in segs)
     # the rests between moves were published while open: each provisional record is superseded
     # by the closed segment with its seg_index and start, which ends at most a few frames sooner
@@ -237,7 +238,7 @@ def test_segment_node_inline_matches_library_and_masks_invalid():
 
 
 def test_numba_ar_kernels_match_numpy_reference():
-    from streamer.features import ar2_fit_ring, ar_features_theta
+    from streamer.segment.features import ar2_fit_ring, ar_features_theta
     rng = np.random.default_rng(7)
     H = 64
     theta, out = np.empty((4, 2)), np.empty(4)
@@ -258,7 +259,7 @@ def test_numba_ar_kernels_match_numpy_reference():
 
 
 def test_gap_filler_extrapolates_short_gaps_only():
-    from streamer.gapfill import GapFiller
+    from streamer.segment.gapfill import GapFiller
     g = GapFiller(16, max_gap=2)
     traj = [np.full((16, 3), float(t)) for t in range(8)]
     out = [g.update(traj[0]), g.update(traj[1])]
@@ -330,7 +331,7 @@ def _segs(joints):
 
 def test_missing_pelvis_does_not_blank_the_legs():
     # the limb frames never use the pelvis (legs: hips + world up; arms: shoulders, chest → neck)
-    from streamer.segmenter import warm_joints
+    from streamer.segment.segmenter import warm_joints
     js = np.array([np.asarray(j, np.float64) for j in warm_joints()])
     full = _segs(js)
     nop = js.copy()
@@ -340,7 +341,7 @@ def test_missing_pelvis_does_not_blank_the_legs():
 
 
 def test_anchored_fill_follows_a_yawing_trunk():
-    from streamer.gapfill import AnchoredFill
+    from streamer.segment.gapfill import AnchoredFill
     rng = np.random.default_rng(3)
     j = rng.normal(size=(16, 3))
     f = AnchoredFill(1, 2, 4, 7)

@@ -7,8 +7,16 @@ import pytest
 from streamer.errors import ConfigError
 from streamer.io.clips import load_clip, save_clip
 from streamer.skeleton import BONES, JOINT_INDEX, LIMB_NAMES, LIMBS, torso_frame
-from streamer.synth.motion import (ACTIONS, Performer, corrupt, generate_action, generate_session,
-                                   random_performer, random_script, random_variation)
+from streamer.synth.motion import (
+    ACTIONS,
+    Performer,
+    corrupt,
+    generate_action,
+    generate_session,
+    random_performer,
+    random_script,
+    random_variation,
+)
 from streamer.synth.performer import GROUP_OFFSET
 
 

@@ -18,11 +18,18 @@ from streamer.synth.motion import generate_action, random_performer
 from streamer.synth.render import DEFAULT_MARKER_M, CameraRenderer
 from streamer.synth.rig import CameraClock, make_clocks, make_rig
 from streamer.synth.session import interpolate, smooth_orientations, write_session
-from streamer.synth.visibility import (BEHIND_MARKER, BEHIND_TORSO, FACING_AWAY, NO_MARKER, VISIBLE,
-                                       inside_convex, quads_overlap)
+from streamer.synth.visibility import (
+    BEHIND_MARKER,
+    BEHIND_TORSO,
+    FACING_AWAY,
+    NO_MARKER,
+    VISIBLE,
+    inside_convex,
+    quads_overlap,
+)
 
 _PARAMS = cv2.aruco.DetectorParameters()
-_PARAMS.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR  # as streamer.markers does
+_PARAMS.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_CONTOUR  # as streamer.pose.markers does
 DETECTOR = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), _PARAMS)
 
 
@@ -233,7 +240,7 @@ def test_clock_jitter_and_offsets():
 
 
 def test_jittered_session_truth_is_interpolated(tmp_path, motion):
-    s, cams, J, _ = _session(tmp_path, "j.mcap", motion, clock_jitter_ms=3.0)
+    s, _cams, J, _ = _session(tmp_path, "j.mcap", motion, clock_jitter_ms=3.0)
     msgs, rd = read_all(s.path)
     start = json.loads(rd.attachments["synth.json"])["start_ns"]
     stamps = np.array([m.record.stamp_ns for m in msgs if m.topic == "cam_1/frames"])

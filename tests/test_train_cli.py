@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from streamer.cli import main
-from streamer.io.clips import Clip, save_clip
-from streamer.model import load_model
+from streamer.io.clips import save_clip
+from streamer.recognise.model import load_model
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_bad_arguments(clips, tmp_path, capsys):
 
 def test_resample_and_concat():
     from streamer.messages import LimbSegment
-    from streamer.training import concat_segments, resample
+    from streamer.recognise.training import concat_segments, resample
     t = np.arange(61, dtype=float)
     j = np.repeat(t[:, None, None], 16, 1).repeat(3, 2)       # value = frame index at 60 fps
     j[31, 0] = np.nan

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 import zmq
 import zmq.auth
-
 from runtime_helpers import REPO, HeartbeatLog, Nodes, short_run_dir, write_pipeline
+
 from streamer import subscribe
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError

@@ -2,10 +2,18 @@
 import cv2
 import numpy as np
 import pytest
-
 from _posekit import make_cams, motion, observe
-from streamer.triangulate import (camera_arrays, reprojection_rms, smallest_eigvec_sym4, triangulate,
-                                  triangulate_dlt, triangulate_pixels, undistort_views, view_rays)
+
+from streamer.pose.triangulate import (
+    camera_arrays,
+    reprojection_rms,
+    smallest_eigvec_sym4,
+    triangulate,
+    triangulate_dlt,
+    triangulate_pixels,
+    undistort_views,
+    view_rays,
+)
 
 
 def aniposelib_triangulate_simple(points, camera_mats, valid):
@@ -38,7 +46,7 @@ def test_noise_free_points_are_recovered_through_distortion():
 
 
 def test_numba_matches_numpy_svd_reference(scene):
-    cams, X, uv = scene
+    cams, _X, uv = scene
     Rt, f = camera_arrays(cams)
     for k in range(len(uv)):
         xn = undistort_views(cams, uv[k])
@@ -51,7 +59,7 @@ def test_numba_matches_numpy_svd_reference(scene):
 
 
 def test_matches_cv2_triangulate_points_within_0_1_mm(scene):
-    cams, X, uv = scene
+    cams, _X, uv = scene
     Rt, f = camera_arrays(cams)
     for k in range(len(uv)):
         xn = undistort_views(cams, uv[k])[:2]
@@ -64,7 +72,7 @@ def test_matches_cv2_triangulate_points_within_0_1_mm(scene):
 
 
 def test_matches_aniposelib_algorithm_within_0_1_mm(scene):
-    cams, X, uv = scene
+    cams, _X, uv = scene
     Rt, f = camera_arrays(cams)
     mats = np.concatenate([Rt, np.tile([0, 0, 0, 1.0], (len(cams), 1, 1))], axis=1)  # get_extrinsics_mat
     for k in range(len(uv)):
@@ -77,7 +85,7 @@ def test_matches_aniposelib_algorithm_within_0_1_mm(scene):
 
 
 def test_nan_view_equals_removed_view(scene):
-    cams, X, uv = scene
+    cams, _X, uv = scene
     Rt, f = camera_arrays(cams)
     xn = undistort_views(cams, uv[0])
     xn[np.isnan(xn)] = 0.0                   # make all seen ...
@@ -115,7 +123,7 @@ def test_smallest_eigenvector_matches_eigh():
         A = rng.normal(size=(6, 4))
         M = A.T @ A
         v = smallest_eigvec_sym4(M)
-        w, V = np.linalg.eigh(M)
+        _w, V = np.linalg.eigh(M)
         assert min(np.abs(v - V[:, 0]).max(), np.abs(v + V[:, 0]).max()) < 1e-9
 
 

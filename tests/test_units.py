@@ -1,7 +1,14 @@
 """Body action units: the seed's end-time rule, λ sampling, online = batch, timeouts."""
 import numpy as np
 
-from streamer.units import UNKNOWN, UnitParams, UnitTracker, sample_observations, split_events, units_from_segments
+from streamer.recognise.units import (
+    UNKNOWN,
+    UnitParams,
+    UnitTracker,
+    sample_observations,
+    split_events,
+    units_from_segments,
+)
 
 
 def timeline(bounds_per_limb, labels_per_limb):

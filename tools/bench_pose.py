@@ -33,17 +33,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from streamer.bones import hinge_angles
-from streamer.ik import IKParams
 from streamer.io.recording import RecordingReader
-from streamer.markers import ArucoJointDetector
-from streamer.pose import PoseEstimator, warm_up
+from streamer.pose.bones import hinge_angles
+from streamer.pose.estimator import PoseEstimator, warm_up
+from streamer.pose.ik import IKParams
+from streamer.pose.markers import ArucoJointDetector
+from streamer.pose.triangulate import camera_arrays, triangulate, undistort_views
 from streamer.skeleton import BONES, JOINT_INDEX, JOINT_NAMES
 from streamer.synth.motion import generate_session, random_performer, random_script
-from streamer.synth.rig import make_rig
 from streamer.synth.render import marker_sizes
+from streamer.synth.rig import make_rig
 from streamer.synth.session import write_session
-from streamer.triangulate import camera_arrays, triangulate, undistort_views
 
 ANIPOSE_SNIPPET = r"""
 import sys, numpy as np, jax

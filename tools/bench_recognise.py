@@ -25,14 +25,14 @@ import numpy as np
 
 
 def bench_pipeline(model, units: int, seed: int) -> np.ndarray:
-    from streamer.recognizer import Recognizer, warm_up
-    from streamer.segmenter import BodySegmenter
+    from streamer.recognise.recognizer import Recognizer, warm_up
+    from streamer.segment.segmenter import BodySegmenter
     from streamer.synth.motion import generate_session, random_performer, random_script
     rng = np.random.default_rng(seed)
     m = generate_session(random_script(rng, units), random_performer(rng), rng)
     warm_up(model)
     per = 1e9 / model.fps
-    for rep in range(2):   # pass 0 warms every code path (lazy numba compiles), pass 1 is timed
+    for _rep in range(2):   # pass 0 warms every code path (lazy numba compiles), pass 1 is timed
         bs, rec = BodySegmenter(model.fps), Recognizer(model)
         cost, rcost = np.empty(m.n_frames), np.zeros(m.n_frames)
         for t in range(m.n_frames):
@@ -49,7 +49,7 @@ def bench_pipeline(model, units: int, seed: int) -> np.ndarray:
 def bench_forward(model, T: int, reps: int) -> tuple[float, float]:
     from hmmlearn.hmm import CategoricalHMM
 
-    from streamer.hmm import MFSHMM, ForwardState
+    from streamer.recognise.hmm import MFSHMM, ForwardState
     h = model.hmms[0]
     k = int(h.n_symbols[0])
     one = MFSHMM(h.startprob, h.transmat, h.emis[:1, :, :k].copy(), h.n_symbols[:1])
@@ -77,8 +77,8 @@ def bench_forward(model, T: int, reps: int) -> tuple[float, float]:
 
 
 def bench_latency(model, sessions: int, units: int, seed: int) -> tuple[np.ndarray, float]:
-    from streamer.recognizer import Recognizer
-    from streamer.segmenter import BodySegmenter
+    from streamer.recognise.recognizer import Recognizer
+    from streamer.segment.segmenter import BodySegmenter
     from streamer.synth.motion import generate_session, random_performer, random_script
     rng = np.random.default_rng(seed)
     per = 1e9 / model.fps
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--latency-sessions", type=int, default=4, help="sessions for the latency measurement (0 = skip)")
     args = ap.parse_args(argv)
-    from streamer.model import load_model
+    from streamer.recognise.model import load_model
     model = load_model(args.model)
     cost, rcost = bench_pipeline(model, args.units, args.seed)
     print(f"segment+recognise: {len(cost)} frames, median {np.median(cost):.1f} µs/frame, "

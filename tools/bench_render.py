@@ -21,12 +21,12 @@ import time
 import cv2
 import numpy as np
 
-from streamer.synth.motion import generate_session, random_performer, random_script
 from streamer.skeleton import JOINT_NAMES, N_JOINTS
+from streamer.synth.motion import generate_session, random_performer, random_script
 from streamer.synth.render import CameraRenderer, marker_sizes
-from streamer.synth.visibility import PARTIAL, VISIBLE
 from streamer.synth.rig import make_rig, performer_target
 from streamer.synth.session import smooth_orientations
+from streamer.synth.visibility import PARTIAL, VISIBLE
 
 
 def main() -> None:

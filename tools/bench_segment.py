@@ -17,9 +17,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from streamer.segmenter import BodySegmenter, warm_joints  # noqa: E402
-from streamer.segparams import SegmentParams  # noqa: E402
-from streamer.skeleton import torso_frame  # noqa: E402
+from streamer.segment.params import SegmentParams
+from streamer.segment.segmenter import BodySegmenter, warm_joints
+from streamer.skeleton import torso_frame
 
 
 def clip(frames: int) -> np.ndarray:
@@ -61,7 +61,7 @@ def main() -> int:
     nseg += len(bs.flush())
     full = (time.process_time() - t0) / len(J) * 1e6
 
-    from streamer.segstep import limb_step_packed
+    from streamer.segment.step import limb_step_packed
     k = BodySegmenter(fps, SegmentParams())
     args = [(ls, ls.limb) for ls in k.limbs]
     t0 = time.process_time()

@@ -18,9 +18,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from streamer.synth.kinematics import body_fk, place  # noqa: E402
-from streamer.synth.motion import (ACTIONS, generate_action, generate_session, random_performer,  # noqa: E402
-                                   random_script, random_variation)
+from streamer.synth.kinematics import body_fk, place
+from streamer.synth.motion import (
+    ACTIONS,
+    generate_action,
+    generate_session,
+    random_performer,
+    random_script,
+    random_variation,
+)
 
 
 def main() -> int:

@@ -32,11 +32,11 @@ import numpy as np
 import zmq
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from nodes.ticker import make_record  # noqa: E402
-from streamer import codec  # noqa: E402
-from streamer.runtime import transport  # noqa: E402
-from streamer.runtime.inputs import Binding, InputSet  # noqa: E402
-from streamer.runtime.publisher import Publisher  # noqa: E402
+from nodes.ticker import make_record
+from streamer import codec
+from streamer.runtime import transport
+from streamer.runtime.inputs import Binding, InputSet
+from streamer.runtime.publisher import Publisher
 
 KINDS = {"frame": ("bench/frames", "frames"), "joints": ("bench/joints", "joints")}
 STAMP = struct.Struct("<qii")  # send time ns, kind (0 frame / 1 joints), index

@@ -4,7 +4,7 @@ For each session (``streamer synth`` recording with camera/frames, truth/joints,
 this runs, offline and deterministically, the demo pipeline's stages in-process
 (:class:`streamer.runtime.inline.InlineGraph` on the config of
 :func:`streamer.commands.demo.write_config`) and scores the final labels against truth/units
-with :func:`streamer.evaluation.match_units` (as ``tools/eval_live.py`` does):
+with :func:`streamer.recognise.evaluation.match_units` (as ``tools/eval_live.py`` does):
 
 - ``pose``: pose node on camera/frames → segment → recognise (== ``streamer label`` on the
   demo config). Pose output is cached next to the recording (``<rec>.pose.npz``; ``--fresh``
@@ -32,11 +32,12 @@ from pathlib import Path
 
 import numpy as np
 
+from nodes import KINDS
 from streamer.commands.demo import default_model, write_config
 from streamer.config import load_pipeline
-from streamer.evaluation import match_units
 from streamer.io.recording import RecordingReader
 from streamer.messages import Joints3D
+from streamer.recognise.evaluation import match_units
 from streamer.runtime.inline import InlineGraph
 from streamer.runtime.plan import validate
 from streamer.skeleton import JOINT_NAMES, N_JOINTS
@@ -87,7 +88,7 @@ def pose_joints(rec: Path, cfg: Path, fresh: bool = False, tag: str = "") -> lis
         z = np.load(cache)
         return [Joints3D(stamp_ns=int(s), frame_index=int(f), joints=j, valid=v, flags=fl, reproj_px=r)
                 for s, f, j, v, fl, r in zip(z["stamp"], z["frame"], z["joints"], z["valid"], z["flags"], z["reproj"])]
-    plan = validate(load_pipeline(cfg))
+    plan = validate(load_pipeline(cfg), kinds=KINDS)
     out = []
     with InlineGraph(plan, ["pose"]) as g:
         for m in RecordingReader(rec):
@@ -102,7 +103,7 @@ def pose_joints(rec: Path, cfg: Path, fresh: bool = False, tag: str = "") -> lis
 
 def label(records: list[Joints3D], cfg: Path) -> list[tuple[int, int, str]]:
     """Final labels of segment → recognise fed ``records`` on pose/joints."""
-    plan = validate(load_pipeline(cfg))
+    plan = validate(load_pipeline(cfg), kinds=KINDS)
     outs = []
     with InlineGraph(plan, ["segment", "recognise"]) as g:
         for r in records:
@@ -170,7 +171,7 @@ def parse_variant(s: str) -> tuple[str, dict]:
     for item in filter(None, kv.split(",")):
         k, _, v = item.partition("=")
         v = v.strip()
-        params[k.strip()] = {"true": True, "false": False}.get(v.lower(), None) if v.lower() in ("true", "false") \
+        params[k.strip()] = {"true": True, "false": False}.get(v.lower()) if v.lower() in ("true", "false") \
             else (int(v) if re.fullmatch(r"-?\d+", v) else float(v))
     return name, params
 
@@ -204,7 +205,7 @@ def main(argv=None) -> int:
     ik = parse_variant(":" + a.ik)[1]
     tag = "".join(f"-{k}={v}" for k, v in sorted(ik.items()))
     tmp = Path(tempfile.mkdtemp(prefix="diag-"))
-    base_cfg = config(tmp, recs[0], a.model)
+    config(tmp, recs[0], a.model)
     conds = ["pose"] + ([] if a.no_truth else ["truth", "truth+2mm"]) + [n for n, _ in variants] \
         + [f"swap:{w}" for w in a.swap] + [f"flag>={f}" for f in a.drop_flag]
     tot = {c: [0, 0, 0] for c in conds}   # correct, units, insertions

@@ -68,7 +68,7 @@ from streamer.calib import BoardDetector, BoardSpec, Intrinsics, calibrate_rig, 
 from streamer.calib.detect import Detection
 from streamer.calib.rig import board_pose
 from streamer.calib.solve import usable
-from streamer.camera import Camera
+from streamer.geometry.camera import Camera
 from streamer.synth.charuco import DEFAULT_BOARD, camera_board_poses, random_board_poses, render_charuco_views
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"

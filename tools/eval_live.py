@@ -8,7 +8,7 @@ process records what arrives, then labels the same recording offline (``streamer
 compares. Measured per session:
 
 - **live accuracy**: each true unit is matched to the live *final* label overlapping it most
-  (:func:`streamer.evaluation.match_units`); correct when the classes agree.
+  (:func:`streamer.recognise.evaluation.match_units`); correct when the classes agree.
 - **provisional labels**: how many arrived, and whether every one arrived before the final
   label of its unit (same ``unit_index``) and covered less than it (the unit was growing).
 - **final-label latency** of a true unit = arrival time (wall clock, this subscriber) of its
@@ -51,9 +51,10 @@ from pathlib import Path
 import numpy as np
 
 from streamer.commands.demo import default_model, write_config
-from streamer.evaluation import match_units
 from streamer.io.recording import RecordingReader
+from streamer.recognise.evaluation import match_units
 from streamer.runtime.subscribe import Subscription
+import itertools
 
 TOPICS = ["recognise/labels", "camera/units", "pose/joints", "segment/segments", "camera/heartbeat",
           "pose/heartbeat", "segment/heartbeat", "recognise/heartbeat", "monitor/heartbeat"]
@@ -194,7 +195,7 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
     pose = live.last_stats("pose")
     m = SUMMARY_RE.search(live.out)
     return {"units": sc.n, "correct": sc.correct, "insertions": sc.insertions, "finals": len(flab),
-            "accuracy": sc.accuracy, "ordered": all(a[1] <= b[0] and a[0] < a[1] for a, b in zip(flab, flab[1:]))
+            "accuracy": sc.accuracy, "ordered": all(a[1] <= b[0] and a[0] < a[1] for a, b in itertools.pairwise(flab))
             and [r.unit_index for _, r in fin] == sorted({r.unit_index for _, r in fin}),
             "coverage": _coverage(truth, flab), "provisional": len(prov), "prov_before_final": prov_ok,
             "units_with_prov": units_with_prov, "latency_s": lat, "lag_ms": lag,

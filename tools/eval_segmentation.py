@@ -5,13 +5,13 @@
 
 Protocol: each seed draws a performer and a 15-unit script (``streamer.synth.motion``), the
 session is corrupted with Gaussian joint noise (``--noise-mm``), segmented online
-(:func:`streamer.segmenter.segment_clip`) and every limb's predicted boundaries (segment
+(:func:`streamer.segment.segmenter.segment_clip`) and every limb's predicted boundaries (segment
 starts/ends except the clip's first and last frame) are matched one-to-one to the ground-truth
 primitive boundaries within ±``--tol`` frames. Truth boundaries closer together than ``tol``
 (a move ending 1–2 frames before the next starts) are one boundary (their median), since no
 detector at ±tol can tell them apart. Plane counts: predicted = number of distinct
 planes of the online segmenter (confirmed plane boundaries + 1); truth = the seed's offline
-greedy + merge (:func:`streamer.planes.greedy_planes`, :func:`~streamer.planes.merge_planes`)
+greedy + merge (:func:`streamer.segment.planes.greedy_planes`, :func:`~streamer.segment.planes.merge_planes`)
 on the noise-free (tremor 0, no joint noise) session with the same parameters.
 Tuning seeds (0..) and report seeds (1000..) never overlap. Last line: ``f1: X``.
 """
@@ -25,10 +25,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from streamer.segmenter import BodySegmenter, SegmentParams  # noqa: E402
-from streamer.segstep import limb_frame_point  # noqa: E402
-from streamer.skeleton import LIMB_NAMES, LIMBS  # noqa: E402
-from streamer.planes import greedy_planes, merge_planes, scatter_of  # noqa: E402
+from streamer.segment.planes import greedy_planes, merge_planes, scatter_of
+from streamer.segment.segmenter import BodySegmenter, SegmentParams
+from streamer.segment.step import limb_frame_point
+from streamer.skeleton import LIMB_NAMES, LIMBS
 
 
 def merge_close(b: np.ndarray, tol: int) -> np.ndarray:
@@ -90,7 +90,7 @@ def truth_planes(seed: int, p: SegmentParams) -> dict[str, int]:
 
 def evaluate(params: SegmentParams, seeds, noise_mm: float = 3.0, tol: int = 5,
              planes: bool = False, tremor: float = 1.0, dropout: float = 0.0) -> dict:
-    tp = {n: 0 for n in LIMB_NAMES}
+    tp = dict.fromkeys(LIMB_NAMES, 0)
     npred = dict(tp)
     ntruth = dict(tp)
     pc = {n: [0, 0] for n in LIMB_NAMES}
@@ -126,8 +126,8 @@ def evaluate(params: SegmentParams, seeds, noise_mm: float = 3.0, tol: int = 5,
         prec = tp[n] / max(npred[n], 1)
         rec = tp[n] / max(ntruth[n], 1)
         f1 = 2 * prec * rec / max(prec + rec, 1e-12)
-        res[n] = dict(precision=prec, recall=rec, f1=f1, n_pred=npred[n], n_truth=ntruth[n],
-                      planes=pc[n][0], truth_planes=pc[n][1])
+        res[n] = {"precision": prec, "recall": rec, "f1": f1, "n_pred": npred[n], "n_truth": ntruth[n],
+                      "planes": pc[n][0], "truth_planes": pc[n][1]}
     res["f1"] = float(np.mean([res[n]["f1"] for n in LIMB_NAMES]))
     res["latency_frames"] = (float(np.median(lat)), float(np.percentile(lat, 95))) if lat else (0.0, 0.0)
     return res

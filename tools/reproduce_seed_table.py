@@ -17,7 +17,7 @@ Protocol
   label is replaced by a uniformly random label with probability ``--symbol-noise``.
 * The HMMs are trained through the same, stated substitution channel (``TrainParams.symbol_noise``
   = ``--train-symbol-noise``, default = ``--symbol-noise``; noise-aware EM, see
-  streamer/hmm_train.py): the training units themselves get no substitutions, the model
+  streamer/recognise/hmm_train.py): the training units themselves get no substitutions, the model
   knows that 5 % of the test symbols are random. ``--train-symbol-noise 0`` = without.
 * Cell (clusters, n): primitives (k-means) are fitted on the n training samples per class
   only, one HMM/MFS per class is trained on them; score = correctly labelled true units /
@@ -29,19 +29,19 @@ Usage: ``python tools/reproduce_seed_table.py [--quick]`` → writes tools/repor
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from streamer.evaluation import match_units
-from streamer.hmm_train import TrainParams
 from streamer.io.clips import Clip
+from streamer.recognise.evaluation import match_units
+from streamer.recognise.hmm_train import TrainParams
+from streamer.recognise.training import concat_segments, recognise, segment, train_model
+from streamer.recognise.units import UnitParams
 from streamer.synth.motion import ACTIONS, generate_action, random_performer, random_variation
-from streamer.training import concat_segments, recognise, segment, train_model
-from streamer.units import UnitParams
+import itertools
 
 SEED_TABLE = {(5, 5, 3, 3): (79.41, 84.33, 87.33), (7, 7, 5, 5): (80.61, 87.39, 90.475),
               (10, 10, 7, 7): (79.22, 85.36, 93.08), (15, 15, 10, 10): (76.89, 83.79, 90.71)}
@@ -70,9 +70,9 @@ def oracle_segments(clip: Clip, joints: np.ndarray, fps: float, direction: bool 
     [θ_root, θ_hinge] (same feature definitions as DESIGN §4.3, offline). With ``direction``,
     the features are instead [mean upper-limb direction (3), RMS angular excursion (rad)] —
     a what-if for a richer LimbSegment."""
-    from streamer.descriptor import describe
-    from streamer.features import ar_features, fit_ar2
     from streamer.messages import LimbSegment
+    from streamer.segment.descriptor import describe
+    from streamer.segment.features import ar_features, fit_ar2
     from streamer.skeleton import LIMBS, torso_frame
     T = len(joints)
     R = np.array([torso_frame(j) for j in joints])
@@ -85,7 +85,7 @@ def oracle_segments(clip: Clip, joints: np.ndarray, fps: float, direction: bool 
                                  for x in (sg.start_frame, sg.end_frame)})
         up = np.einsum("tij,tj->ti", R, joints[:, limb.hinge] - joints[:, limb.root])
         lo = np.einsum("tij,tj->ti", R, joints[:, limb.end] - joints[:, limb.hinge])
-        for a, e in zip(b[:-1], b[1:]):
+        for a, e in itertools.pairwise(b):
             if e - a < 4:
                 continue
             p = up[a:e]
@@ -127,8 +127,8 @@ def make_samples(args, rng):
 
 def classify_units(model, stream, truth, prims) -> tuple[int, int]:
     """Protocol (a): units given; each unit's O (T × 4) → argmax_c log P(O | λ_c)."""
+    from streamer.recognise.units import sample_observations
     from streamer.skeleton import LIMB_INDEX
-    from streamer.units import sample_observations
     segs = [(LIMB_INDEX[sg.limb], sg.start_frame, sg.end_frame,
              prims.assign(sg.limb, sg.plane, sg.features, sg.descriptor)) for sg in stream]
     bank = model.bank()
@@ -276,9 +276,9 @@ def write_report(args, res, settings, sizes, elapsed, decoders):
              "time, plus symbol noise: each segment's primitive label replaced by a random one with "
              f"probability {args.symbol_noise:g}. HMM/MFS: {args.states} states, left-right, λ = "
              f"{args.lam} frames at {args.fps:g} fps, trained through the stated symbol-noise channel "
-             f"(ε = {tsn:g}, noise-aware EM, streamer/hmm_train.py; the default model below has none). "
+             f"(ε = {tsn:g}, noise-aware EM, streamer/recognise/hmm_train.py; the default model below has none). "
              f"Primitives (feature set `{args.feature_set}`, "
-             "see streamer/primitives.py) and HMMs are fitted on the n training samples per class only. "
+             "see streamer/recognise/primitives.py) and HMMs are fitted on the n training samples per class only. "
              f"Data seed {args.seed}; every design choice (descriptor, weights, λ, states, split) was "
              "made on validation runs with `--seed 1000` (and 2000, 3000 for the symbol-noise channel and the "
              "`disp` weight; different performers and samples), none on "
@@ -286,7 +286,7 @@ def write_report(args, res, settings, sizes, elapsed, decoders):
              ("Segments: **ground-truth cuts** (`--oracle-segments`, a diagnosis of the back half: "
               "limbs cut at the synthetic primitive bounds, TLS planes and AR(2) features computed "
               "offline) — not the online segmenter." if args.oracle_segments else
-              "Segments: the online segmenter (`streamer.segmenter`, default parameters)."), "",
+              "Segments: the online segmenter (`streamer.segment.segmenter`, default parameters)."), "",
              *(["Diagnosis (`--recompute-features`): the segmenter's cuts are kept, but each segment's "
                 "plane (TLS of its own frames) and AR(2) features are recomputed offline from the noisy "
                 "joints.", ""] if args.recompute_features and not args.oracle_direction else []),
@@ -303,9 +303,9 @@ def write_report(args, res, settings, sizes, elapsed, decoders):
               "connected": "Connected class-HMM decoder (`--decoder connected`, default)"}
     if decoders:
         lines += ["## (b) Online: the recogniser must also find the unit boundaries", "",
-                  "Same streams, replayed online through `streamer.recognizer.Recognizer`; a true "
+                  "Same streams, replayed online through `streamer.recognise.recognizer.Recognizer`; a true "
                   "unit counts as correct when the label covering most of it is its class "
-                  "(`streamer.evaluation.match_units`); [ins] = extra labelled units.", ""]
+                  "(`streamer.recognise.evaluation.match_units`); [ins] = extra labelled units.", ""]
         for dec in decoders:
             lines += [f"### {titles[dec]}", ""] + _table(res, settings, sizes, dec, True)
     best = max(res[(c, n, "given")][0] for c in settings for n in sizes)

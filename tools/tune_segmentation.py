@@ -13,8 +13,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from eval_segmentation import evaluate, parse_seeds  # noqa: E402
-from streamer.segmenter import SegmentParams  # noqa: E402
+from eval_segmentation import evaluate, parse_seeds
+
+from streamer.segment.segmenter import SegmentParams
 
 GRID = {
     "speed_half_window": [2, 3, 4, 5, 6],

@@ -26,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..errors import ConfigError
+from streamer.errors import ConfigError
 
 KINDS = ("charuco", "chessboard")
 

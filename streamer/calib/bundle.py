@@ -15,9 +15,9 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
-from ..io.rotation import rodrigues as rodrigues_batch
-from .detect import Detection
-from .solve import PairResult
+from streamer.calib.detect import Detection
+from streamer.calib.solve import PairResult
+from streamer.geometry.rotation import rodrigues as rodrigues_batch
 
 log = logging.getLogger(__name__)
 
@@ -191,7 +191,7 @@ def bundle_adjust(Ks: list[np.ndarray], dists: list[np.ndarray], poses: list[tup
             for k in range(n_in[c]):
                 sp[r[mc], n_c + in_off[c] + k] = 1
     keep = np.ones(len(uv), bool)
-    opts = dict(jac_sparsity=sp, x_scale="jac", max_nfev=max_nfev, method="trf", loss=loss, f_scale=f_scale_px)
+    opts = {"jac_sparsity": sp, "x_scale": "jac", "max_nfev": max_nfev, "method": "trf", "loss": loss, "f_scale": f_scale_px}
     res = least_squares(residuals, x0, **opts)
     err = np.linalg.norm(res.fun.reshape(-1, 2), axis=1)
     keep = err <= max(outlier_px, 5.0 * float(np.median(err)))

@@ -21,11 +21,19 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..camera import Camera
-from .board import BoardSpec
-from .bundle import bundle_adjust, chain, distort_project, spanning_tree
-from .detect import Detection
-from .solve import CalibrationError, Intrinsics, PairResult, calibrate_intrinsics, shared_views, stereo_pair, usable
+from streamer.calib.board import BoardSpec
+from streamer.calib.bundle import bundle_adjust, chain, distort_project, spanning_tree
+from streamer.calib.detect import Detection
+from streamer.calib.solve import (
+    CalibrationError,
+    Intrinsics,
+    PairResult,
+    calibrate_intrinsics,
+    shared_views,
+    stereo_pair,
+    usable,
+)
+from streamer.geometry.camera import Camera
 
 log = logging.getLogger(__name__)
 

@@ -12,9 +12,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from ..errors import CaptureError
-from .board import BoardSpec
-from .detect import Detection
+from streamer.calib.board import BoardSpec
+from streamer.calib.detect import Detection
+from streamer.errors import CaptureError
 
 log = logging.getLogger(__name__)
 

@@ -13,13 +13,21 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CaptureError
-from ..io.replay import Pacer
-from ..messages import FrameSet
-from .base import ENCODINGS, Frame, FrameSource, decode_image, encode_image, frameset_images, make_frameset
-from .files import ImageSource, RecordingSource, VideoSource
-from .sync import ApproxTimeSync
-from .v4l2 import V4L2Source
+from streamer.capture.base import (
+    ENCODINGS,
+    Frame,
+    FrameSource,
+    decode_image,
+    encode_image,
+    frameset_images,
+    make_frameset,
+)
+from streamer.capture.files import ImageSource, RecordingSource, VideoSource
+from streamer.capture.sync import ApproxTimeSync
+from streamer.capture.v4l2 import V4L2Source
+from streamer.errors import CaptureError
+from streamer.io.replay import Pacer
+from streamer.messages import FrameSet
 
 SOURCES = ("recording", "video", "images", "v4l2", "depthai")
 log = logging.getLogger(__name__)
@@ -88,7 +96,7 @@ def make_source(kind: str, *, path: str | None = None, paths: Sequence[str] = ()
         return V4L2Source(list(devices), cams, size=tuple(size) if size else None, fps=fps or None,
                           fourcc=fourcc or None, grey=grey)
     if kind == "depthai":
-        from .depthai import DepthAISource
+        from streamer.capture.depthai import DepthAISource
         kw = dict(depthai_kw)
         if size:
             kw["size"] = tuple(size)
@@ -145,6 +153,22 @@ def source_images(src: FrameSource, slop_ms: float | None = None,
         log.info("unpaired frames dropped: %s", dict(sync.dropped))
 
 
-__all__ = ["ApproxTimeSync", "CaptureError", "Frame", "FrameSetAssembler", "FrameSource", "ImageSource",
-           "RecordingSource", "SOURCES", "V4L2Source", "VideoSource", "decode_image", "encode_image",
-           "frameset_images", "iter_framesets", "make_frameset", "make_source", "source_images"]
+__all__ = [
+    "SOURCES",
+    "ApproxTimeSync",
+    "CaptureError",
+    "Frame",
+    "FrameSetAssembler",
+    "FrameSource",
+    "ImageSource",
+    "RecordingSource",
+    "V4L2Source",
+    "VideoSource",
+    "decode_image",
+    "encode_image",
+    "frameset_images",
+    "iter_framesets",
+    "make_frameset",
+    "make_source",
+    "source_images",
+]

@@ -24,8 +24,8 @@ from typing import Protocol, runtime_checkable
 import cv2
 import numpy as np
 
-from ..errors import CaptureError
-from ..messages import FrameSet
+from streamer.errors import CaptureError
+from streamer.messages import FrameSet
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,8 @@ import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from ..errors import CaptureError
-from .base import Frame
+from streamer.capture.base import Frame
+from streamer.errors import CaptureError
 
 log = logging.getLogger(__name__)
 
@@ -167,7 +167,7 @@ class DepthAISource:
             try:
                 self._p.stop()
                 self._p.wait()
-            except Exception:  # noqa: BLE001 - close must not raise
+            except Exception:
                 log.debug("depthai pipeline teardown raised", exc_info=True)
             self._p = None
             self._q = None

@@ -18,10 +18,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import CaptureError
-from ..io.recording import RecordingReader
-from ..messages import FrameSet
-from .base import Frame, decode_image
+from streamer.capture.base import Frame, decode_image
+from streamer.errors import CaptureError
+from streamer.io.recording import RecordingReader
+from streamer.messages import FrameSet
 
 
 class RecordingSource:

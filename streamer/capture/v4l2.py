@@ -22,8 +22,8 @@ from typing import Any
 
 import cv2
 
-from ..errors import CaptureError
-from .base import Frame
+from streamer.capture.base import Frame
+from streamer.errors import CaptureError
 
 log = logging.getLogger(__name__)
 
@@ -150,6 +150,6 @@ class V4L2Source:
         for c in self._caps:
             try:
                 c.release()
-            except Exception:  # noqa: BLE001 - close must not raise
+            except Exception:
                 log.debug("releasing a V4L2 capture raised", exc_info=True)
         self._caps = []

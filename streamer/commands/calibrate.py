@@ -17,15 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..calib import MODELS, BoardDetector, BoardSpec, CalibrationError, calibrate_rig, load_board
-from ..calib.board import board_from_dict
-from ..calib.detect import EMPTY
-from ..calib.rig import ASPECT, REFINE
-from ..camera import save_calibration
-from ..capture import ImageSource, RecordingSource, VideoSource, frameset_images, source_images
-from ..errors import CaptureError, ConfigError
-from ..io.recording import RecordingReader
-from ..messages import FrameSet
+from streamer.calib import MODELS, BoardDetector, BoardSpec, CalibrationError, calibrate_rig, load_board
+from streamer.calib.board import board_from_dict
+from streamer.calib.detect import EMPTY
+from streamer.calib.rig import ASPECT, REFINE
+from streamer.capture import ImageSource, RecordingSource, VideoSource, frameset_images, source_images
+from streamer.errors import CaptureError, ConfigError
+from streamer.geometry.camera import save_calibration
+from streamer.io.recording import RecordingReader
+from streamer.messages import FrameSet
 
 HELP = "calibrate cameras from ChArUco/chessboard views (recording, videos or images) → calibration TOML"
 log = logging.getLogger(__name__)

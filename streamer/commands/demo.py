@@ -15,7 +15,8 @@ import logging
 import os
 from pathlib import Path
 
-from ..errors import ConfigError
+from nodes import KINDS
+from streamer.errors import ConfigError
 
 HELP = "render a synthetic session and label it live through the real pipeline processes"
 
@@ -102,10 +103,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..cli import main as cli_main
-    from ..config import load_pipeline
-    from ..runtime.launch import Launcher
-    from ..runtime.plan import format_plan, validate
+    from streamer.commands import synth
+    from streamer.config import load_pipeline
+    from streamer.runtime.launch import Launcher
+    from streamer.runtime.plan import format_plan, validate
 
     model = Path(args.model) if args.model else default_model()
     if not model.is_file():
@@ -118,13 +119,15 @@ def run(args: argparse.Namespace) -> int:
     want = f"units={args.units} seed={args.seed}"
     if args.fresh or not session.is_file() or not stamp.is_file() or stamp.read_text() != want:
         print(f"rendering a synthetic session ({args.units} units, seed {args.seed}) into {session} ...", flush=True)
-        rc = cli_main(["synth", str(session), "--units", str(args.units), "--seed", str(args.seed),
-                       "--streams", "synced", "--marker-layout", "compact", "--jpeg-quality", "85"])
+        sp = argparse.ArgumentParser(prog="streamer synth")
+        synth.add_arguments(sp)
+        rc = synth.run(sp.parse_args([str(session), "--units", str(args.units), "--seed", str(args.seed),
+                                      "--streams", "synced", "--marker-layout", "compact", "--jpeg-quality", "85"]))
         if rc:
             return rc
         stamp.write_text(want)
     cfg = write_config(base / "demo.toml", "session.mcap", model, speed=args.speed, provisional=args.provisional)
-    plan = validate(load_pipeline(cfg))
+    plan = validate(load_pipeline(cfg), kinds=KINDS)
     print(format_plan(plan), flush=True)
     plan.run_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     logging.getLogger("streamer.launch").setLevel(logging.INFO)

@@ -5,9 +5,9 @@ import argparse
 import json
 import sys
 
-from ..codec import to_jsonable
-from ..errors import ConfigError
-from ._common import add_run_dir
+from streamer.codec import to_jsonable
+from streamer.commands._common import add_run_dir
+from streamer.errors import ConfigError
 
 HELP = "subscribe to topics of a running pipeline and print one JSON line per record"
 
@@ -26,7 +26,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..runtime.subscribe import subscribe
+    from streamer.runtime.subscribe import subscribe
     if args.count is not None and args.count < 1:
         raise ConfigError(f"--count {args.count} must be ≥ 1")
     sub = subscribe(args.topics, config=args.config, endpoint=args.endpoint,

@@ -5,11 +5,11 @@ import argparse
 import json
 import sys
 
-from ._common import progress
-from ..evaluation import UnitScore, format_confusion, match_units
-from ..io.clips import expand_clip_paths, load_clip
-from ..model import load_model
-from ..recognizer import DECODERS
+from streamer.commands._common import progress
+from streamer.io.clips import expand_clip_paths, load_clip
+from streamer.recognise.evaluation import UnitScore, format_confusion, match_units
+from streamer.recognise.model import load_model
+from streamer.recognise.recognizer import DECODERS
 
 HELP = "score a model on labelled clips: per-class results, confusion matrix, last line 'accuracy: X'"
 
@@ -22,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..training import recognise, segment
+    from streamer.recognise.training import recognise, segment
     model = load_model(args.model)
     paths = expand_clip_paths(args.clips)
     total = UnitScore()

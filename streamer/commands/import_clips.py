@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import ConfigError, SchemaError
-from ..io.clips import expand_paths
+from streamer.errors import ConfigError, SchemaError
+from streamer.io.clips import expand_paths
 
 HELP = "convert MSR Action3D / UTKinect / ASF-AMC skeleton files into streamer clips"
 _PATTERNS = {"msr": "a*_s*_e*_skeleton3D.txt", "utkinect": "joints_s*_e*.txt", "amc": "*.amc"}
@@ -37,8 +37,8 @@ def _sources(fmt: str, src: list[str]) -> list[Path]:
 
 
 def run(args) -> int:
-    from ..io.clips import save_clip
-    from ..io.importers import load_asf_amc, load_msr_action3d, load_utkinect
+    from streamer.io.clips import save_clip
+    from streamer.io.importers import load_asf_amc, load_msr_action3d, load_utkinect
 
     files = _sources(args.format, args.src)
     out = Path(args.outdir)

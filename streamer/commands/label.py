@@ -14,14 +14,15 @@ import json
 import sys
 from pathlib import Path
 
-from ..codec import to_jsonable
-from ..config import load_pipeline
-from ..errors import ConfigError
-from ..io.recording import RecordingReader, RecordingWriter
-from ..io.replay import recording_channels
-from ..messages import ActionLabel
-from ..runtime.inline import InlineGraph
-from ..runtime.plan import Plan, validate
+from nodes import KINDS
+from streamer.codec import to_jsonable
+from streamer.config import load_pipeline
+from streamer.errors import ConfigError
+from streamer.io.recording import RecordingReader, RecordingWriter
+from streamer.io.replay import recording_channels
+from streamer.messages import ActionLabel
+from streamer.runtime.inline import InlineGraph
+from streamer.runtime.plan import Plan, validate
 
 HELP = "label a recording offline: run the config's stages over it in one process (JSON lines)"
 OFFLINE_EXCLUDED = {"recorder"}
@@ -60,7 +61,7 @@ def wanted_topics(plan: Plan, ids: list[str]) -> set[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    plan = validate(load_pipeline(args.config))
+    plan = validate(load_pipeline(args.config), kinds=KINDS)
     if not Path(args.recording).is_file():
         raise ConfigError(f"recording {args.recording!r} not found", "pass the path of an .mcap file")
     recorded = set(recording_channels(args.recording))

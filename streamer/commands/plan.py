@@ -3,9 +3,10 @@ from __future__ import annotations
 
 import argparse
 
-from ..config import load_pipeline
-from ..runtime.plan import format_plan, validate
-from ._common import add_config, add_run_dir
+from nodes import KINDS
+from streamer.commands._common import add_config, add_run_dir
+from streamer.config import load_pipeline
+from streamer.runtime.plan import format_plan, validate
 
 HELP = "validate a pipeline config and print its plan (start order, endpoints, topics); starts nothing"
 
@@ -16,6 +17,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    plan = validate(load_pipeline(args.config), args.run_dir)
+    plan = validate(load_pipeline(args.config), args.run_dir, kinds=KINDS)
     print(format_plan(plan))
     return 0

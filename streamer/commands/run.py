@@ -5,11 +5,12 @@ import argparse
 import logging
 import socket
 
-from ..config import load_pipeline
-from ..errors import ConfigError
-from ..runtime.launch import Launcher
-from ..runtime.plan import Plan, PlannedNode, format_plan, validate
-from ._common import add_config, add_run_dir
+from nodes import KINDS
+from streamer.commands._common import add_config, add_run_dir
+from streamer.config import load_pipeline
+from streamer.errors import ConfigError
+from streamer.runtime.launch import Launcher
+from streamer.runtime.plan import Plan, PlannedNode, format_plan, validate
 
 HELP = "run a pipeline: one process per node, restarts on crash, Ctrl-C stops everything"
 
@@ -49,7 +50,7 @@ def local_nodes(plan: Plan, only: str | None = None, host: str | None = None) ->
 
 
 def run(args: argparse.Namespace) -> int:
-    plan = validate(load_pipeline(args.config), args.run_dir)
+    plan = validate(load_pipeline(args.config), args.run_dir, kinds=KINDS)
     print(format_plan(plan), flush=True)
     nodes = local_nodes(plan, args.only, args.host)
     logging.getLogger("streamer.launch").setLevel(logging.INFO)

@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..skeleton import JOINT_INDEX, JOINT_NAMES
-from ..synth.motion import ACTIONS, Motion, generate_session, random_performer, random_script
-from ..synth.render import DEFAULT_MARKER_M, MARKER_LAYOUTS, marker_sizes
-from ..synth.rig import make_rig, performer_target
-from ..synth.session import write_session
+from streamer.errors import ConfigError
+from streamer.skeleton import JOINT_INDEX, JOINT_NAMES
+from streamer.synth.motion import ACTIONS, Motion, generate_session, random_performer, random_script
+from streamer.synth.render import DEFAULT_MARKER_M, MARKER_LAYOUTS, marker_sizes
+from streamer.synth.rig import make_rig, performer_target
+from streamer.synth.session import write_session
 
 HELP = "render a synthetic two-camera ArUco-marker session (with ground truth) to an MCAP recording"
 
@@ -205,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
     topics += [f"camera/frames ({s.sets_written})"] if args.streams != "per-camera" else []
     print(f"  topics: {', '.join(topics)}, truth/joints, truth/units; render {s.render_ms:.1f} ms CPU/image")
     if args.calibration_sequence:
-        from ..synth.calibseq import write_calibration_session
+        from streamer.synth.calibseq import write_calibration_session
         out = Path(args.calibration_out or Path(args.out).with_name(Path(args.out).stem + "_calib.mcap"))
         n = write_calibration_session(out, cams, args.calibration_sequence, rng, fps=args.fps, seed=args.seed,
                                       params={"command": "streamer synth --calibration-sequence"})

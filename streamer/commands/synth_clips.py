@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..io.clips import save_clip
+from streamer.errors import ConfigError
+from streamer.io.clips import save_clip
 
 HELP = "generate synthetic skeleton clips (the seed's eight actions) with ground truth"
 #: samples per class in the seed's experiment (table 1)
@@ -49,8 +49,15 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ..synth.motion import ACTIONS, corrupt, generate_action, generate_session, random_performer, \
-        random_script, random_variation
+    from streamer.synth.motion import (
+        ACTIONS,
+        corrupt,
+        generate_action,
+        generate_session,
+        random_performer,
+        random_script,
+        random_variation,
+    )
 
     actions = tuple(a.strip() for a in args.actions.split(",") if a.strip()) or ACTIONS
     bad = [a for a in actions if a not in ACTIONS]

@@ -13,13 +13,13 @@ import argparse
 import sys
 import time
 
-from ._common import progress
-from ..errors import ConfigError, SchemaError
-from ..hmm_train import TOPOLOGIES, TrainParams
-from ..io.clips import expand_clip_paths, load_clip
-from ..model import save_model
-from ..recognizer import DECODERS
-from ..units import UnitParams
+from streamer.commands._common import progress
+from streamer.errors import ConfigError, SchemaError
+from streamer.io.clips import expand_clip_paths, load_clip
+from streamer.recognise.hmm_train import TOPOLOGIES, TrainParams
+from streamer.recognise.model import save_model
+from streamer.recognise.recognizer import DECODERS
+from streamer.recognise.units import UnitParams
 
 HELP = "train a recognition model (motion primitives + HMM/MFS per class) from clip files"
 
@@ -55,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..training import DEFAULT_DECODER, segment, train_model
+    from streamer.recognise.training import DEFAULT_DECODER, segment, train_model
     if args.states < 1 or args.iters < 0 or args.lam < 1:
         raise ConfigError(f"--states {args.states}, --iters {args.iters}, --lambda {args.lam} out of range",
                           "use --states ≥ 1, --iters ≥ 0, --lambda ≥ 1")

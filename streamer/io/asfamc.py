@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SchemaError
-from .rotation import axis_rotation
+from streamer.errors import SchemaError
+from streamer.geometry.rotation import axis_rotation
 
 _AX = {"x": 0, "y": 1, "z": 2}
 

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SchemaError
-from ..skeleton import JOINT_INDEX, N_JOINTS
-from .clips import Clip
-from .rotation import axis_rotation
+from streamer.errors import SchemaError
+from streamer.geometry.rotation import axis_rotation
+from streamer.io.clips import Clip
+from streamer.skeleton import JOINT_INDEX, N_JOINTS
 
 #: our joint -> candidate BVH joint names (first found wins)
 NAMES: dict[str, tuple[str, ...]] = {

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SchemaError
-from ..skeleton import JOINT_NAMES, N_JOINTS
+from streamer.errors import SchemaError
+from streamer.skeleton import JOINT_NAMES, N_JOINTS
 
 
 @dataclass

@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SchemaError
-from ..skeleton import JOINT_INDEX, N_JOINTS
-from .asfamc import forward_kinematics, read_amc, read_asf
-from .clips import Clip
+from streamer.errors import SchemaError
+from streamer.io.asfamc import forward_kinematics, read_amc, read_asf
+from streamer.io.clips import Clip
+from streamer.skeleton import JOINT_INDEX, N_JOINTS
 
 MSR_ACTIONS: tuple[str, ...] = (
     "high_arm_wave", "horizontal_arm_wave", "hammer", "hand_catch", "forward_punch", "high_throw",

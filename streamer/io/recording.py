@@ -14,8 +14,8 @@ to the last complete message and reports the truncation (``reader.truncated``).
 from __future__ import annotations
 
 import json
-import struct
 import logging
+import struct
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -27,9 +27,9 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
-from ..codec import DecodeError, decode_body, encode_body
-from ..errors import CaptureError
-from ..messages import RECORD_TYPES, Record
+from streamer.codec import DecodeError, decode_body, encode_body
+from streamer.errors import CaptureError
+from streamer.messages import RECORD_TYPES, Record
 
 log = logging.getLogger(__name__)
 SCHEMA_ENCODING = "streamer-record"
@@ -97,7 +97,7 @@ class RecordingWriter:
             self._w.finish()
             self._f.close()
 
-    def __enter__(self) -> "RecordingWriter":
+    def __enter__(self) -> RecordingWriter:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -189,4 +189,4 @@ def read_all(path: str | Path) -> tuple[list[RecordedMessage], RecordingReader]:
     return list(r), r
 
 
-__all__ = ["RecordingWriter", "RecordingReader", "RecordedMessage", "read_all", "RECORD_TYPES"]
+__all__ = ["RECORD_TYPES", "RecordedMessage", "RecordingReader", "RecordingWriter", "read_all"]

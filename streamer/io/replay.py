@@ -19,9 +19,9 @@ from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Schema
 from mcap.stream_reader import StreamReader
 
-from ..camera import Camera, cameras_from_dict
-from ..errors import ConfigError
-from ..messages import RECORD_TYPES, Record
+from streamer.errors import ConfigError
+from streamer.geometry.camera import Camera, cameras_from_dict
+from streamer.messages import RECORD_TYPES, Record
 
 _OUTPUT_RE = re.compile(r"^[a-z0-9_-]+$")
 _READ_ERRORS = (McapError, EOFError, ValueError, IndexError, KeyError, OSError, struct.error)

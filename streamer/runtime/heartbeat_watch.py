@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import zmq
 
-from ..codec import DecodeError, decode_message
-from ..messages import Heartbeat
-from . import transport
-from .plan import Plan, PlannedNode
+from streamer.codec import DecodeError, decode_message
+from streamer.messages import Heartbeat
+from streamer.runtime import transport
+from streamer.runtime.plan import Plan, PlannedNode
 
 NOT_READY = ("starting",)
 
@@ -61,7 +61,7 @@ class HeartbeatWatch:
             s.close(0)
         self.ctx.term()
 
-    def __enter__(self) -> "HeartbeatWatch":
+    def __enter__(self) -> HeartbeatWatch:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -12,9 +12,9 @@ from collections import Counter
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from ..messages import Record
-from .node import Node, NodeContext
-from .plan import Plan
+from streamer.messages import Record
+from streamer.runtime.node import Node, NodeContext
+from streamer.runtime.plan import Plan
 
 Routed = tuple[str, Record]  # (topic, record)
 
@@ -29,7 +29,7 @@ class InlineGraph:
 
     def __init__(self, plan: Plan, node_ids: Iterable[str] | None = None, run_dir: str | Path | None = None):
         self.plan = plan
-        ids = set(n.id for n in plan.nodes) if node_ids is None else set(node_ids)
+        ids = {n.id for n in plan.nodes} if node_ids is None else set(node_ids)
         self.order = [n for n in plan.topological() if n.id in ids]
         pl = plan.pipeline
         self.nodes: dict[str, Node] = {}
@@ -97,7 +97,7 @@ class InlineGraph:
             except Exception:  # close() must not raise; never let one node's bug hide the others
                 logging.getLogger(__name__).exception("node %s: close() raised", node.id)
 
-    def __enter__(self) -> "InlineGraph":
+    def __enter__(self) -> InlineGraph:
         try:
             self.open()
         except BaseException:

@@ -20,9 +20,9 @@ from typing import Any
 
 import zmq
 
-from ..codec import DEFAULT_LIMITS, DecodeError, Limits, decode_body, decode_header
-from ..messages import Heartbeat, Record
-from . import transport
+from streamer.codec import DEFAULT_LIMITS, DecodeError, Limits, decode_body, decode_header
+from streamer.messages import Heartbeat, Record
+from streamer.runtime import transport
 
 HEARTBEAT = "heartbeat"
 _BIG_BODY = 65536  # bodies of at least this size are received without a copy

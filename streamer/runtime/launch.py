@@ -25,8 +25,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO
 
-from .heartbeat_watch import HeartbeatWatch
-from .plan import Plan, PlannedNode
+from streamer.runtime.heartbeat_watch import HeartbeatWatch
+from streamer.runtime.plan import Plan, PlannedNode
 
 log = logging.getLogger("streamer.launch")
 BACKOFF_BASE_S, BACKOFF_MAX_S = 0.25, 8.0
@@ -76,7 +76,7 @@ class Launcher:
         self.stop_reason = ""
 
     def _runner_command(self, n: PlannedNode) -> list[str]:
-        return [sys.executable, "-m", "streamer.runtime.runner", str(self.plan.pipeline.path), n.id,
+        return [sys.executable, "-m", self.plan.kinds.entry, str(self.plan.pipeline.path), n.id,
                 "--run-dir", str(self.plan.run_dir)]
 
     # ---- children ------------------------------------------------------------------------

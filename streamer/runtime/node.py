@@ -1,10 +1,12 @@
 """Node contract: a node declares its inputs, outputs and parameters and turns records into
 ``(output, record)`` pairs. It never sees a socket; the runner owns transport.
 
-A node kind is a subclass of :class:`Node` in ``nodes/<kind>.py`` (see ``nodes/__init__.py``).
+A node kind is a subclass of :class:`Node`; the runtime learns the kinds from a
+:class:`NodeKinds` its caller passes in (the CLI passes ``nodes.KINDS``, one module per kind in
+``nodes/``), so nothing under ``streamer/runtime`` imports ``nodes``.
 Node logic is testable in-process::
 
-    node = PoseNode("pose", {"calibration": "calib.toml"}, NodeContext.for_tests())
+    node = Pose("pose", {"calibration": "calib.toml"}, NodeContext.for_tests())
     node.open()
     out = list(node.on_input("frames", frameset))   # [("joints", Joints3D(...))]
     out += list(node.flush())
@@ -13,13 +15,13 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-from ..errors import ConfigError
-from ..messages import Record
+from streamer.errors import ConfigError
+from streamer.messages import Record
 
 Output = tuple[str, Record]
 
@@ -63,7 +65,7 @@ class NodeContext:
     pipeline_text: str = ""
 
     @classmethod
-    def for_tests(cls, node_id: str = "test", config_dir: Path | str = ".") -> "NodeContext":
+    def for_tests(cls, node_id: str = "test", config_dir: Path | str = ".") -> NodeContext:
         return cls(node_id=node_id, config_dir=Path(config_dir), run_dir=Path(config_dir),
                    log=logging.getLogger(f"streamer.node.{node_id}"))
 
@@ -197,3 +199,17 @@ def run_inline(node: Node, inputs: Iterable[tuple[str, Record]]) -> list[Output]
     finally:
         node.close()
     return out
+
+
+@dataclass(frozen=True)
+class NodeKinds:
+    """Where node kinds come from, filled by the caller (``nodes.KINDS`` for this project's).
+
+    ``resolve(kind)`` returns the :class:`Node` subclass of a kind (ConfigError naming the known
+    kinds if there is none); every child process of a launched pipeline runs
+    ``python -m <entry> CONFIG NODE_ID --run-dir DIR`` (``entry`` calls
+    :func:`streamer.runtime.runner.main` with these kinds).
+    """
+
+    resolve: Callable[[str], type[Node]]
+    entry: str

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..config import RESTART_POLICIES, NodeConfig, Pipeline
-from ..errors import ConfigError
-from ..messages import Record
-from . import transport
-from .node import POLICIES, Node
+from streamer.config import RESTART_POLICIES, NodeConfig, Pipeline
+from streamer.errors import ConfigError
+from streamer.messages import Record
+from streamer.runtime import transport
+from streamer.runtime.node import POLICIES, Node, NodeKinds
 
 ID_RE = re.compile(r"^[a-z0-9_-]+$")
 TOP_KEYS = {"pipeline", "nodes"}
@@ -74,6 +74,7 @@ class Plan:
     pipeline: Pipeline
     run_dir: Path
     nodes: list[PlannedNode]  # start order: consumers before producers
+    kinds: NodeKinds
     security: Any = None
     _by_id: dict[str, PlannedNode] = field(default_factory=dict, repr=False)
 
@@ -140,12 +141,10 @@ def _check_node_shape(pl: Pipeline, i: int, nc: NodeConfig, seen: set[str]) -> N
             raise _fail(pl, f"{where}.inputs.{name}", f"{topic!r} is not a topic string", "write \"<node id>/<output>\"")
 
 
-def _resolve_io(pl: Pipeline, nc: NodeConfig) -> tuple[type[Node], dict, dict, dict, dict]:
-    from nodes import node_class  # lazily: importing a kind may import OpenCV/numba
-
+def _resolve_io(pl: Pipeline, nc: NodeConfig, kinds: NodeKinds) -> tuple[type[Node], dict, dict, dict, dict]:
     where = f"node {nc.id!r}"
     try:
-        cls = node_class(nc.kind)
+        cls = kinds.resolve(nc.kind)
     except ConfigError as e:
         raise _fail(pl, f"{where}.kind", e.problem, e.remedy) from None
     try:
@@ -224,19 +223,20 @@ def _check_endpoints(pl: Pipeline, nodes: list[PlannedNode], curve) -> None:
                             "give the producer a tcp://<interface>:<port> endpoint reachable from the consumer")
 
 
-def validate(pipeline: Pipeline, run_dir: str | Path | None = None) -> Plan:
-    """Check ``pipeline`` completely and return its :class:`Plan`. Raises ConfigError."""
+def validate(pipeline: Pipeline, run_dir: str | Path | None = None, *, kinds: NodeKinds) -> Plan:
+    """Check ``pipeline`` completely and return its :class:`Plan`, its node kinds looked up in
+    ``kinds`` (e.g. ``nodes.KINDS``). Raises ConfigError."""
     pl = pipeline
     _check_keys(pl)
     seen: set[str] = set()
     for i, nc in enumerate(pl.nodes):
         _check_node_shape(pl, i, nc, seen)
-    resolved = {nc.id: _resolve_io(pl, nc) for nc in pl.nodes}
+    resolved = {nc.id: _resolve_io(pl, nc, kinds) for nc in pl.nodes}
     out_specs = {nid: r[3] for nid, r in resolved.items()}
     edges: dict[str, set[str]] = {nc.id: set() for nc in pl.nodes}
     planned_inputs: dict[str, dict[str, PlannedInput]] = {}
     for nc in pl.nodes:
-        cls, params, specs, outs, wiring = resolved[nc.id]
+        _cls, _params, specs, _outs, wiring = resolved[nc.id]
         for name in wiring:
             if name not in specs:
                 raise _fail(pl, f"node {nc.id!r}.inputs.{name}", f"kind {nc.kind!r} has no input {name!r}",
@@ -271,7 +271,7 @@ def validate(pipeline: Pipeline, run_dir: str | Path | None = None) -> Plan:
     except ConfigError as e:
         raise _fail(pl, "pipeline.security", e.problem, e.remedy) from None
     _check_endpoints(pl, sorted(nodes, key=lambda n: order[n.id]), curve)  # report in config order
-    return Plan(pl, run_dir, nodes, curve)
+    return Plan(pl, run_dir, nodes, kinds, curve)
 
 
 def format_plan(plan: Plan) -> str:

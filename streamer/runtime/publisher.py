@@ -23,8 +23,8 @@ from collections.abc import Callable
 
 import zmq
 
-from ..codec import encode_body, encode_header
-from ..messages import Record
+from streamer.codec import encode_body, encode_header
+from streamer.messages import Record
 
 _nothing: Callable[[], None] = lambda: None  # noqa: E731
 _send = zmq.backend.Socket.send  # pyzmq's C-level send, without the sugar layer's Python frame

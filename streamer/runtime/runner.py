@@ -1,4 +1,4 @@
-"""Run ONE node of a pipeline in this process: ``python -m streamer.runtime.runner CONFIG NODE_ID``.
+"""Run ONE node of a pipeline in this process (``python -m nodes CONFIG NODE_ID``, see :func:`main`).
 
 Lifecycle (states published on ``<id>/heartbeat`` every ``heartbeat_s``, default 0.5 s, each
 carrying the node's stats counters):
@@ -35,14 +35,14 @@ from pathlib import Path
 
 import zmq
 
-from ..config import Pipeline, load_pipeline
-from ..errors import ConfigError, StreamerError
-from ..messages import Heartbeat, Record
-from ..runtime.node import Node, NodeContext
-from . import transport
-from .inputs import HEARTBEAT, InputSet, RateLimitedLog
-from .wiring import wiring
-from .publisher import Publisher
+from streamer.config import Pipeline, load_pipeline
+from streamer.errors import ConfigError, StreamerError
+from streamer.messages import Heartbeat, Record
+from streamer.runtime import transport
+from streamer.runtime.inputs import HEARTBEAT, InputSet, RateLimitedLog
+from streamer.runtime.node import Node, NodeContext, NodeKinds
+from streamer.runtime.publisher import Publisher
+from streamer.runtime.wiring import wiring
 
 EXIT_DONE, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2
 
@@ -50,9 +50,9 @@ EXIT_DONE, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2
 class NodeRunner:
     """Owns the sockets, heartbeats, signals and stats of one node (see module docstring)."""
 
-    def __init__(self, pipeline: Pipeline, node_id: str, run_dir: Path | str,
+    def __init__(self, pipeline: Pipeline, node_id: str, run_dir: Path | str, kinds: NodeKinds,
                  stop_event: threading.Event | None = None, node_class: type[Node] | None = None):
-        self.pipeline, self.id, self.run_dir = pipeline, node_id, Path(run_dir)
+        self.pipeline, self.id, self.run_dir, self.kinds = pipeline, node_id, Path(run_dir), kinds
         self.stop_event = stop_event
         self.node_class = node_class
         self.log = logging.getLogger(f"streamer.runner.{node_id}")
@@ -114,7 +114,7 @@ class NodeRunner:
                                       type(rec).__name__, name, getattr(spec, "__name__", "none"))
                     continue
                 self.pub.send(f"{self.id}/{name}", rec, idle=self.heartbeat, abort=self._abort_send)
-        except Exception as e:  # noqa: BLE001 - node code may raise anything; keep running
+        except Exception as e:
             self.stats[f"error_{where}"] += 1
             self.rlog.warning(f"err:{where}", "%s raised %s: %s", where, type(e).__name__, e, exc_info=True)
 
@@ -142,7 +142,7 @@ class NodeRunner:
             if self.node is not None:
                 try:
                     self.node.close()
-                except Exception:  # noqa: BLE001
+                except Exception:
                     self.log.exception("close() raised")
             if self.inputs is not None:
                 self.inputs.close()
@@ -156,15 +156,14 @@ class NodeRunner:
             self.log.info("exit %d; stats %s", code, dict(sorted(self.stats.items())))
 
     def _setup(self, ctx: zmq.Context) -> transport.Authenticator | None:
-        import nodes
         p = self.pipeline
         cfg = p.node(self.id)
-        cls = self.node_class or nodes.node_class(cfg.kind)
+        cls = self.node_class or self.kinds.resolve(cfg.kind)
         nctx = NodeContext(node_id=self.id, config_dir=p.config_dir, run_dir=self.run_dir,
                            log=logging.getLogger(f"streamer.node.{self.id}"), stats=self.stats,
                            pipeline_text=p.text)
         self.node = cls(self.id, cfg.params, nctx)
-        w = wiring(p, self.id, cls, self.node.p, self.run_dir)
+        w = wiring(p, self.id, cls, self.node.p, self.run_dir, self.kinds)
         self.out_specs = w.outputs
         curve = transport.security_settings(p) if w.needs_curve else None
         auth = None
@@ -246,13 +245,13 @@ class NodeRunner:
             for name in inputs.take_restarts():
                 try:
                     node.on_upstream_restart(name)
-                except Exception as e:  # noqa: BLE001
+                except Exception as e:
                     self.stats["error_on_upstream_restart"] += 1
                     self.rlog.warning("err:restart", "on_upstream_restart raised %s", e, exc_info=True)
             for b, _header, rec in deliveries:
                 try:
                     outs = node.on_input(b.name, rec)
-                except Exception as e:  # noqa: BLE001
+                except Exception as e:
                     self.stats["error_on_input"] += 1
                     self.rlog.warning("err:on_input", "on_input raised %s: %s", type(e).__name__, e, exc_info=True)
                     continue
@@ -284,19 +283,22 @@ class NodeRunner:
 
 
 def run_node(pipeline: Pipeline, node_id: str, run_dir: Path | str | None = None,
-             stop_event: threading.Event | None = None, *, node_class: type[Node] | None = None) -> int:
+             stop_event: threading.Event | None = None, *, kinds: NodeKinds,
+             node_class: type[Node] | None = None) -> int:
     """Run node ``node_id`` of ``pipeline`` until done or stopped; returns the exit code.
 
-    ``run_dir`` defaults to :func:`.transport.default_run_dir`. ``node_class`` overrides the
-    kind lookup (tests). ``stop_event`` (set from another thread) requests a graceful stop.
+    ``kinds`` resolves node kinds (this node's and its consumers', for their input policies);
+    ``run_dir`` defaults to :func:`.transport.default_run_dir`. ``node_class`` overrides this
+    node's kind lookup (tests). ``stop_event`` (set from another thread) requests a graceful stop.
     """
     if run_dir is None:
         run_dir = transport.default_run_dir(pipeline)
-    return NodeRunner(pipeline, node_id, run_dir, stop_event, node_class).run()
+    return NodeRunner(pipeline, node_id, run_dir, kinds, stop_event, node_class).run()
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m streamer.runtime.runner", description=__doc__.split("\n")[0])
+def main(argv: list[str] | None, kinds: NodeKinds) -> int:
+    """Command line of one child process: ``python -m <kinds.entry> CONFIG NODE_ID [--run-dir D]``."""
+    ap = argparse.ArgumentParser(prog=f"python -m {kinds.entry}", description=__doc__.split("\n")[0])
     ap.add_argument("config", help="pipeline TOML file")
     ap.add_argument("node_id", help="id of the node to run")
     ap.add_argument("--run-dir", default=None, help="directory for ipc sockets (default /tmp/streamer-<uid>/<name>)")
@@ -312,8 +314,4 @@ def main(argv: list[str] | None = None) -> int:
     except StreamerError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_CONFIG
-    return run_node(pipeline, args.node_id, run_dir)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    return run_node(pipeline, args.node_id, run_dir, kinds=kinds)

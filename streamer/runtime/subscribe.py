@@ -22,13 +22,13 @@ from typing import Any
 
 import zmq
 
-from ..codec import DEFAULT_LIMITS, Limits
-from ..config import Pipeline, load_pipeline
-from ..errors import ConfigError
-from ..messages import Record
-from . import transport
-from .inputs import Binding, InputSet
-from .wiring import producer_of
+from streamer.codec import DEFAULT_LIMITS, Limits
+from streamer.config import Pipeline, load_pipeline
+from streamer.errors import ConfigError
+from streamer.messages import Record
+from streamer.runtime import transport
+from streamer.runtime.inputs import Binding, InputSet
+from streamer.runtime.wiring import producer_of
 
 log = logging.getLogger("streamer.subscribe")
 
@@ -75,7 +75,7 @@ class Subscription:
             if not re.match(r"^(ipc://.+|inproc://.+|tcp://[^:/]+:\d+)$", endpoint):
                 raise ConfigError(f"endpoint {endpoint!r} is not a ZeroMQ endpoint",
                                   "use tcp://HOST:PORT or ipc://PATH (`streamer plan CONFIG` prints every node's)")
-            endpoints = {u: endpoint for u in set(ups.values())}
+            endpoints = dict.fromkeys(set(ups.values()), endpoint)
             remote = curve_server_public is not None or not transport.is_loopback(endpoint)
             secure = set(endpoints) if remote else set()
         if curve_server_public is not None:
@@ -109,7 +109,7 @@ class Subscription:
         """Producer node id → :class:`~streamer.runtime.inputs.Upstream` (state, pid, stats)."""
         return self._inputs.upstreams
 
-    def __iter__(self) -> "Subscription":
+    def __iter__(self) -> Subscription:
         return self
 
     def __next__(self) -> tuple[str, dict[str, Any], Record]:
@@ -137,7 +137,7 @@ class Subscription:
             self._inputs.close()
             self._ctx.term()
 
-    def __enter__(self) -> "Subscription":
+    def __enter__(self) -> Subscription:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -146,7 +146,7 @@ class Subscription:
     def __del__(self) -> None:
         try:
             self.close()
-        except Exception:  # noqa: BLE001
+        except Exception:
             pass
 
 

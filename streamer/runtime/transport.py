@@ -36,8 +36,8 @@ from typing import Any
 
 import zmq
 
-from ..config import NodeConfig, Pipeline
-from ..errors import ConfigError, TransportError
+from streamer.config import NodeConfig, Pipeline
+from streamer.errors import ConfigError, TransportError
 
 log = logging.getLogger("streamer.transport")
 
@@ -300,6 +300,6 @@ def setting(pipeline: Pipeline | None, key: str, default: Any, typ: type | tuple
     v = pipeline.settings.get(key, default)
     if typ is float and type(v) is int:
         v = float(v)
-    if not isinstance(v, typ) or isinstance(v, bool) and typ is not bool:
+    if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
         raise ConfigError(f"[pipeline] {key} = {v!r} has the wrong type", f"use a {getattr(typ, '__name__', typ)}")
     return v

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import Pipeline
-from ..errors import ConfigError
-from ..messages import Record
-from ..runtime.node import Node
-from . import transport
-from .inputs import HEARTBEAT, Binding
+from streamer.config import Pipeline
+from streamer.errors import ConfigError
+from streamer.messages import Record
+from streamer.runtime import transport
+from streamer.runtime.inputs import HEARTBEAT, Binding
+from streamer.runtime.node import Node, NodeKinds
 
 log = logging.getLogger("streamer.wiring")
 
@@ -45,26 +45,20 @@ def producer_of(pipeline: Pipeline, topic: str) -> str:
     return best
 
 
-def input_policies(pipeline: Pipeline, node_id: str) -> dict[str, str]:
-    """Input name → policy of node ``node_id`` (``all`` when its kind cannot be loaded)."""
-    return {k: pol for k, (_t, pol) in input_wiring(pipeline, node_id).items()}
-
-
-def input_wiring(pipeline: Pipeline, node_id: str) -> dict[str, tuple[str, str]]:
+def input_wiring(pipeline: Pipeline, node_id: str, kinds: NodeKinds) -> dict[str, tuple[str, str]]:
     """Input name → (topic, policy) of node ``node_id``: its ``[inputs]`` as its kind's
     :meth:`~streamer.runtime.node.Node.input_topics` expands them (policy ``all`` and the
     configured inputs when its kind cannot be loaded)."""
-    import nodes
     n = pipeline.node(node_id)
     try:
-        cls = nodes.node_class(n.kind)
+        cls = kinds.resolve(n.kind)
         try:
             params: dict[str, Any] = cls.resolve_params(n.params, pipeline.config_dir)
         except ConfigError:
             params = dict(n.params)
         specs = cls.input_specs(params)
         topics = cls.input_topics(params, dict(n.inputs))
-    except Exception as e:  # noqa: BLE001 - a broken consumer must not stop its producer
+    except Exception as e:
         log.debug("cannot load input specs of %r (%s); assuming policy 'all'", node_id, e)
         return {k: (t, "all") for k, t in n.inputs.items()}
     return {k: (t, specs[k].policy if k in specs else "all") for k, t in topics.items()}
@@ -80,7 +74,7 @@ def _mentions(n, topics: set[str]) -> bool:
 
 
 def wiring(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, Any],
-           run_dir: Path | str) -> Wiring:
+           run_dir: Path | str, kinds: NodeKinds) -> Wiring:
     """Everything the runner needs to know about ``node_id``'s sockets. Raises ConfigError."""
     cfg = pipeline.node(node_id)
     eps = transport.resolve_endpoints(pipeline, run_dir)
@@ -112,7 +106,7 @@ def wiring(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, 
             continue
         if not _mentions(n, mine):  # cheap test first: loading a kind may import numba/OpenCV
             continue
-        ins = input_wiring(pipeline, n.id)
+        ins = input_wiring(pipeline, n.id, kinds)
         topics = {t for t, _pol in ins.values() if t in mine}
         for t in topics:
             expected[t] = expected.get(t, 0) + 1

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
-from .keyframes import Timeline
-from .performer import GROUP_CHANNELS, NOMINAL_REST, Performer
+from streamer.errors import ConfigError
+from streamer.synth.keyframes import Timeline
+from streamer.synth.performer import GROUP_CHANNELS, NOMINAL_REST, Performer
 
 ACTIONS: tuple[str, ...] = ("bend", "bend_up", "squat", "squat_up", "kick", "punch", "uppercut", "march")
 #: posture each action starts from and leaves (rest = standing)
-PRE: dict[str, str] = {a: "stand" for a in ACTIONS} | {"bend_up": "bent", "squat_up": "squat"}
-POST: dict[str, str] = {a: "stand" for a in ACTIONS} | {"bend": "bent", "squat": "squat"}
+PRE: dict[str, str] = dict.fromkeys(ACTIONS, "stand") | {"bend_up": "bent", "squat_up": "squat"}
+POST: dict[str, str] = dict.fromkeys(ACTIONS, "stand") | {"bend": "bent", "squat": "squat"}
 ARMS, LEGS = ("left_arm", "right_arm"), ("left_leg", "right_leg")
 
 
@@ -172,7 +172,7 @@ def plan_punch(tl: Timeline, st: Style) -> None:
     legs = st.rng.random() < 0.6
     guard = _guard(st, legs)
     tl.move(st.dur(0.45), guard, {g: st.lag((0.0, 0.15), (0.75, 1.0)) for g in ARMS})
-    for i in range(int(st.o.get("punches", 1 if st.rng.random() < 0.75 else 2))):
+    for _i in range(int(st.o.get("punches", 1 if st.rng.random() < 0.75 else 2))):
         tl.move(st.dur(0.22), {A: st.pose(A, "extend", flex=95.0, abd=5.0, twist=5.0, hinge=8.0),
                                "trunk": {"yaw": ys * st.ang("trunk", "yaw", 18.0, "extend")}})
         st.maybe_hold(tl, 0.3, 0.1, 0.2)
@@ -210,8 +210,9 @@ def plan_march(tl: Timeline, st: Style) -> None:
     if forward and "_max_forward" in st.o:
         n = max(2, min(n, int(st.o["_max_forward"])))
     st.o["_forward_steps"] = n if forward else 0
+    s = _other(lead)
     for i in range(n):
-        s = lead if i % 2 == 0 else _other(s)
+        s = _other(s)
         L, O = f"{s}_leg", f"{_other(s)}_leg"
         fwd, back = f"{_other(s)}_arm", f"{s}_arm"
         k = f"step{min(i, 1)}"

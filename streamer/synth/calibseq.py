@@ -16,12 +16,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..camera import Camera
-from ..errors import ConfigError
-from ..io.recording import RecordingWriter
-from ..messages import FrameSet
-from .charuco import DEFAULT_BOARD, random_board_poses, render_charuco_views
-from .session import DEFAULT_START_NS, attach_rig, camera_frameset
+from streamer.errors import ConfigError
+from streamer.geometry.camera import Camera
+from streamer.io.recording import RecordingWriter
+from streamer.messages import FrameSet
+from streamer.synth.charuco import DEFAULT_BOARD, random_board_poses, render_charuco_views
+from streamer.synth.session import DEFAULT_START_NS, attach_rig, camera_frameset
 
 
 def write_calibration_session(path: str | Path, cams: Sequence[Camera], n_views: int, rng: np.random.Generator, *,

@@ -23,8 +23,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from ..calib.board import BoardSpec
-from ..camera import Camera
+from streamer.calib.board import BoardSpec
+from streamer.geometry.camera import Camera
 
 #: a poster-sized board for room-scale rigs (5 × 7 squares of 16 cm, 12 cm DICT_4X4_50 markers)
 DEFAULT_BOARD = BoardSpec(kind="charuco", columns=5, rows=7, square_m=0.16, marker_m=0.12, dictionary="DICT_4X4_50")

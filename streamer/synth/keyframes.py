@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..skeleton import LIMB_NAMES
-from .performer import CHANNELS, GROUP_CHANNELS, GROUP_OFFSET, GROUPS, channel_limits
+from streamer.skeleton import LIMB_NAMES
+from streamer.synth.performer import CHANNELS, GROUP_CHANNELS, GROUP_OFFSET, GROUPS, channel_limits
 
 #: a limb keyframe segment counts as a movement if some channel changes by more than this (deg)
 MOVE_DEG = 4.0

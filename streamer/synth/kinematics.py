@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..io.rotation import axis_rotation as _rot
-from ..skeleton import JOINT_INDEX, LIMBS, N_JOINTS
-from .performer import GROUP_OFFSET, Performer
+from streamer.geometry.rotation import axis_rotation as _rot
+from streamer.skeleton import JOINT_INDEX, LIMBS, N_JOINTS
+from streamer.synth.performer import GROUP_OFFSET, Performer
 
 _J = JOINT_INDEX
 

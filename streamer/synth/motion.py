@@ -15,17 +15,27 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..io.clips import Clip
-from ..skeleton import LIMB_INDEX
-from .actions import ACTIONS, PLANNERS, POST, PRE, Style
-from .keyframes import Timeline, interpolate, physiological_noise
-from .kinematics import body_fk, place
-from .noise import corrupt
-from .performer import CHANNELS, Performer, random_performer
+from streamer.errors import ConfigError
+from streamer.io.clips import Clip
+from streamer.skeleton import LIMB_INDEX
+from streamer.synth.actions import ACTIONS, PLANNERS, POST, PRE, Style
+from streamer.synth.keyframes import Timeline, interpolate, physiological_noise
+from streamer.synth.kinematics import body_fk, place
+from streamer.synth.noise import corrupt
+from streamer.synth.performer import CHANNELS, Performer, random_performer
 
-__all__ = ["ACTIONS", "Motion", "Performer", "random_performer", "generate_action", "generate_session",
-           "random_script", "random_variation", "corrupt", "CHANNELS"]
+__all__ = [
+    "ACTIONS",
+    "CHANNELS",
+    "Motion",
+    "Performer",
+    "corrupt",
+    "generate_action",
+    "generate_session",
+    "random_performer",
+    "random_script",
+    "random_variation",
+]
 
 STARTERS: tuple[str, ...] = ("bend", "squat", "kick", "punch", "uppercut", "march")
 _FOLLOW = {"bend": "bend_up", "squat": "squat_up"}

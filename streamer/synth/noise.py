@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
+from streamer.errors import ConfigError
 
 
 def corrupt(joints: np.ndarray, rng: np.random.Generator, noise_mm: float = 0.0, dropout: float = 0.0,

@@ -17,7 +17,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..skeleton import BONES, JOINT_INDEX, LIMB_NAMES
+from streamer.skeleton import BONES, JOINT_INDEX, LIMB_NAMES
 
 GROUPS: tuple[str, ...] = ("trunk",) + LIMB_NAMES
 TRUNK_CHANNELS: tuple[str, ...] = ("pitch", "roll", "yaw", "head")

@@ -30,10 +30,19 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..camera import Camera
-from ..skeleton import DEFAULT_MARKER_IDS, JOINT_INDEX, N_JOINTS
-from .visibility import (DRAWN_STATES, DROPPED, PARTIAL, TORSO_QUAD, UNDER_OCCLUDER, VISIBLE, inside_convex,
-                         marker_axes, occlusion_state, quads_overlap)
+from streamer.geometry.camera import Camera
+from streamer.skeleton import DEFAULT_MARKER_IDS, JOINT_INDEX, N_JOINTS
+from streamer.synth.visibility import (
+    DROPPED,
+    PARTIAL,
+    TORSO_QUAD,
+    UNDER_OCCLUDER,
+    VISIBLE,
+    inside_convex,
+    marker_axes,
+    occlusion_state,
+    quads_overlap,
+)
 
 ARUCO_DICT = cv2.aruco.DICT_4X4_50
 DEFAULT_MARKER_M = 0.14
@@ -57,7 +66,7 @@ MARKER_LAYOUTS: dict[str, dict[str, float]] = {
 def marker_sizes(base_m: float = DEFAULT_MARKER_M, layout: str = "uniform") -> np.ndarray:
     """Per-joint black-square sizes (16,) m for a named layout (:data:`MARKER_LAYOUTS`)."""
     if layout not in MARKER_LAYOUTS:
-        from ..errors import ConfigError
+        from streamer.errors import ConfigError
         raise ConfigError(f"unknown marker layout {layout!r}", f"use one of {', '.join(MARKER_LAYOUTS)}")
     out = np.full(N_JOINTS, float(base_m))
     for name, f in MARKER_LAYOUTS[layout].items():
@@ -102,7 +111,7 @@ class MarkerTextures:
         bits = d.markerSize + 2
         self.cells = bits + 2 * MARGIN_CELLS
         self._tex: dict[int, list[np.ndarray]] = {}
-        for i in set(int(x) for x in ids if x >= 0):
+        for i in {int(x) for x in ids if x >= 0}:
             levels = []
             for c in self.CELLS:
                 m = cv2.aruco.generateImageMarker(d, i, bits * c, borderBits=1)

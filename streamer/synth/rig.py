@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import Camera
-from ..errors import ConfigError
+from streamer.errors import ConfigError
+from streamer.geometry.camera import Camera
 
 Range = float | tuple[float, float]
 
@@ -84,7 +84,7 @@ def make_rig(rng: np.random.Generator, n_cams: int = 2, *, distance_m: Range = (
 
     Returns
     -------
-    list of :class:`streamer.camera.Camera`.
+    list of :class:`streamer.geometry.camera.Camera`.
     """
     if n_cams < 1:
         raise ConfigError(f"rig: n_cams must be ≥ 1, got {n_cams}")

@@ -37,14 +37,14 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..camera import Camera, dumps_calibration
-from ..errors import ConfigError
-from ..io.recording import RecordingWriter
-from ..messages import FrameSet, TruthJoints, TruthUnit
-from ..skeleton import DEFAULT_MARKER_IDS, JOINT_NAMES, N_JOINTS
-from .render import DEFAULT_MARKER_M, CameraRenderer, MarkerTextures
-from .visibility import DRAWN_STATES, STATE_NAMES, VISIBLE, occluder_track, smooth_orientations
-from .rig import CameraClock, make_clocks
+from streamer.errors import ConfigError
+from streamer.geometry.camera import Camera, dumps_calibration
+from streamer.io.recording import RecordingWriter
+from streamer.messages import FrameSet, TruthJoints, TruthUnit
+from streamer.skeleton import DEFAULT_MARKER_IDS, JOINT_NAMES, N_JOINTS
+from streamer.synth.render import DEFAULT_MARKER_M, CameraRenderer, MarkerTextures
+from streamer.synth.rig import CameraClock, make_clocks
+from streamer.synth.visibility import DRAWN_STATES, STATE_NAMES, VISIBLE, occluder_track, smooth_orientations
 
 log = logging.getLogger(__name__)
 DEFAULT_START_NS = 1_700_000_000_000_000_000  # 2023-11-14T22:13:20Z; any base works
@@ -206,7 +206,7 @@ def write_session(path: str | Path, joints: np.ndarray, fps: float, cams: Sequen
                 render_s += time.process_time() - t0
                 n_img += 1
                 states[i, k], uvs[i, k] = res.state, res.uv
-                ok, buf = cv2.imencode(".jpg", res.image, enc)
+                _ok, buf = cv2.imencode(".jpg", res.image, enc)
                 jpg = buf.tobytes()
                 if need[i][k]:
                     pending[(i, k)] = jpg

@@ -13,8 +13,8 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from ..io.rotation import rodrigues
-from ..skeleton import JOINT_INDEX, N_JOINTS
+from streamer.geometry.rotation import rodrigues
+from streamer.skeleton import JOINT_INDEX, N_JOINTS
 
 #: marker states (RenderResult.state). VISIBLE: drawn, unobstructed, inside the image (should be
 #: detected); PARTIAL: drawn but its black square is overlapped by a nearer card or an occluder,

@@ -1,10 +1,10 @@
 """Online action recogniser: LimbSegments in, ActionLabels out (seed §3.4, made online).
 
-Two decoders share the observation stream of :class:`streamer.units.UnitTracker`:
+Two decoders share the observation stream of :class:`streamer.recognise.units.UnitTracker`:
 
 ``units`` — the seed's method: a body action unit closes where the limbs' primitive ends
 coincide; every class's forward variables advance by one step per observation
-(:class:`streamer.hmm.ForwardState`), a provisional label (argmax, softmax posterior) is
+(:class:`streamer.recognise.hmm.ForwardState`), a provisional label (argmax, softmax posterior) is
 published as the unit grows and a final one when it closes.
 
 ``connected`` — our improvement for continuous streams: the class HMMs are joined into one
@@ -18,7 +18,7 @@ unit can no longer change; its end_frame is then the decision frame, the unit's 
 observations get no further label) instead of when the next unit begins.
 
 ``rest_final`` (both decoders; the default model's setting): when the segmenter reports every
-limb at rest (provisional segments, :class:`streamer.units.UnitTracker` "rest" events) for
+limb at rest (provisional segments, :class:`streamer.recognise.units.UnitTracker` "rest" events) for
 ``rest_obs`` observations, the open unit is over: the buffered Viterbi steps are decided along
 the best path that ends a unit there (state exit probabilities), its final label is published
 at once, and the rest itself is no unit (the decoder restarts at the next moving observation).
@@ -33,12 +33,12 @@ from collections import deque
 
 import numpy as np
 
-from .grammar import connected_hmm, log_emissions, viterbi_step
-from .hmm import ForwardState, softmax
-from .messages import ActionLabel, LimbSegment
-from .model import Model
-from .skeleton import LIMB_INDEX
-from .units import UnitTracker
+from streamer.messages import ActionLabel, LimbSegment
+from streamer.recognise.grammar import connected_hmm, log_emissions, viterbi_step
+from streamer.recognise.hmm import ForwardState, softmax
+from streamer.recognise.model import Model
+from streamer.recognise.units import UnitTracker
+from streamer.skeleton import LIMB_INDEX
 
 DECODERS = ("connected", "units")
 
@@ -242,7 +242,7 @@ class Recognizer:
 
 def warm_up(model: Model) -> None:
     """Compile/load every kernel the recogniser uses (call from a node's open())."""
-    from .hmm import warm_up as hw
+    from streamer.recognise.hmm import warm_up as hw
     hw()
     r = Recognizer(model)
     b = r.bank

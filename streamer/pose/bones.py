@@ -1,6 +1,6 @@
 """Skeleton length constraints and their robust estimate (DESIGN §4.2).
 
-The IK (:mod:`streamer.ik`) holds every bone parent(j) → j and a few extra rigid pairs
+The IK (:mod:`streamer.pose.ik`) holds every bone parent(j) → j and a few extra rigid pairs
 (shoulder and hip girdles) at lengths estimated as the median of the first good samples,
 then fixed. Joints never seen at all fall back to anchors (pelvis between the hips, neck
 between the shoulders).
@@ -9,8 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .skeleton import JOINT_INDEX, LIMBS, PARENTS
-
+from streamer.skeleton import JOINT_INDEX, LIMBS, PARENTS
 
 #: extra fixed-distance constraints beyond the bones (rigid shoulder and hip girdles)
 EXTRA_PAIRS: tuple[tuple[int, int], ...] = ((JOINT_INDEX["l_shoulder"], JOINT_INDEX["r_shoulder"]),
@@ -31,7 +30,7 @@ ANCHORS: tuple[tuple[int, int, int, int, int, int], ...] = (
 #: the hip centres, the chest 0.15 H above the pelvis — streamer.synth.performer's body, so
 #: α = 0.03 / 0.18; the neck ≈ 2 cm above the shoulder line, hips ≈ 0.55 shoulder width). The
 #: pelvis wears no marker in the compact layout, so its α (and with it the pelvis–hip lengths of
-#: the rigid pelvis, streamer.ikfill) stays this default.
+#: the rigid pelvis, streamer.pose.ikfill) stays this default.
 ANCHOR_ALPHA: tuple[float, ...] = (0.165, 0.1, 0.55, 0.55)
 
 
@@ -75,7 +74,7 @@ NOMINAL_RATIO: dict[tuple[str, str], float] = {
 
 def nominal_ratios(pairs: np.ndarray) -> np.ndarray:
     """(C,) nominal length / height of each pair (NaN for unknown pairs and the root)."""
-    from .skeleton import JOINT_NAMES
+    from streamer.skeleton import JOINT_NAMES
     return np.array([NOMINAL_RATIO.get((JOINT_NAMES[a], JOINT_NAMES[b]), np.nan) if a >= 0 else np.nan
                      for a, b in pairs])
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .jacobi import jacobi_sym
+from streamer.geometry.jacobi import jacobi_sym
 
 N_SUMS = 10
 

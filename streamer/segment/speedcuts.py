@@ -1,7 +1,7 @@
 """Speed-minimum cuts of the online limb segmentation (``SegmentParams.cues`` bit 4; not in
-the seed), as a mixin of :class:`streamer.segmenter.LimbSegmenter`.
+the seed), as a mixin of :class:`streamer.segment.segmenter.LimbSegmenter`.
 
-The numba kernel (:func:`streamer.segstep.speed_track`) tracks the limb speed v (the sum of the
+The numba kernel (:func:`streamer.segment.step.speed_track`) tracks the limb speed v (the sum of the
 upper- and lower-limb unit vectors' angular speeds, rad/s, known ``speed_half_window`` frames
 late) and confirms its extrema with hysteresis. A dip between two maxima is a boundary when it
 is deep enough; its cut(s) go where the speed leaves / re-enters a low band (one cut in the
@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .messages import LimbSegment
-from .segstep import FS_MODE, IS_N
+from streamer.messages import LimbSegment
+from streamer.segment.step import FS_MODE, IS_N
 
 
 class SpeedCuts:

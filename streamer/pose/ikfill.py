@@ -24,7 +24,7 @@ Gauss-Newton on the 6 pose increments (:func:`fit_rigid`) to
   a pull of its z axis to world up (σ ``sd_up`` rad: the rotation about the hip axis is seen by
   nothing else).
 
-:class:`streamer.pose.PoseEstimator` fits the thorax, then the pelvis (the fitted chest as a
+:class:`streamer.pose.estimator.PoseEstimator` fits the thorax, then the pelvis (the fitted chest as a
 neighbour), then the thorax again with the fitted pelvis as a neighbour when a thorax joint is
 unseen. Triangulated joints stay, one-view ones go to their ray's point nearest the fit,
 unseen ones take the fit (the pelvis joint always: a pelvis consistent with its hips).
@@ -36,7 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .skeleton import JOINT_INDEX as _J, N_JOINTS
+from streamer.skeleton import JOINT_INDEX as _J
+from streamer.skeleton import N_JOINTS
 
 #: the rigid body's joints, in template order, and the neighbour joint each is held at a bone length from
 BODY = np.array([_J["pelvis"], _J["l_hip"], _J["r_hip"]], np.int64)

@@ -14,7 +14,7 @@ cluster getting ≥ 1. Total = K exactly whenever there are at least K distinct 
 
 Feature sets (``feature_set``): ``"seed"`` = the seed's method as written (level 1 on the
 emitted plane, level 2 on [β1 f1 β2 f2]); ``"descriptor"`` (default) = level 1 on the plane
-refitted on the segment's own frames (:mod:`streamer.descriptor`), level 2 on the
+refitted on the segment's own frames (:mod:`streamer.segment.descriptor`), level 2 on the
 standardised, group-weighted [descriptor kinematics | β1 f1 β2 f2] (:data:`DEFAULT_WEIGHTS`;
 each group's weight is spread over its dimensions, w/√dim, so a 3-vector counts like a scalar;
 the refitted plane's embedding is a level-2 group too, weight 0 by default — measured no gain).
@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .descriptor import DIM, LAYOUT
-from .skeleton import LIMB_NAMES
+from streamer.segment.descriptor import DIM, LAYOUT
+from streamer.skeleton import LIMB_NAMES
 
 #: share of a limb's primitive count given to plane clusters (measured, see module docstring)
 PLANE_FRACTION = 0.7
@@ -278,7 +278,7 @@ class PrimitiveModel:
     @classmethod
     def fit(cls, data: dict[str, tuple[np.ndarray, ...]], clusters: dict[str, int] | list[int],
             seed: int = 0, plane_fraction: float = PLANE_FRACTION, feature_set: str = "seed",
-            weights: dict | None = None) -> "PrimitiveModel":
+            weights: dict | None = None) -> PrimitiveModel:
         """``data[limb] = (planes (n,4), features (n,4)[, descriptors (n, DIM)])``; ``clusters``
         per limb (dict or LIMB_NAMES order)."""
         if not isinstance(clusters, dict):

@@ -18,7 +18,7 @@ class UnitScore:
     pred: list[str] = field(default_factory=list)      # matched predicted class ("" = none)
     insertions: int = 0
 
-    def extend(self, other: "UnitScore") -> None:
+    def extend(self, other: UnitScore) -> None:
         self.truth += other.truth
         self.pred += other.pred
         self.insertions += other.insertions

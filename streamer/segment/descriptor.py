@@ -46,7 +46,7 @@ def tls_plane(p: np.ndarray) -> np.ndarray:
     if len(p) < 3:
         return np.full(4, np.nan)
     c = p.mean(axis=0)
-    w, v = np.linalg.eigh((p - c).T @ (p - c))
+    _w, v = np.linalg.eigh((p - c).T @ (p - c))
     n = v[:, 0]
     n = n * (1.0 if n[np.argmax(np.abs(n))] >= 0 else -1.0)
     return np.append(n, -n @ c)
@@ -158,7 +158,7 @@ def describe_ring_nb(hist_u, hist_p, a, b, fps, out):
         for i in range(3):
             for j in range(3):
                 S[i, j] += (hist_p[r, i] - cen[i]) * (hist_p[r, j] - cen[j])
-    w, v = np.linalg.eigh(S)
+    _w, v = np.linalg.eigh(S)
     m = 0
     for c in range(1, 3):
         if abs(v[c, 0]) > abs(v[m, 0]):

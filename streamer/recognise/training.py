@@ -2,7 +2,7 @@
 
 clip → (resample to the model's fps) → online segmenter → per-limb segments (cached once) →
 primitives (k-means, seed §3.3) → observation sequences (λ sampling, §3.4.2) → one HMM/MFS
-per class (§3.4.6) → :class:`streamer.model.Model`. Recognition replays the same segments,
+per class (§3.4.6) → :class:`streamer.recognise.model.Model`. Recognition replays the same segments,
 in the segmenter's emission order, through the online :class:`Recognizer`.
 """
 from __future__ import annotations
@@ -13,18 +13,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .hmm_train import TrainParams, fit
-from .io.clips import Clip
-from .messages import LimbSegment
-from .model import Model
-from .primitives import PrimitiveModel
-from .recognizer import Recognizer
-from .skeleton import LIMB_INDEX, LIMB_NAMES
-from .units import UnitParams, sample_observations
+from streamer.io.clips import Clip
+from streamer.messages import LimbSegment
+from streamer.recognise.hmm_train import TrainParams, fit
+from streamer.recognise.model import Model
+from streamer.recognise.primitives import PrimitiveModel
+from streamer.recognise.recognizer import Recognizer
+from streamer.recognise.units import UnitParams, sample_observations
+from streamer.skeleton import LIMB_INDEX, LIMB_NAMES
 
 log = logging.getLogger(__name__)
 
-#: decoder settings stored in a new model (see :mod:`streamer.recognizer`)
+#: decoder settings stored in a new model (see :mod:`streamer.recognise.recognizer`)
 DEFAULT_DECODER = {"decoder": "connected", "lag": 2, "switch_penalty": 0.0, "rest_final": True, "rest_obs": 1,
                    "early_final": True, "min_obs": 4}
 
@@ -58,7 +58,7 @@ def resample(joints: np.ndarray, fps: float, target: float) -> np.ndarray:
 def segment(clip: Clip, fps: float, seg_params=None, noise_m: float = 0.0,
             rng: np.random.Generator | None = None) -> SegmentedClip:
     """Segment one clip at ``fps`` (optionally with Gaussian joint noise σ = noise_m metres)."""
-    from .segmenter import segment_clip
+    from streamer.segment.segmenter import segment_clip
     j = resample(clip.joints, clip.fps, fps)
     if noise_m > 0:
         j = j + (rng or np.random.default_rng()).normal(0.0, noise_m, j.shape)
@@ -73,7 +73,7 @@ def segment(clip: Clip, fps: float, seg_params=None, noise_m: float = 0.0,
 
 def limb_features(clips: list[SegmentedClip]) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Per limb: (planes (n, 4), features (n, 4), descriptors (n, DIM); NaN rows if absent)."""
-    from .descriptor import DIM
+    from streamer.segment.descriptor import DIM
     data: dict[str, tuple[list, list, list]] = {n: ([], [], []) for n in LIMB_NAMES}
     for c in clips:
         for s in c.segments:
@@ -111,10 +111,10 @@ def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitPar
                 decoder: dict | None = None, progress=None, plane_fraction: float | None = None,
                 feature_set: str = "descriptor", weights: dict | None = None) -> Model:
     """Fit primitives and one HMM/MFS per class from segmented clips (``feature_set``,
-    ``weights``: see :mod:`streamer.primitives`)."""
+    ``weights``: see :mod:`streamer.recognise.primitives`)."""
     units = units or UnitParams()
     params = params or TrainParams(seed=seed)
-    from .primitives import default_plane_fraction
+    from streamer.recognise.primitives import default_plane_fraction
     pf = default_plane_fraction(feature_set) if plane_fraction is None else float(plane_fraction)
     prims = PrimitiveModel.fit(limb_features(clips), clusters, seed=seed, plane_fraction=pf,
                                feature_set=feature_set, weights=weights)

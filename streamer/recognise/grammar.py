@@ -1,6 +1,6 @@
 """The connected "grammar" HMM over all class models and its Viterbi kernels (numba).
 
-Used by :class:`streamer.recognizer.Recognizer`'s ``connected`` decoder: the class HMMs are
+Used by :class:`streamer.recognise.recognizer.Recognizer`'s ``connected`` decoder: the class HMMs are
 joined into one HMM — from each state of class c, with its trained exit probability, into
 the entry states of any class — and decoded by fixed-lag Viterbi.
 """
@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .hmm import emission
-from .model import Model
+from streamer.recognise.hmm import emission
+from streamer.recognise.model import Model
 
 
 @njit(cache=True)

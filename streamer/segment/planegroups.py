@@ -1,6 +1,6 @@
 """Online plane groups of one limb: refinement and merge of the greedy planes (seed §3.2.1).
 
-The numba kernel (:mod:`streamer.segstep`) grows the open plane and closes it when a point
+The numba kernel (:mod:`streamer.segment.step`) grows the open plane and closes it when a point
 leaves it (minus its k transition points). Here, on each close, the plane is refined (outliers
 beyond ``d_th`` dropped, seed §3.2.1.1 step 2) and the *tentative* boundary to the next plane
 is decided by the merge test (§3.2.1.2) once the next plane has ``n_merge`` points or closes:
@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .planes import is_planar, plane_from_scatter, refine_plane, scatter_of
-from .segparams import SegmentParams
+from streamer.segment.params import SegmentParams
+from streamer.segment.planes import is_planar, plane_from_scatter, refine_plane, scatter_of
 
 _OPEN_END = 1 << 62
 

@@ -6,12 +6,12 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .errors import ConfigError
+from streamer.errors import ConfigError
 
 
 @dataclass(frozen=True)
 class SegmentParams:
-    """All tunables of :class:`streamer.segmenter.LimbSegmenter` (units in brackets).
+    """All tunables of :class:`streamer.segment.segmenter.LimbSegmenter` (units in brackets).
 
     Defaults of the speed-minimum and segment groups were tuned by coordinate descent on
     synthetic sessions of tuning seeds 0–7 (tools/tune_segmentation.py), never on the
@@ -70,7 +70,7 @@ class SegmentParams:
         min_len / max_len [frames]: cuts closer than min_len to the previous one are
         dropped; a segment reaching max_len is cut at its largest interior peak.
         max_gap [frames]: a joint missing for up to this many frames is bridged by
-        constant-velocity extrapolation (:class:`streamer.gapfill.GapFiller`); a limb whose
+        constant-velocity extrapolation (:class:`streamer.segment.gapfill.GapFiller`); a limb whose
         joints stay missing longer closes its open segment and restarts when they return.
         history [frames]: ring-buffer length (must exceed max_len).
     """
@@ -128,16 +128,16 @@ class SegmentParams:
                               "raise history or lower max_len")
 
     @classmethod
-    def seed(cls, **over) -> "SegmentParams":
+    def seed(cls, **over) -> SegmentParams:
         """The seed's cut sources only (plane boundaries + AR-change peaks, ``cues = 3``) with
         the AR/plane parameters tuned for them on the tuning seeds (tools/tune_segmentation.py
         --seed-mode); the default (speed minima) is more accurate — see the module docs."""
-        base = dict(cues=3, early=0, d_th=0.05, k=5, cutoff_hz=14.0, lam=0.8, lam_d=0.3, peak_lag=3,
-                    peak_rel=0.5, ar_offset=4, min_len=8)
+        base = {"cues": 3, "early": 0, "d_th": 0.05, "k": 5, "cutoff_hz": 14.0, "lam": 0.8, "lam_d": 0.3, "peak_lag": 3,
+                    "peak_rel": 0.5, "ar_offset": 4, "min_len": 8}
         return cls(**{**base, **over})
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SegmentParams":
+    def from_dict(cls, d: dict) -> SegmentParams:
         names = {f.name: f.type for f in fields(cls)}
         bad = set(d) - set(names)
         if bad:

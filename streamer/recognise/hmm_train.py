@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from .hmm import MFSHMM, backward_scaling, forward_scaling, frame_probs
+from streamer.recognise.hmm import MFSHMM, backward_scaling, forward_scaling, frame_probs
 
 log = logging.getLogger(__name__)
 

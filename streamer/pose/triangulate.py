@@ -1,6 +1,6 @@
 """Linear (DLT) triangulation of joints over the views that saw them (DESIGN §4.2).
 
-Pixels are undistorted first (:meth:`streamer.camera.Camera.undistort` → normalised image
+Pixels are undistorted first (:meth:`streamer.geometry.camera.Camera.undistort` → normalised image
 coordinates), then each joint is the homogeneous least-squares solution of the stacked
 projection constraints of ``[R | t]`` of every view that saw it. NaN = unseen: such a view
 contributes no rows (masked), so a NaN view gives exactly the result of removing that view.
@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .camera import Camera
-from .jacobi import jacobi_sym
+from streamer.geometry.camera import Camera
+from streamer.geometry.jacobi import jacobi_sym
 
 
 def undistort_views(cams: list[Camera], uv: np.ndarray) -> np.ndarray:

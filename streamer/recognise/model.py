@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelError
-from .hmm import MFSHMM, ModelBank
-from .primitives import LimbPrimitives, PrimitiveModel
-from .skeleton import JOINT_NAMES, LIMB_NAMES
-from .units import UnitParams
+from streamer.errors import ModelError
+from streamer.recognise.hmm import MFSHMM, ModelBank
+from streamer.recognise.primitives import LimbPrimitives, PrimitiveModel
+from streamer.recognise.units import UnitParams
+from streamer.skeleton import JOINT_NAMES, LIMB_NAMES
 
 FORMAT_VERSION = 3  # 2: primitive feature set + level-2 weights; 3: + derived level-2 group "disp"
 

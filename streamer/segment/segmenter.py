@@ -1,9 +1,9 @@
 """Online per-limb motion segmentation (seed §3.2, DESIGN §4.3) → :class:`LimbSegment` records.
 
-Per frame, :func:`streamer.segstep.limb_step` (numba) runs the streaming part: limb frame,
+Per frame, :func:`streamer.segment.step.limb_step` (numba) runs the streaming part: limb frame,
 greedy plane test, angles, low-pass + de-mean, RLS AR(2), d(t) and its peaks, and the limb
 speed and its extrema. This module handles the rare events: plane close / merge
-(:class:`streamer.planegroups.PlaneGroups`), cuts, the per-segment AR(2) least-squares fit with
+(:class:`streamer.segment.planegroups.PlaneGroups`), cuts, the per-segment AR(2) least-squares fit with
 re-split on a large residual (seed step 6) and the features (plane, [β1 f1 β2 f2]).
 
 Cut sources (``SegmentParams.cues``): 1 = plane boundaries and 2 = confirmed peaks of the
@@ -15,7 +15,7 @@ supplies the planes, the AR features and the residual re-split. Cuts are process
 order (a cut closer than ``min_len`` to a stronger one is dropped: speed > plane > AR); a
 segment is emitted once its end cut is final, with the plane of the group covering most of it.
 The speed-cut decisions, including the low-latency rule and the provisional records of a
-resting limb, live in :mod:`streamer.speedcuts`.
+resting limb, live in :mod:`streamer.segment.speedcuts`.
 """
 from __future__ import annotations
 
@@ -24,26 +24,80 @@ from typing import Protocol
 
 import numpy as np
 
-from .descriptor import DIM, describe_ring_nb
-from .features import ar2_fit_ring, ar_features_theta
-from .gapfill import AnchoredFill, GapFiller, leg_spine_placeholder
-from .messages import LimbSegment
-from .planegroups import PlaneGroups
-from .planes import N_SUMS
-from .segparams import SegmentParams, butter2
-from .speedcuts import SpeedCuts
-from .segstep import (EV_EXIT, EV_MERGE_DUE, EV_MISSING, EV_PEAK, EV_VEXT, FP_AMEAN, FP_ASMEAN,
-                      FP_BQ, FP_DELTA, FP_DTH, FP_FALL, FP_FLOOR, FP_FPS, FP_LAM, FP_LAMD, FP_REL,
-                      FP_RISE, FP_SPREAD, FP_TRMAX, FP_VMARGIN, FS_MN, FS_MODE, FS_EXT_V, IP_H,
-                      IP_K, IP_LAG, IP_M, IP_NMERGE, IP_SGH, IS_EXIT_A, IS_EXIT_B, IS_EXT_K,
-                      IS_EXT_T, IS_MNT, IS_N, IS_PEAK, IS_PSTART, N_FP, N_FS, N_IP, N_IS)
-from .segstep import (F_CS, F_FP, F_FS, F_P, F_PS, F_RING, F_SCR, F_TH, F_WORK, H_COLS, H_P, H_S,
-                      H_U, H_V, H_X, I_IP, I_IS, fbuf_size, limb_step_packed)
+from streamer.messages import LimbSegment
+from streamer.segment.descriptor import DIM, describe_ring_nb
+from streamer.segment.features import ar2_fit_ring, ar_features_theta
+from streamer.segment.gapfill import AnchoredFill, GapFiller, leg_spine_placeholder
+from streamer.segment.params import SegmentParams, butter2
+from streamer.segment.planegroups import PlaneGroups
+from streamer.segment.planes import N_SUMS
+from streamer.segment.speedcuts import SpeedCuts
+from streamer.segment.step import (
+    EV_EXIT,
+    EV_MERGE_DUE,
+    EV_MISSING,
+    EV_PEAK,
+    EV_VEXT,
+    F_CS,
+    F_FP,
+    F_FS,
+    F_P,
+    F_PS,
+    F_RING,
+    F_SCR,
+    F_TH,
+    F_WORK,
+    FP_AMEAN,
+    FP_ASMEAN,
+    FP_BQ,
+    FP_DELTA,
+    FP_DTH,
+    FP_FALL,
+    FP_FLOOR,
+    FP_FPS,
+    FP_LAM,
+    FP_LAMD,
+    FP_REL,
+    FP_RISE,
+    FP_SPREAD,
+    FP_TRMAX,
+    FP_VMARGIN,
+    FS_EXT_V,
+    FS_MN,
+    FS_MODE,
+    H_COLS,
+    H_P,
+    H_S,
+    H_U,
+    H_V,
+    H_X,
+    I_IP,
+    I_IS,
+    IP_H,
+    IP_K,
+    IP_LAG,
+    IP_M,
+    IP_NMERGE,
+    IP_SGH,
+    IS_EXIT_A,
+    IS_EXIT_B,
+    IS_EXT_K,
+    IS_EXT_T,
+    IS_MNT,
+    IS_N,
+    IS_PEAK,
+    IS_PSTART,
+    N_FP,
+    N_FS,
+    N_IP,
+    N_IS,
+    fbuf_size,
+    limb_step_packed,
+)
 
 #: cut kinds, strongest first (a cut closer than min_len to a stronger one is dropped)
 _PRIORITY = {"speed": 0, "plane": 1, "ar": 2, "forced": 3}
-from .skeleton import LIMB_INDEX, LIMBS, Limb
-
+from streamer.skeleton import LIMB_INDEX, LIMBS, Limb
 
 _LEG_ROOTS = (LIMBS[LIMB_INDEX["left_leg"]].root, LIMBS[LIMB_INDEX["right_leg"]].root)
 
@@ -208,7 +262,7 @@ class LimbSegmenter(SpeedCuts):
         ml = self.params.min_len
         keep = []
         q = self._queue
-        for i, (c, kind) in enumerate(q):
+        for _i, (c, kind) in enumerate(q):
             if c >= horizon - ml:
                 keep.append((c, kind))
                 continue

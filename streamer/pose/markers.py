@@ -17,7 +17,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from .errors import ConfigError
+from streamer.errors import ConfigError
 
 
 class JointDetector(Protocol):

@@ -27,7 +27,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from .errors import ConfigError
+from streamer.errors import ConfigError
 
 _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
 
@@ -151,7 +151,7 @@ def load_calibration(path: str | Path) -> list[Camera]:
 def cameras_from_dict(raw: dict[str, Any], where: str = "calibration") -> list[Camera]:
     keys = sorted((k for k in raw if k.startswith("cam_")), key=lambda k: int(k[4:]) if k[4:].isdigit() else 1 << 30)
     if not keys:
-        raise ConfigError(f"{where}: no [cam_0] … tables", "write the aniposelib layout (see streamer/camera.py)")
+        raise ConfigError(f"{where}: no [cam_0] … tables", "write the aniposelib layout (see streamer/geometry/camera.py)")
     cams = []
     for k in keys:
         c = raw[k]

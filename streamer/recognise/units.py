@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: symbol of a limb without data (marginalised by :mod:`streamer.hmm`)
+#: symbol of a limb without data (marginalised by :mod:`streamer.recognise.hmm`)
 UNKNOWN = -1
 N_LIMBS = 4
 

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .planes import N_SUMS, plane_from_scatter, point_plane_distance, scatter_add
-from .rls import rls1_update, rls_update
+from streamer.segment.planes import N_SUMS, plane_from_scatter, point_plane_distance, scatter_add
+from streamer.segment.rls import rls1_update, rls_update
 
 # event bits returned by limb_step
 EV_MISSING, EV_EXIT, EV_MERGE_DUE, EV_PEAK, EV_VEXT = 1, 2, 4, 8, 16
@@ -183,7 +183,7 @@ def limb_step(joints, root, hinge, end, fp, ip, ist, fst, plane_s, closed_s, rin
     """Process one frame of one limb. Returns an event bit mask (EV_*).
 
     ``joints`` (16, 3) float64 metres (world). State arrays are created by
-    :func:`streamer.segmenter.LimbSegmenter` (see there for shapes). On EV_EXIT, ``closed_s``
+    :func:`streamer.segment.segmenter.LimbSegmenter` (see there for shapes). On EV_EXIT, ``closed_s``
     holds the closed plane's scatter (its k last points removed), ``ist[IS_EXIT_A]`` its own
     first point and ``ist[IS_EXIT_B]`` the boundary (frame counts); on EV_PEAK, ``ist[IS_PEAK]`` is the peak's frame count.
     The frame's count is ``ist[IS_N]`` before the call; hist_* rows are indexed count % H.

@@ -11,7 +11,7 @@ marginalised out (factor 1). A symbol ≥ K_s, or one whose probability is below
 floored, so an impossible observation never makes every class −inf at once.
 
 Kernels are numba free functions on arrays (hmmlearn ``_hmmc.forward_scaling`` style);
-training (Baum-Welch) lives in :mod:`streamer.hmm_train`.
+training (Baum-Welch) lives in :mod:`streamer.recognise.hmm_train`.
 """
 from __future__ import annotations
 

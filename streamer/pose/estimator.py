@@ -1,8 +1,8 @@
 """The pose stage: camera images (or 2D detections) in, one corrected 3D stick figure out.
 
-:class:`PoseEstimator` chains :mod:`streamer.markers` (2D joints), :mod:`streamer.triangulate`
-(undistort + DLT), :mod:`streamer.ikfill` (the pelvis and the thorax as rigid bodies fitted to
-points, rays and bone lengths: unseen torso joints) and :mod:`streamer.ik` (bone lengths,
+:class:`PoseEstimator` chains :mod:`streamer.pose.markers` (2D joints), :mod:`streamer.pose.triangulate`
+(undistort + DLT), :mod:`streamer.pose.ikfill` (the pelvis and the thorax as rigid bodies fitted to
+points, rays and bone lengths: unseen torso joints) and :mod:`streamer.pose.ik` (bone lengths,
 prediction, IK correction) and keeps the state between frames (per joint: previous position,
 velocity, frames unseen; per rigid body: its last pose and velocity).
 """
@@ -13,15 +13,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .camera import Camera
-from .errors import ConfigError
-from .bones import ANCHORS, AnchorRatios, BoneLengths, constraint_pairs
-from .ik import IKParams, correct, init_one_view, limb_arrays, mobility
-from .ikfill import BODY, THORAX, RigidFitParams, body_frame, fit_rigid, pelvis_body, thorax_body
-from .markers import ArucoJointDetector, JointDetector, joints_from_detections, marker_lookup
-from .messages import Joints3D
-from .skeleton import DEFAULT_MARKER_IDS, N_JOINTS
-from .triangulate import camera_arrays, triangulate, undistort_views, view_rays
+from streamer.errors import ConfigError
+from streamer.geometry.camera import Camera
+from streamer.messages import Joints3D
+from streamer.pose.bones import ANCHORS, AnchorRatios, BoneLengths, constraint_pairs
+from streamer.pose.ik import IKParams, correct, init_one_view, limb_arrays, mobility
+from streamer.pose.ikfill import BODY, THORAX, RigidFitParams, body_frame, fit_rigid, pelvis_body, thorax_body
+from streamer.pose.markers import ArucoJointDetector, JointDetector, joints_from_detections, marker_lookup
+from streamer.pose.triangulate import camera_arrays, triangulate, undistort_views, view_rays
+from streamer.skeleton import DEFAULT_MARKER_IDS, N_JOINTS
 
 
 class PoseEstimator:
@@ -32,7 +32,7 @@ class PoseEstimator:
     cams : V ≥ 2 calibrated cameras (order = order of the images given to :meth:`update`).
     marker_ids : marker id of each joint (JOINT_NAMES order).
     params : IK tunables.
-    detector : a :class:`~streamer.markers.JointDetector` (default ArUco DICT_4X4_50).
+    detector : a :class:`~streamer.pose.markers.JointDetector` (default ArUco DICT_4X4_50).
     """
 
     def __init__(self, cams: Sequence[Camera], marker_ids: Sequence[int] = DEFAULT_MARKER_IDS,
@@ -175,7 +175,7 @@ class PoseEstimator:
         return float(np.arctan2(b[0] * a[1] - b[1] * a[0], b @ a))
 
     def _fit_body(self, body, P, kind, ev, ray_o, ray_d, lengths, mob, turn=0.0, move=None) -> int:
-        """Joints of a rigid body from its fit (:mod:`streamer.ikfill`), in place: one-view ones
+        """Joints of a rigid body from its fit (:mod:`streamer.pose.ikfill`), in place: one-view ones
         (``fit_one_view``) to their ray's point nearest the fit, predicted ones (and missing ones,
         when ≥ ``fit_min_constraints`` constraints hold the body or, for the pelvis body, one of
         its joints is known) to the fit. → number of strong constraints (−1: no fit)."""
@@ -213,7 +213,7 @@ class PoseEstimator:
 
 def warm_up() -> None:
     """Compile/load every numba kernel of the pose stage (call from a node's ``open()``)."""
-    from .triangulate import warm_up as tri_warm
+    from streamer.pose.triangulate import warm_up as tri_warm
 
     tri_warm()
     J = N_JOINTS

@@ -6,11 +6,11 @@ missing (unseen for too long). The correction, all kernels ``@njit``:
 
 1. one-view joints start on their ray at the depth that best keeps the bones to known
    neighbours at their lengths, near the prediction (:func:`init_one_view`);
-   the pelvis and the thorax are fitted as rigid bodies (:mod:`streamer.ikfill`, called by
-   :class:`streamer.pose.PoseEstimator` between step 1 and :func:`correct` with ``placed``);
+   the pelvis and the thorax are fitted as rigid bodies (:mod:`streamer.pose.ikfill`, called by
+   :class:`streamer.pose.estimator.PoseEstimator` between step 1 and :func:`correct` with ``placed``);
    unseen torso joints not covered by that fall back to anchors (the pelvis from hips and
    chest without the fit, neck from shoulders and head, a long-missing hip beside the other
-   one; :data:`streamer.bones.ANCHORS`);
+   one; :data:`streamer.pose.bones.ANCHORS`);
 2. all bones (and the shoulder/hip girdles) are pulled to their lengths by Gauss-Seidel
    sweeps of weighted constraint projection (:func:`project_bones`):
    triangulated joints yield by their reprojection error, one-view joints slide along their
@@ -28,8 +28,8 @@ missing (unseen for too long). The correction, all kernels ``@njit``:
    goes on their two-sphere circle, so its two bones keep their lengths too.
 
 Bone lengths come from a running median over the first ``n_length_frames`` good frames,
-then are held fixed (:class:`streamer.bones.BoneLengths`; ``reset()`` re-estimates). The
-per-frame state (prediction, flags) lives in :class:`streamer.pose.PoseEstimator`.
+then are held fixed (:class:`streamer.pose.bones.BoneLengths`; ``reset()`` re-estimates). The
+per-frame state (prediction, flags) lives in :class:`streamer.pose.estimator.PoseEstimator`.
 
 All kernels stay in this one file on purpose: numba's on-disk cache of :func:`correct` does
 not notice edits to kernels it calls from another module (a stale, silently wrong cache).
@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .skeleton import LIMBS
+from streamer.skeleton import LIMBS
 
 
 @dataclass(frozen=True)
@@ -64,11 +64,11 @@ class IKParams:
     reproj_scale_px: float = 0.3     # triangulated joints: mobility 1 + (reproj / this)²
     one_view_bone_sd: float = 0.005   # m, bone-length term of the one-view depth fit
     one_view_pred_sd: float = 0.03    # m, prediction term of the one-view depth fit
-    pelvis_fit: bool = True           # pelvis + hips as one rigid body (streamer.ikfill)
+    pelvis_fit: bool = True           # pelvis + hips as one rigid body (streamer.pose.ikfill)
     fit_min_constraints: int = 3      # a rigid body held by this many (point 3, ray 2, bone 1) keeps its
                                       # unseen joints valid and refreshes its velocity
     fitted_mobility: float = 1000.0   # inverse weight of fitted (unseen) torso joints in the sweeps
-    thorax_fit: bool = True           # chest, neck, shoulders as one rigid body (streamer.ikfill)
+    thorax_fit: bool = True           # chest, neck, shoulders as one rigid body (streamer.pose.ikfill)
     fit_one_view: bool = True         # one-view joints of a fitted body go to their ray's point nearest the fit
     pelvis_follow_turn: float = 0.5   # predicted pelvis turns (about z) this share of the thorax's turn
     pelvis_follow_move: float = 0.5   # … and moves this share of the chest's displacement (the rest: own velocity)
@@ -304,7 +304,7 @@ def correct(P, kind, ray_o, ray_d, lengths, pairs, pred, limbs, cones, anchors, 
     inverse weights in the sweeps (see :func:`mobility`);
     anchors : (A, 6) int (joint, a, b, c, d, override), alpha : (A,): a joint not seen by any
     view goes to m + α (x_c − x_d), m = (x_a + x_b)/2, d = −1 meaning m (see
-    :data:`streamer.bones.ANCHORS`) and is flagged predicted — when it is missing (no
+    :data:`streamer.pose.bones.ANCHORS`) and is flagged predicted — when it is missing (no
     prediction left) and a…d are at least predicted, or (``override``) when a…d are measured;
     placed: the one-view joints are already on their rays (:func:`init_one_view` was called).
     """

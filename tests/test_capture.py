@@ -288,13 +288,13 @@ def test_v4l2_format_negotiation_stamps_and_unplug():
     delivered = [src.read(), src.read(), src.read()]
     assert [f.image.shape for f in delivered[0]] == [(480, 640), (480, 640)]
     assert [f.stamp_ns for f in delivered[1]] == [int(1066.0 * MS)] * 2          # V4L2 buffer time
-    with pytest.raises(CaptureError, match="'r'.*stopped delivering"):
+    with pytest.raises(CaptureError, match=r"'r'.*stopped delivering"):
         src.read()
     assert [int(f.image[0, 0]) for fr in delivered for f in fr] == [1, 1, 2, 2, 3, 3]  # earlier frames intact
     src.close()
     assert fakes[0].released and fakes[1].released
     strict = V4L2Source([0], size=(1920, 1080), strict_format=True, opener=lambda d: FakeCapture())
-    with pytest.raises(CaptureError, match="delivers size 320×240 instead of 1920×1080, format .YUYV."):
+    with pytest.raises(CaptureError, match=r"delivers size 320×240 instead of 1920×1080, format .YUYV."):
         strict.open()
     lax = V4L2Source([0], size=(1920, 1080), opener=lambda d: FakeCapture())
     lax.open()

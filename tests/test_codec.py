@@ -45,7 +45,7 @@ def test_schema_lock_matches():
     (lambda f: [f[0], msgpack.packb({"v": 1, "type": "Joints3D", "tv": 9, "seq": 0, "sent_ns": 0}), f[2]], "version"),
     (lambda f: [f[0], f[1], b"\xc1"], "msgpack"),
     (lambda f: [f[0], f[1], msgpack.packb({"stamp_ns": 1})], "fields"),
-    (lambda f: [f[0], f[1], msgpack.packb({**msgpack.unpackb(f[2], raw=False, ext_hook=lambda c, d: msgpack.ExtType(c, d)), "frame_index": "x"},
+    (lambda f: [f[0], f[1], msgpack.packb({**msgpack.unpackb(f[2], raw=False, ext_hook=msgpack.ExtType), "frame_index": "x"},
                                           default=lambda o: o)], "field"),
 ])
 def test_strict_decoding(mutate, reason):

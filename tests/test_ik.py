@@ -52,7 +52,8 @@ def test_circle_hinge_nearest_target_with_exact_lengths():
         u = P[2] / np.linalg.norm(P[2])
         a = P[1] @ u
         rho = np.linalg.norm(P[1] - a * u)
-        b1 = np.cross(u, [1.0, 0, 0]); b1 /= np.linalg.norm(b1)
+        b1 = np.cross(u, [1.0, 0, 0])
+        b1 /= np.linalg.norm(b1)
         b2 = np.cross(u, b1)
         phi = np.linspace(0, 2 * np.pi, 3601)
         circle = a * u + rho * (np.cos(phi)[:, None] * b1 + np.sin(phi)[:, None] * b2)

@@ -242,7 +242,7 @@ def test_only_and_host_select_the_local_nodes(tmp_path):
     assert [n.id for n in local_nodes(plan, only="tick,pose", host="camerabox")] == ["pose", "tick"]
     with pytest.raises(ConfigError, match="--only: no node 'nope'"):
         local_nodes(plan, only="nope")
-    with pytest.raises(ConfigError, match="no node of p.toml to start on this machine"):
+    with pytest.raises(ConfigError, match=r"no node of p\.toml to start on this machine"):
         local_nodes(plan, only="tick")
 
 

@@ -1,4 +1,6 @@
 """Planes (streamer.segment.planes): TLS fit vs SVD, merge test, greedy plane segmentation (seed §3.2.1)."""
+import itertools
+
 import numpy as np
 
 from streamer.segment.planes import (
@@ -13,7 +15,6 @@ from streamer.segment.planes import (
     scatter_of,
     sign_normalise,
 )
-import itertools
 
 
 def _svd_plane(pts):
@@ -110,7 +111,7 @@ def test_greedy_finds_three_planes_on_a_polyline():
     for (a, b, _), true_axis in zip(planes, ([1.0, 0, 0], [0, 1.0, 0], [1.0, 1.0, 1.0])):
         plane, _ = fit_plane(pts[a:b])
         assert abs(plane[:3] @ true_axis) / np.linalg.norm(true_axis) > np.cos(np.radians(5))
-    for (a, b, nxt), (a2, _, _) in itertools.pairwise(planes):
+    for (_a, b, nxt), (a2, _, _) in itertools.pairwise(planes):
         assert b <= nxt - 2 and nxt == a2  # k = 2 transition points removed
 
 

@@ -189,7 +189,7 @@ def test_calibration_from_recording_and_missing_attachment(tmp_path):
     assert len(node.sizes) == 2
     with RecordingWriter(tmp_path / "bare.mcap") as w:
         w.write("camera/frames", read_all(tmp_path / "s.mcap")[0][0].record)
-    with pytest.raises(ConfigError, match="no calibration.toml"):
+    with pytest.raises(ConfigError, match=r"no calibration\.toml"):
         Pose("pose", {"calibration_from_recording": "bare.mcap"}, NodeContext.for_tests("pose", tmp_path)).open()
 
 

@@ -311,5 +311,5 @@ def test_recording_calibration_intact_truncated_and_bad(tmp_path):
         recording_calibration(tmp_path / "toml.mcap")
     with RecordingWriter(tmp_path / "bare.mcap") as w:
         w.write("pose/joints", joints(0))
-    with pytest.raises(ConfigError, match="no calibration.toml"):
+    with pytest.raises(ConfigError, match=r"no calibration\.toml"):
         recording_calibration(tmp_path / "bare.mcap")

@@ -1,5 +1,7 @@
 """Online limb segmentation (streamer.segment.segmenter): AR features, boundaries, planes, robustness,
 online == offline."""
+import itertools
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,6 @@ from streamer.messages import LimbSegment
 from streamer.segment.features import ar_features, fit_ar2
 from streamer.segment.segmenter import BodySegmenter, LimbSegmenter, SegmentParams, segment_clip
 from streamer.skeleton import LIMBS
-import itertools
 
 FPS = 30.0
 BASE = np.array([[0, 0, 1.0], [0, 0, 1.3], [0, 0, 1.5], [0, 0, 1.7], [0.2, 0, 1.45],

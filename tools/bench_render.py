@@ -51,7 +51,7 @@ def main() -> None:
         r.render(J[0], rng)
 
     t0 = time.process_time()
-    for k in range(n):
+    for _ in range(n):
         for r in rends:
             img = cv2.GaussianBlur(r.background.copy(), (0, 0), 0.8)
             cv2.subtract(cv2.add(img, r._pos[0, :h, :w]), r._neg[1, :h, :w])

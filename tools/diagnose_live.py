@@ -155,7 +155,7 @@ def format_errors(e: dict[str, np.ndarray]) -> str:
     for k, n in enumerate(JOINT_NAMES):
         x = err[:, k]
         fin = np.isfinite(x)
-        def m(sel):
+        def m(sel, x=x, fin=fin):
             s = sel & fin
             return f"{np.mean(x[s]):9.1f}" if s.any() else f"{'-':>9}"
         lines.append(f"{n:<11}{np.nanmean(x):7.1f}{np.nanmedian(x):7.1f}{np.nanpercentile(x, 95):7.1f}"

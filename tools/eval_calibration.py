@@ -210,10 +210,12 @@ def caliscope(variants: bool = False, cv: bool = False) -> tuple[float, float, f
         print(f"  cam {c}: the board's corners cover {100 * cv2.contourArea(cv2.convexHull(uv)) / (1280 * 720):.1f} % "
               f"of the image (convex hull of all {len(uv)} corners)")
     single = calibrate_rig(dets, spec, sizes, model="k2", refine="extrinsics")
+    pnp_pairs = [f"{pnp_rms(dets[c], spec, a.K, a.dist):.3f}/{pnp_rms(dets[c], spec, b.K, b.dist):.3f}"
+                 for c, (a, b) in enumerate(zip(single.cameras, refcams))]
     print("  per-camera calibrateCamera only (refine=extrinsics): f err "
           f"{[np.round(100 * (np.diag(a.K)[:2] / np.diag(b.K)[:2] - 1), 2).tolist() for a, b in zip(single.cameras, refcams)]} %"
           "; per-view PnP RMS (own per-camera intrinsics / reference intrinsics) "
-          f"{[f'{pnp_rms(dets[c], spec, a.K, a.dist):.3f}/{pnp_rms(dets[c], spec, b.K, b.dist):.3f}' for c, (a, b) in enumerate(zip(single.cameras, refcams))]} px")
+          f"{pnp_pairs} px")
     own = calibrate_rig(dets, spec, sizes, model="k2")        # the defaults of `streamer calibrate` but k2
     f_err = []
     for c, (a, b) in enumerate(zip(own.cameras, refcams)):

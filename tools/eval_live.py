@@ -37,6 +37,7 @@ Last line: ``live_accuracy: A provisional_labels: P final_latency_p50_s: L offli
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import re
@@ -54,7 +55,6 @@ from streamer.commands.demo import default_model, write_config
 from streamer.io.recording import RecordingReader
 from streamer.recognise.evaluation import match_units
 from streamer.runtime.subscribe import Subscription
-import itertools
 
 TOPICS = ["recognise/labels", "camera/units", "pose/joints", "segment/segments", "camera/heartbeat",
           "pose/heartbeat", "segment/heartbeat", "recognise/heartbeat", "monitor/heartbeat"]

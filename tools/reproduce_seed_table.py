@@ -29,6 +29,7 @@ Usage: ``python tools/reproduce_seed_table.py [--quick]`` → writes tools/repor
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import time
 from pathlib import Path
@@ -41,7 +42,6 @@ from streamer.recognise.hmm_train import TrainParams
 from streamer.recognise.training import concat_segments, recognise, segment, train_model
 from streamer.recognise.units import UnitParams
 from streamer.synth.motion import ACTIONS, generate_action, random_performer, random_variation
-import itertools
 
 SEED_TABLE = {(5, 5, 3, 3): (79.41, 84.33, 87.33), (7, 7, 5, 5): (80.61, 87.39, 90.475),
               (10, 10, 7, 7): (79.22, 85.36, 93.08), (15, 15, 10, 10): (76.89, 83.79, 90.71)}

@@ -1,8 +1,9 @@
 """Motion primitives (seed §3.3): two-level k-means per limb, nearest-centroid labelling.
 
 Level 1 (§3.3.1): k-means on the segment planes (a, b, c, d) (limb frame, sign-normalised),
-compared through a sign-invariant embedding (:func:`plane_embedding`) → plane clusters. Level 2 (§3.3.2): inside each plane cluster, k-means on the standardised
-damped-oscillation features [β1 f1 β2 f2]. Every level-2 cluster is one primitive label.
+compared through a sign-invariant embedding (:func:`plane_embedding`) → plane clusters.
+Level 2 (§3.3.2): inside each plane cluster, k-means on the standardised damped-oscillation
+features [β1 f1 β2 f2]. Every level-2 cluster is one primitive label.
 
 Split of a limb's primitive count K between the levels (our choice; the seed only gives K):
 ``n_planes = round(K · plane_fraction)`` plane clusters (default 0.7: arms 10 → 7, legs

@@ -185,9 +185,9 @@ class InputSet:
         # ZMQ_EVENTS tells whether another message is queued without the cost of a zmq.Again.
         t_end = time.monotonic() + 0.002 if latest_only else 0.0
         for _ in range(cap):
-            if not sock.get(zmq.EVENTS) & zmq.POLLIN:
-                if not latest_only or time.monotonic() > t_end or not sock.poll(1):
-                    return
+            if not sock.get(zmq.EVENTS) & zmq.POLLIN and (
+                    not latest_only or time.monotonic() > t_end or not sock.poll(1)):
+                return
             try:
                 topic = sock.recv(zmq.NOBLOCK)
             except zmq.Again:

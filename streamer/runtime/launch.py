@@ -13,6 +13,7 @@ forwards it in order) and get SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import logging
 import os
@@ -40,10 +41,8 @@ def backoff(attempt: int) -> float:
 
 
 def _pdeathsig() -> None:  # runs in the child between fork and exec
-    try:
+    with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 @dataclass
@@ -180,10 +179,8 @@ class Launcher:
                 log.warning("%s still running after %s: sending %s", ", ".join(c.node.id for c in alive),
                             steps[k - 1][0].name, sig.name)
             for c in alive:
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     c.proc.send_signal(sig)
-                except ProcessLookupError:
-                    pass
             deadline, signals = time.monotonic() + wait_s, self._signals
             while any(c.proc.poll() is None for c in alive) and time.monotonic() < deadline \
                     and self._signals == signals:  # another Ctrl-C: escalate at once

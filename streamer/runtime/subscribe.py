@@ -12,6 +12,7 @@ ends when every producer of the topics reports ``done`` (``stop_on_done``), afte
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
 import time
@@ -144,10 +145,8 @@ class Subscription:
         self.close()
 
     def __del__(self) -> None:
-        try:
+        with contextlib.suppress(Exception):
             self.close()
-        except Exception:
-            pass
 
 
 def subscribe(topics: str | Iterable[str], *, config: str | Path | Pipeline | None = None,

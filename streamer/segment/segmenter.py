@@ -94,10 +94,10 @@ from streamer.segment.step import (
     fbuf_size,
     limb_step_packed,
 )
+from streamer.skeleton import LIMB_INDEX, LIMBS, Limb
 
 #: cut kinds, strongest first (a cut closer than min_len to a stronger one is dropped)
 _PRIORITY = {"speed": 0, "plane": 1, "ar": 2, "forced": 3}
-from streamer.skeleton import LIMB_INDEX, LIMBS, Limb
 
 _LEG_ROOTS = (LIMBS[LIMB_INDEX["left_leg"]].root, LIMBS[LIMB_INDEX["right_leg"]].root)
 

@@ -8,7 +8,7 @@ model's timeout so the others go on::
     [nodes.params]
     model = "configs/model-default.npz"   # from `streamer train` (see streamer/recognise/model.py)
     decoder = "connected"                 # or "units" (the seed's literal unit rule)
-    rest_final = "true"                   # final label as soon as every limb rests (model default)
+    rest_final = true                     # final label as soon as every limb rests (model default)
 
 Provisional LimbSegments (a resting limb's open segment) advance time without closing anything.
 """
@@ -17,7 +17,8 @@ from __future__ import annotations
 from streamer.errors import ConfigError
 from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.model import load_model
-from streamer.recognise.recognizer import DECODERS, Recognizer, warm_up
+from streamer.recognise.params import DECODERS
+from streamer.recognise.recognizer import Recognizer, warm_up
 from streamer.runtime.node import Input, Node, Param
 from streamer.skeleton import LIMB_INDEX
 
@@ -30,8 +31,8 @@ class Recognise(Node):
         "model": Param(str, None, "model file from `streamer train`", required=True, path=True),
         "decoder": Param(str, "", f"override the model's decoder ({' or '.join(DECODERS)})"),
         "provisional": Param(bool, True, "publish provisional labels while a unit grows"),
-        "rest_final": Param(str, "", "override the model's rest_final: 'true' = a unit's final label as "
-                            "soon as every limb rests (low latency), 'false' = when the next unit begins"),
+        "rest_final": Param(bool, None, "override the model's rest_final: true = a unit's final label as "
+                            "soon as every limb rests (low latency), false = when the next unit begins"),
     }
 
     def open(self) -> None:
@@ -40,10 +41,8 @@ class Recognise(Node):
             raise ConfigError(f"recognise: decoder {dec!r} unknown", f"use one of {', '.join(DECODERS)}")
         self.model = load_model(self.p["model"])
         warm_up(self.model)
-        rf = {"": None, "true": True, "false": False}.get(str(self.p["rest_final"]).lower(), "bad")
-        if rf == "bad":
-            raise ConfigError(f"recognise: rest_final = {self.p['rest_final']!r}", "use 'true', 'false' or leave it out")
-        self.rec = Recognizer(self.model, decoder=dec, provisional=self.p["provisional"], rest_final=rf)
+        self.rec = Recognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
+                              decoder=dec, rest_final=self.p["rest_final"])
 
     def _out(self, labels):
         for lab in labels:

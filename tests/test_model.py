@@ -8,6 +8,7 @@ import pytest
 from streamer.errors import ModelError
 from streamer.recognise.hmm_train import TrainParams, fit
 from streamer.recognise.model import FORMAT_VERSION, Model, load_model, save_model
+from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import PrimitiveModel
 from streamer.recognise.units import UnitParams
 
@@ -23,7 +24,7 @@ def model():
             for c in range(2)]
     return Model(classes=("kick", "punch"), hmms=hmms, primitives=pm, fps=30.0,
                  units=UnitParams(lam=5), segment_params={"d_th": 0.03}, train_params={"states": 3},
-                 decoder={"decoder": "units"})
+                 decoder=DecoderParams(decoder="units", lag=5))
 
 
 def test_round_trip(tmp_path, model):
@@ -31,7 +32,7 @@ def test_round_trip(tmp_path, model):
     save_model(p, model)
     m = load_model(p)
     assert m.classes == model.classes and m.fps == 30.0 and m.lam == 5
-    assert m.segment_params == {"d_th": 0.03} and m.decoder == {"decoder": "units"}
+    assert m.segment_params == {"d_th": 0.03} and m.decoder == DecoderParams(decoder="units", lag=5)
     obs = np.random.default_rng(1).integers(0, 3, (12, 4))
     np.testing.assert_allclose(m.bank().score(obs), model.bank().score(obs), rtol=1e-12)
     rng = np.random.default_rng(2)
@@ -104,4 +105,34 @@ def test_other_version_and_inconsistent(tmp_path, model):
     _rewrite(p, tmp_path / "n.npz", lambda d: d.pop("meta"))
     with pytest.raises(ModelError, match="metadata"):
         load_model(tmp_path / "n.npz")
+    assert zipfile.is_zipfile(p)
+
+
+def test_decoder_params_from_a_file_are_checked(tmp_path, model):
+    """Unknown or out-of-range decoder settings in a model file → ModelError naming them; keys
+    missing in an older file take the one set of defaults."""
+    import json
+    import zipfile
+
+    from streamer.errors import ModelError
+    p = tmp_path / "m.npz"
+    save_model(p, model)
+
+    def with_decoder(dec, name):
+        with np.load(p, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        meta = json.loads(str(arrays["meta"]))
+        meta["decoder"] = dec
+        arrays["meta"] = np.array(json.dumps(meta))
+        out = tmp_path / name
+        np.savez(out, **arrays)
+        return out
+
+    assert load_model(with_decoder({"lag": 3}, "old.npz")).decoder == DecoderParams(lag=3)
+    with pytest.raises(ModelError, match="unknown decoder param 'lagg'"):
+        load_model(with_decoder({"lagg": 3}, "typo.npz"))
+    with pytest.raises(ModelError, match="min_obs = -1"):
+        load_model(with_decoder({"min_obs": -1}, "range.npz"))
+    with pytest.raises(ModelError, match="decoder 'viterbi' unknown"):
+        load_model(with_decoder({"decoder": "viterbi"}, "kind.npz"))
     assert zipfile.is_zipfile(p)

@@ -6,6 +6,7 @@ from streamer.messages import LimbSegment
 from streamer.recognise.evaluation import match_units
 from streamer.recognise.hmm_train import TrainParams, fit
 from streamer.recognise.model import Model
+from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import LimbPrimitives, PrimitiveModel
 from streamer.recognise.recognizer import Recognizer
 from streamer.recognise.units import UnitParams, sample_observations
@@ -69,7 +70,7 @@ def model():
             seqs.append(sample_observations(segs, 0, end, up.lam))
         hmms.append(fit(seqs, [K] * 4, TrainParams(n_states=3, seed=c)))
     return Model(classes=CLASSES, hmms=hmms, primitives=primitives(), fps=30.0, units=up,
-                 decoder={"lag": 4})
+                 decoder=DecoderParams(lag=4, early_final=False, rest_final=False, rest_obs=2, min_obs=1))
 
 
 @pytest.mark.parametrize("decoder", ["units", "connected"])
@@ -218,13 +219,74 @@ def test_rest_final_closes_a_unit_as_soon_as_every_limb_rests(model):
 def test_units_shorter_than_min_obs_get_no_final_label(model):
     """min_obs: a unit needs that many observations for a final label (fragments are dropped
     and counted); with min_obs ≤ the shortest unit nothing changes."""
-    import dataclasses
     rng = np.random.default_rng(6)
     segs, _truth = stream(rng, rng.integers(0, 3, 6))
     got = {}
     for k in (1, 4, 1000):
-        rec = Recognizer(dataclasses.replace(model, decoder={**model.decoder, "min_obs": k}), decoder="connected")
+        rec = Recognizer(model, decoder="connected", min_obs=k)
         fin = [l for r in records(segs) for l in rec.update(r) if l.final] + [l for l in rec.flush() if l.final]
         got[k] = (fin, rec.short_units)
     assert len(got[4][0]) == len(got[1][0]) and got[4][1] == got[1][1] == 0    # units have ≥ 4 obs
     assert got[1000][0] == [] and got[1000][1] == len(got[1][0])
+
+
+def _observations(rng, model, n_units=6):
+    """Multi-stream observations (T, 4) of a random unit sequence, sampled like the tracker does."""
+    segs, _ = stream(rng, rng.integers(0, 3, n_units))
+    end = max(e for _, _, e, _ in segs)
+    return sample_observations(segs, 0, end, model.lam)
+
+
+def test_connected_viterbi_equals_hmmlearn_on_the_composed_hmm(model):
+    """Oracle: our Viterbi kernels (log_emissions + viterbi_step + traceback) over the grammar
+    HMM give hmmlearn's Viterbi path (``hmmlearn._hmmc.viterbi``) on the same start and
+    transition probabilities and per-frame log emissions."""
+    from hmmlearn import _hmmc
+
+    from streamer.recognise.grammar import connected_hmm, log_emissions, viterbi_step
+    rng = np.random.default_rng(11)
+    obs = _observations(rng, model)
+    bank = model.bank()
+    log_start, log_trans = connected_hmm(model, 0.5)
+    M = log_start.shape[0]
+    frame = np.empty((len(obs), M))
+    for t, o in enumerate(obs):
+        log_emissions(bank.emis, bank.n_symbols, np.ascontiguousarray(o, np.int64), bank.floor, frame[t])
+    delta, backs = np.zeros(M), []
+    for t in range(len(obs)):
+        backs.append(np.empty(M, np.int64))
+        viterbi_step(delta, log_trans, log_start, frame[t], t == 0, backs[-1])
+    path = [int(np.argmax(delta))]
+    for b in reversed(backs[1:]):
+        path.append(int(b[path[-1]]))
+    path = path[::-1]
+    _, ref = _hmmc.viterbi(np.exp(log_start), np.exp(log_trans), frame)
+    assert len(set(path)) > 3 and path == ref.tolist()
+
+
+def test_connected_decoder_units_follow_the_viterbi_path(model):
+    """With a lag longer than the stream, the connected decoder's final labels are the units of
+    the full Viterbi path (a unit = a run of one class entered once), as hmmlearn decodes it."""
+    from hmmlearn import _hmmc
+
+    from streamer.recognise.decoders import ConnectedDecoder
+    from streamer.recognise.grammar import log_emissions
+    rng = np.random.default_rng(12)
+    obs = _observations(rng, model, 8)
+    p = DecoderParams(lag=10_000, early_final=False, rest_final=False, min_obs=1)
+    dec = ConnectedDecoder(model, p, provisional=False, stats=None)
+    labels = []
+    for t, o in enumerate(obs):
+        labels += dec.obs(t * model.lam, o)
+    labels += dec.flush()
+    frame = np.empty((len(obs), dec.log_start.shape[0]))
+    for t, o in enumerate(obs):
+        log_emissions(dec.bank.emis, dec.bank.n_symbols, np.ascontiguousarray(o, np.int64), dec.bank.floor, frame[t])
+    _, path = _hmmc.viterbi(np.exp(dec.log_start), np.exp(dec.log_trans), frame)
+    N = dec.n_states
+    units = []
+    for t, s in enumerate(path.tolist()):
+        if t == 0 or s // N != path[t - 1] // N or s % N < path[t - 1] % N:
+            units.append((t * model.lam, CLASSES[s // N]))
+    assert len(units) >= 4
+    assert [(l.start_frame, l.label) for l in labels if l.final] == units

@@ -9,7 +9,7 @@ from streamer.commands._common import progress
 from streamer.io.clips import expand_clip_paths, load_clip
 from streamer.recognise.evaluation import UnitScore, format_confusion, match_units
 from streamer.recognise.model import load_model
-from streamer.recognise.recognizer import DECODERS
+from streamer.recognise.params import DECODERS
 
 HELP = "score a model on labelled clips: per-class results, confusion matrix, last line 'accuracy: X'"
 

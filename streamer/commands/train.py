@@ -18,7 +18,7 @@ from streamer.errors import ConfigError, SchemaError
 from streamer.io.clips import expand_clip_paths, load_clip
 from streamer.recognise.hmm_train import TOPOLOGIES, TrainParams
 from streamer.recognise.model import save_model
-from streamer.recognise.recognizer import DECODERS
+from streamer.recognise.params import DECODERS, DecoderParams
 from streamer.recognise.units import UnitParams
 
 HELP = "train a recognition model (motion primitives + HMM/MFS per class) from clip files"
@@ -55,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from streamer.recognise.training import DEFAULT_DECODER, segment, train_model
+    from streamer.recognise.training import segment, train_model
     if args.states < 1 or args.iters < 0 or args.lam < 1:
         raise ConfigError(f"--states {args.states}, --iters {args.iters}, --lambda {args.lam} out of range",
                           "use --states ≥ 1, --iters ≥ 0, --lambda ≥ 1")
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     params = TrainParams(n_states=args.states, topology=args.topology, n_iter=args.iters,
                          n_restarts=args.restarts, seed=args.seed)
     model = train_model(seg, args.clusters, fps, units=UnitParams(lam=args.lam), params=params, seed=args.seed,
-                        decoder={**DEFAULT_DECODER, "decoder": args.decoder},
+                        decoder=DecoderParams(decoder=args.decoder),
                         progress=lambda m: print(m, file=sys.stderr, flush=True),
                         feature_set=args.feature_set, plane_fraction=args.plane_fraction)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""

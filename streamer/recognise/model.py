@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from streamer.errors import ModelError
+from streamer.errors import ConfigError, ModelError
 from streamer.recognise.hmm import MFSHMM, ModelBank
+from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import LimbPrimitives, PrimitiveModel
 from streamer.recognise.units import UnitParams
 from streamer.skeleton import JOINT_NAMES, LIMB_NAMES
@@ -38,7 +39,7 @@ class Model:
     units: UnitParams = field(default_factory=UnitParams)
     segment_params: dict = field(default_factory=dict)
     train_params: dict = field(default_factory=dict)
-    decoder: dict = field(default_factory=dict)   # connected-decoder settings (see recognizer)
+    decoder: DecoderParams = field(default_factory=DecoderParams)
     joint_names: tuple[str, ...] = JOINT_NAMES
 
     @property
@@ -54,7 +55,7 @@ def save_model(path: str | Path, m: Model) -> None:
     d: dict[str, np.ndarray] = {}
     meta = {"format_version": FORMAT_VERSION, "classes": list(m.classes), "fps": float(m.fps),
             "units": m.units.to_dict(), "segment_params": m.segment_params,
-            "train_params": m.train_params, "decoder": m.decoder,
+            "train_params": m.train_params, "decoder": m.decoder.to_dict(),
             "joint_names": list(m.joint_names), "limbs": list(LIMB_NAMES)}
     d["meta"] = np.array(json.dumps(meta))
     d["format_version"] = np.int64(FORMAT_VERSION)
@@ -120,8 +121,8 @@ def load_model(path: str | Path) -> Model:
                 raise ValueError("transition rows do not sum to 1")
         return Model(classes=classes, hmms=hmms, primitives=PrimitiveModel(limbs), fps=float(meta["fps"]),
                      units=UnitParams(**meta["units"]), segment_params=dict(meta.get("segment_params", {})),
-                     train_params=dict(meta.get("train_params", {})), decoder=dict(meta.get("decoder", {})),
+                     train_params=dict(meta.get("train_params", {})), decoder=DecoderParams.from_dict(dict(meta.get("decoder", {}))),
                      joint_names=tuple(meta.get("joint_names", JOINT_NAMES)))
-    except (KeyError, ValueError, TypeError, IndexError) as e:
+    except (KeyError, ValueError, TypeError, IndexError, ConfigError) as e:
         raise ModelError(f"model file {path!r} is inconsistent ({type(e).__name__}: {e})",
                          "re-train it with `streamer train`") from None

@@ -17,16 +17,13 @@ from streamer.io.clips import Clip
 from streamer.messages import LimbSegment
 from streamer.recognise.hmm_train import TrainParams, fit
 from streamer.recognise.model import Model
+from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import PrimitiveModel
 from streamer.recognise.recognizer import Recognizer
 from streamer.recognise.units import UnitParams, sample_observations
 from streamer.skeleton import LIMB_INDEX, LIMB_NAMES
 
 log = logging.getLogger(__name__)
-
-#: decoder settings stored in a new model (see :mod:`streamer.recognise.recognizer`)
-DEFAULT_DECODER = {"decoder": "connected", "lag": 2, "switch_penalty": 0.0, "rest_final": True, "rest_obs": 1,
-                   "early_final": True, "min_obs": 4}
 
 
 @dataclass
@@ -108,7 +105,7 @@ def sequences(clips: list[SegmentedClip], prims, lam: int) -> dict[str, list[np.
 
 def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitParams | None = None,
                 params: TrainParams | None = None, seg_params=None, seed: int = 0,
-                decoder: dict | None = None, progress=None, plane_fraction: float | None = None,
+                decoder: DecoderParams | None = None, progress=None, plane_fraction: float | None = None,
                 feature_set: str = "descriptor", weights: dict | None = None) -> Model:
     """Fit primitives and one HMM/MFS per class from segmented clips (``feature_set``,
     ``weights``: see :mod:`streamer.recognise.primitives`)."""
@@ -132,13 +129,14 @@ def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitPar
     return Model(classes=classes, hmms=hmms, primitives=prims, fps=float(fps), units=units,
                  segment_params=sp, train_params={**params.to_dict(), "clusters": list(map(int, clusters)),
                                "plane_fraction": pf, "feature_set": feature_set},
-                 decoder=dict(decoder or DEFAULT_DECODER))
+                 decoder=decoder or DecoderParams())
 
 
 def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = None,
               primitives=None, **kw) -> list[tuple[int, int, str]]:
-    """Final labels (start, end, class) of a segment stream replayed in order."""
-    rec = Recognizer(model, decoder=decoder, provisional=False, **kw)
+    """Final labels (start, end, class) of a segment stream replayed in order (``decoder`` and
+    ``kw``: :class:`~streamer.recognise.params.DecoderParams` overrides)."""
+    rec = Recognizer(model, provisional=False, decoder=decoder, **kw)
     if primitives is not None:
         rec.model = dataclasses.replace(model, primitives=primitives)
     out = []

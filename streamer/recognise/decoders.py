@@ -1,0 +1,207 @@
+"""The two unit decoders of :class:`streamer.recognise.recognizer.Recognizer` and their settings.
+
+Both turn the observation stream of :class:`streamer.recognise.units.UnitTracker` into
+:class:`~streamer.messages.ActionLabel` records, and share :class:`UnitLabels` (the open unit's
+forward scores, its start, unit numbering, the ``min_obs`` rule, label construction):
+
+:class:`UnitsDecoder` — the seed's method: a body action unit closes where the limbs' primitive
+ends coincide (a tracker ``close`` event); every class's forward variables advance by one step
+per observation (:class:`streamer.recognise.hmm.ForwardState`), a provisional label (argmax,
+softmax posterior) is published as the unit grows and a final one when it closes.
+
+:class:`ConnectedDecoder` — for continuous streams: the class HMMs joined into one grammar HMM
+(:func:`streamer.recognise.grammar.connected_hmm`) decoded online by fixed-lag Viterbi, so the
+class models decide where units begin and end. A unit = a maximal run of decided states of one
+class entered once; its posterior is the softmax of the per-class forward log-likelihoods of the
+unit's observations. With ``early_final`` the final label is published as soon as the decided
+path enters the last state of its class (its end_frame is then the decision frame).
+"""
+from __future__ import annotations
+
+from collections import Counter, deque
+
+import numpy as np
+
+from streamer.messages import ActionLabel
+from streamer.recognise.grammar import connected_hmm, log_emissions, viterbi_step
+from streamer.recognise.hmm import ForwardState, softmax
+from streamer.recognise.params import DECODERS, DecoderParams
+
+
+class UnitLabels:
+    """What both decoders share: the open unit (forward scores, start), unit numbering,
+    the ``min_obs`` rule and label construction. ``ref``/``stamp`` are set by the recogniser
+    from the latest segment (frame → ns mapping, capture stamp)."""
+
+    def __init__(self, model, params: DecoderParams, provisional: bool, stats: Counter | None):
+        self.model, self.p, self.provisional = model, params, provisional
+        self.stats = stats if stats is not None else Counter()
+        self.bank = model.bank()
+        self.classes = tuple(model.classes)
+        self.fs = ForwardState(self.bank)
+        self.min_obs = max(1, params.min_obs)
+        self.reset()
+
+    def reset(self) -> None:
+        self.fs.reset()
+        self.unit_index = 0
+        self.unit_start: int | None = None
+        self.last_t = 0
+        self.ref = (0, 0)          # (frame, ns) of the latest segment end
+        self.stamp = 0
+        self.finalised = False      # the open unit's final label was already published
+
+    def ns(self, frame: int) -> int:
+        f0, ns0 = self.ref
+        return int(ns0 + (frame - f0) * 1e9 / self.model.fps)
+
+    def label(self, start: int, end: int, label: str, final: bool, ll: np.ndarray) -> ActionLabel:
+        return ActionLabel(stamp_ns=int(self.stamp), unit_index=self.unit_index, start_frame=int(start),
+                           end_frame=int(end), start_ns=self.ns(start), end_ns=self.ns(end), label=label,
+                           final=final, classes=self.classes, posterior=softmax(ll),
+                           log_likelihood=np.asarray(ll, np.float64).copy())
+
+    def unit_class(self, ll: np.ndarray) -> str:
+        return self.classes[int(np.argmax(ll))]
+
+    def close(self, end: int) -> list[ActionLabel]:
+        """Close the open unit at frame ``end``: its final label unless already published or
+        shorter than ``min_obs`` observations (counted ``short_units``)."""
+        if self.finalised:
+            self.finalised = False
+            self.fs.reset()
+            self.unit_start = None
+            return []
+        if self.unit_start is None or self.fs.t < self.min_obs:
+            if self.unit_start is not None and self.fs.t > 0:
+                self.stats["short_units"] += 1
+                self.fs.reset()
+            self.unit_start = None
+            return []
+        ll = self.fs.loglik.copy()
+        lab = self.label(self.unit_start, max(end, self.unit_start + 1), self.unit_class(ll), True, ll)
+        self.unit_index += 1
+        self.fs.reset()
+        self.unit_start = None
+        return [lab]
+
+    # the decoder interface: observation, tracker unit boundary, rest (rest_final), end of stream
+    def obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
+        raise NotImplementedError
+
+    def boundary(self, t: int) -> list[ActionLabel]:
+        return []
+
+    def rest(self, t: int) -> list[ActionLabel]:
+        return self.close(t)
+
+    def flush(self) -> list[ActionLabel]:
+        return []
+
+
+class UnitsDecoder(UnitLabels):
+    """The seed's unit rule: units close at the tracker's coinciding limb ends."""
+
+    def obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
+        if self.unit_start is None:
+            self.unit_start = t
+        ll = self.fs.update(obs)
+        self.last_t = t
+        if not self.provisional:
+            return []
+        return [self.label(self.unit_start, t + self.model.lam, self.classes[int(np.argmax(ll))], False, ll)]
+
+    def boundary(self, t: int) -> list[ActionLabel]:
+        return self.close(t)
+
+
+class ConnectedDecoder(UnitLabels):
+    """Fixed-lag Viterbi over the grammar HMM of all classes; units where the path changes class."""
+
+    def __init__(self, model, params: DecoderParams, provisional: bool, stats: Counter | None):
+        super().__init__(model, params, provisional, stats)
+        self.log_start, self.log_trans = connected_hmm(model, float(params.switch_penalty), params.exit_last)
+        self.n_states = self.bank.startprob.shape[1]
+        N = self.n_states
+        ex = np.concatenate([h.exitprob if h.exitprob is not None else np.full(N, 1.0 / N) for h in model.hmms])
+        with np.errstate(divide="ignore"):
+            self.log_exit = np.log(np.maximum(ex, 1e-12))    # (M,) log P(unit ends | state)
+        M = self.log_start.shape[0]
+        self.delta, self.logb = np.zeros(M), np.zeros(M)
+        self.restart()
+
+    def restart(self) -> None:
+        """Restart the Viterbi recursion (stream start, after a rest)."""
+        self.backs: deque = deque()   # (t, obs, back (M,)) of the last lag+1 steps
+        self.vt = 0
+        self.prev_state = -1
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "delta"):
+            self.restart()
+
+    def unit_class(self, ll: np.ndarray) -> str:
+        if self.prev_state >= 0:
+            return self.classes[self.prev_state // self.n_states]
+        return super().unit_class(ll)
+
+    def obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
+        b = self.bank
+        log_emissions(b.emis, b.n_symbols, np.ascontiguousarray(obs, np.int64), b.floor, self.logb)
+        back = np.empty(self.delta.shape[0], np.int64)
+        viterbi_step(self.delta, self.log_trans, self.log_start, self.logb, self.vt == 0, back)
+        self.vt += 1
+        self.backs.append((t, obs, back))
+        self.last_t = t
+        return self.decide() if len(self.backs) > self.p.lag else []
+
+    def rest(self, t: int) -> list[ActionLabel]:
+        """Every limb rests: decide the buffered steps along the best path that ends a unit
+        here, close the open unit at t, restart at the next moving observation."""
+        out: list[ActionLabel] = []
+        end = int(np.argmax(self.delta + self.log_exit))
+        while self.backs:
+            out += self.decide(final_flush=True, end_state=end)
+        self.restart()
+        return out + self.close(t)
+
+    def flush(self) -> list[ActionLabel]:
+        out: list[ActionLabel] = []
+        while self.backs:      # decide the last lag steps from the final best path
+            out += self.decide(final_flush=True)
+        return out + self.close(self.last_t + self.model.lam)
+
+    def decide(self, final_flush: bool = False, end_state: int | None = None) -> list[ActionLabel]:
+        """Trace back from the current best state (or ``end_state``) to the oldest buffered
+        step and commit it."""
+        s = int(np.argmax(self.delta)) if end_state is None else end_state
+        path = [s]
+        for _, _, back in reversed(list(self.backs)[1:]):
+            s = int(back[s])
+            path.append(s)
+        state = path[-1]
+        t, obs, _ = self.backs.popleft()
+        out: list[ActionLabel] = []
+        N, prev = self.n_states, self.prev_state
+        new_unit = prev < 0 or state // N != prev // N or state % N < prev % N
+        if new_unit and prev >= 0:
+            out += self.close(t)
+        self.prev_state = state
+        if self.unit_start is None:
+            self.unit_start = t
+        ll = self.fs.update(obs)
+        if self.finalised:
+            return out
+        if self.p.early_final and self.fs.t >= self.min_obs and state % N == N - 1:
+            out.append(self.label(self.unit_start, t + self.model.lam, self.classes[state // N], True, ll))
+            self.unit_index += 1
+            self.finalised = True
+        elif self.provisional and not final_flush:
+            out.append(self.label(self.unit_start, t + self.model.lam, self.classes[state // N], False, ll))
+        return out
+
+
+#: decoder name (DecoderParams.decoder) → strategy class
+STRATEGIES = {"connected": ConnectedDecoder, "units": UnitsDecoder}
+__all__ = ["DECODERS", "STRATEGIES", "ConnectedDecoder", "DecoderParams", "UnitLabels", "UnitsDecoder"]

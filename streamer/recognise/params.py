@@ -1,0 +1,64 @@
+"""Settings of the recogniser's unit decoders (stored in the model, see
+:mod:`streamer.recognise.decoders`)."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+from streamer.errors import ConfigError
+
+DECODERS = ("connected", "units")
+
+
+@dataclass(frozen=True)
+class DecoderParams:
+    """Decoder settings, stored in the model (one set of defaults for training, the node and
+    the tools).
+
+    decoder: ``connected`` (grammar HMM, fixed-lag Viterbi) or ``units`` (the seed's unit rule).
+    lag [observations]: Viterbi decision lag of the connected decoder.
+    switch_penalty [log-prob]: added to every class-to-class transition of the grammar HMM.
+    exit_last: 1 = a class is left from its last state only.
+    early_final: final label when the decided path enters the class's last state.
+    rest_final: final label as soon as every limb rests for ``rest_obs`` observations (the
+    rest itself is no unit).
+    min_obs [observations]: shorter units (fragments at boundaries) get no final label.
+    """
+
+    decoder: str = "connected"
+    lag: int = 2
+    switch_penalty: float = 0.0
+    exit_last: int = 0
+    early_final: bool = True
+    rest_final: bool = True
+    rest_obs: int = 1
+    min_obs: int = 4
+
+    def __post_init__(self) -> None:
+        if self.decoder not in DECODERS:
+            raise ConfigError(f"decoder {self.decoder!r} unknown", f"use one of {', '.join(DECODERS)}")
+        for name in ("lag", "exit_last", "rest_obs", "min_obs"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 10_000:
+                raise ConfigError(f"decoder param {name} = {v!r}", "use an integer in 0…10000")
+        for name in ("early_final", "rest_final"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"decoder param {name} = {getattr(self, name)!r}", "use true or false")
+        if not isinstance(self.switch_penalty, int | float) or not -1e6 <= self.switch_penalty <= 1e6:
+            raise ConfigError(f"decoder param switch_penalty = {self.switch_penalty!r}", "use a number (log-prob)")
+
+    @classmethod
+    def from_dict(cls, d: dict) -> DecoderParams:
+        """From a model file's or a config's table; unknown keys → ConfigError naming them."""
+        names = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - names)
+        if bad:
+            raise ConfigError(f"unknown decoder param {bad[0]!r}", f"valid: {', '.join(sorted(names))}")
+        return cls(**{k: (int(v) if isinstance(v, float) and float(v).is_integer() and k not in ("switch_penalty",)
+                          else v) for k, v in d.items()})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def with_overrides(self, **kw) -> DecoderParams:
+        """A copy with the given fields replaced; ``None`` values leave a field as it is."""
+        return DecoderParams(**{**asdict(self), **{k: v for k, v in kw.items() if v is not None}})

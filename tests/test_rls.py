@@ -1,7 +1,7 @@
 """RLS with forgetting (streamer.segment.rls) against least-squares oracles (seed eq. 3.2–3.3)."""
 import numpy as np
 
-from streamer.segment.rls import RLS, rls1_update, rls_run
+from streamer.segment.rls import rls1_update, rls_update
 
 
 def _data(rng, T=200, p=4, q=2, noise=0.1):
@@ -12,10 +12,14 @@ def _data(rng, T=200, p=4, q=2, noise=0.1):
 
 
 def _run(phi, y, lam, delta, trace_max=1e300):
+    """Run the kernel over the rows of phi (T, p), y (T, q); returns Θ, P and Θ(t) (T, p, q)."""
     p, q = phi.shape[1], y.shape[1]
     theta = np.zeros((p, q))
     P = np.eye(p) / delta
-    hist = rls_run(theta, P, phi, y, lam, trace_max)
+    hist, work = np.empty((len(phi), p, q)), np.empty(p)
+    for t in range(len(phi)):
+        rls_update(theta, P, phi[t], y[t], lam, trace_max, work)
+        hist[t] = theta
     return theta, P, hist
 
 
@@ -80,18 +84,6 @@ def test_stable_over_20000_steps_with_idle_periods():
     # in the last excited stretch (t ≥ 19000, after an idle one) the true A is recovered
     true = np.array([[1.6, 0.0], [0.0, 1.6], [-0.8, 0.0], [0.0, -0.8]])
     np.testing.assert_allclose(hist[-1], true, atol=0.05)
-
-
-def test_class_wrapper_matches_kernel_and_resets():
-    rng = np.random.default_rng(5)
-    phi, y = _data(rng, T=50)
-    r = RLS(4, 2, lam=0.97, delta=1e-3)
-    for a, b in zip(phi, y):
-        r.update(a, b)
-    ref, _, _ = _run(phi, y, 0.97, 1e-3, trace_max=r.trace_max)
-    np.testing.assert_allclose(r.theta, ref, atol=1e-12)
-    r.reset()
-    assert not r.theta.any()
 
 
 def test_scalar_rls_is_exponential_smoother():

@@ -16,7 +16,6 @@ as λ^(-t)). The cap never triggers while the data excite the model.
 """
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 
@@ -72,18 +71,6 @@ def rls_update(theta, P, phi, y, lam, trace_max, work):
 
 
 @njit(cache=True)
-def rls_run(theta, P, Phi, Y, lam, trace_max):
-    """Run :func:`rls_update` over rows of ``Phi`` (T, p) and ``Y`` (T, q); returns Θ(t) (T, p, q)."""
-    T = Phi.shape[0]
-    out = np.empty((T, theta.shape[0], theta.shape[1]))
-    work = np.empty(theta.shape[0])
-    for t in range(T):
-        rls_update(theta, P, Phi[t], Y[t], lam, trace_max, work)
-        out[t] = theta
-    return out
-
-
-@njit(cache=True)
 def rls1_update(state, y, lam):
     """Scalar RLS estimate of a slowly varying level (the seed's 1-D RLS smoothing of d(t)).
 
@@ -95,28 +82,3 @@ def rls1_update(state, y, lam):
     state[1] = (1.0 - k) * state[1] / lam
     return state[0]
 
-
-class RLS:
-    """Stateful multi-output RLS with forgetting (see :func:`rls_update`).
-
-    Parameters
-    ----------
-    n_params : p, regressor length. n_out : q, outputs. lam : forgetting factor λ.
-    delta : prior precision, P(0) = I/δ. trace_max : anti-wind-up cap on trace(P).
-    """
-
-    def __init__(self, n_params: int, n_out: int = 1, lam: float = 0.99, delta: float = 1e-3,
-                 trace_max: float = 1e12):
-        self.p, self.q, self.lam, self.delta, self.trace_max = n_params, n_out, lam, delta, trace_max
-        self.reset()
-
-    def reset(self) -> None:
-        self.theta = np.zeros((self.p, self.q))
-        self.P = np.eye(self.p) / self.delta
-        self._work = np.empty(self.p)
-
-    def update(self, phi: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Add one sample (φ (p,), y (q,)); returns Θ (p, q) (a view, updated in place)."""
-        rls_update(self.theta, self.P, np.asarray(phi, np.float64).reshape(self.p),
-                   np.asarray(y, np.float64).reshape(self.q), self.lam, self.trace_max, self._work)
-        return self.theta

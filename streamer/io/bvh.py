@@ -2,9 +2,11 @@
 
 A joint's global rotation is R_parent · R_local, R_local = the product of its rotation channels in
 the order listed (``Zrotation Xrotation Yrotation`` → Rz·Rx·Ry); its origin is the parent's
-origin + R_parent · OFFSET (plus the translation channels for the root). Joint names are matched
-case-insensitively after stripping a ``namespace:`` prefix, against the common CMU-BVH / Mixamo /
-Poser / MotionBuilder names (:data:`NAMES`), or a user map.
+origin + R_parent · t, t = its position channels if it has any (they replace the OFFSET, as
+Blender's importer and exporter treat them), else its OFFSET; :mod:`streamer.export.bvh` writes
+files this reads back exactly. Joint names are matched case-insensitively after stripping a
+``namespace:`` prefix, against the common CMU-BVH / Mixamo / Poser / MotionBuilder names
+(:data:`NAMES`), or a user map.
 """
 from __future__ import annotations
 
@@ -100,19 +102,21 @@ def bvh_positions(joints: list[dict], motion: np.ndarray) -> tuple[np.ndarray, n
     R = np.zeros((F, len(joints), 3, 3))
     for k, j in enumerate(joints):
         Rl = np.broadcast_to(np.eye(3), (F, 3, 3)).copy()
-        trans = np.zeros((F, 3))
+        local = np.broadcast_to(j["offset"], (F, 3)).copy()
+        if any(ch.endswith("position") for ch in j["channels"]):
+            local[:] = 0.0                      # position channels replace the OFFSET (as Blender reads them)
         for c, ch in enumerate(j["channels"]):
             v = motion[:, j["col"] + c]
             if ch.endswith("rotation"):
                 Rl = Rl @ axis_rotation(ch[0], np.radians(v))
             elif ch.endswith("position"):
-                trans[:, "xyz".index(ch[0])] = v
+                local[:, "xyz".index(ch[0])] = v
         if j["parent"] < 0:
-            P[:, k] = j["offset"] + trans
+            P[:, k] = local
             R[:, k] = Rl
         else:
             p = j["parent"]
-            P[:, k] = P[:, p] + R[:, p] @ j["offset"] + trans
+            P[:, k] = P[:, p] + np.einsum("fij,fj->fi", R[:, p], local)
             R[:, k] = R[:, p] @ Rl
     return P, R
 

@@ -1,0 +1,55 @@
+"""``streamer export SRC... --to DIR``: a session's joints and labels in the formats of the field.
+
+SRC: an MCAP recording (joints from ``pose/joints``, else another ``Joints3D`` topic, else
+``truth/joints``; labels, segments and true units if recorded), a ``streamer label`` output
+(``.jsonl``/``.mcap``) or a clip (``.npz``). Several SRCs merge (a recording and its offline
+labels). Formats and their conventions: docs/export.md and :mod:`streamer.export`.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from streamer.errors import ConfigError
+
+HELP = "export a recording / label output / clip to BVH, TRC, C3D, JSON, CSV, ELAN and a timeline PNG"
+
+
+def _formats(text: str) -> list[str]:
+    from streamer.export import FORMATS
+    out = [f.strip().lower() for f in text.split(",") if f.strip()]
+    bad = [f for f in out if f not in FORMATS]
+    if bad or not out:
+        raise argparse.ArgumentTypeError(f"--formats {text!r}: unknown {', '.join(bad) or '(empty)'}; "
+                                         f"choose from {','.join(FORMATS)}")
+    return list(dict.fromkeys(out))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("src", nargs="+", help="recording (.mcap), `streamer label` output (.jsonl/.mcap) or clip (.npz)")
+    p.add_argument("--to", required=True, metavar="DIR", help="output directory (created)")
+    p.add_argument("--formats", type=_formats, default=None,
+                   help="comma-separated subset of bvh,trc,c3d,json,csv,eaf,png (default: all the sources support)")
+    p.add_argument("--joints", metavar="TOPIC", help="joints topic of a recording (default pose/joints, else "
+                                                      "another Joints3D topic, else truth/joints)")
+    p.add_argument("--name", help="file name stem (default: the first source's)")
+    p.add_argument("--bvh-units", choices=("m", "cm", "mm"), default="m",
+                   help="BVH length unit (default m: Blender's default import scale; cm for MotionBuilder)")
+    p.add_argument("--trc-units", choices=("m", "mm"), default="m", help="TRC length unit (default m, as Pose2Sim)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from streamer.export import export_session, load_session
+    s = load_session(args.src, joints_topic=args.joints)
+    if s.fps <= 0:
+        raise ConfigError(f"{args.src[0]}: frame rate {s.fps}", "the recording's stamps must increase")
+    res = export_session(s, args.to, args.formats, stem=args.name, bvh_units=args.bvh_units,
+                         trc_units=args.trc_units)
+    what = f"{s.n_frames} frames at {s.fps:.4g} fps" if s.n_frames else "no joints"
+    levels = ", ".join(f"{len(s.level(lv))} {lv.replace('_', ' ')}s" for lv in s.levels()) or "no annotations"
+    print(f"{s.source}: {what} ({s.joints_topic or '-'}); {levels}", file=sys.stderr)
+    for n in res.notes:
+        print(f"  {n}", file=sys.stderr)
+    for f in res.files:
+        print(f)
+    return 0

@@ -1,0 +1,260 @@
+"""What an export reads: a session's joints and its annotations, from any source.
+
+Sources: an MCAP recording (joints from a ``Joints3D`` topic such as ``pose/joints``, else a
+``TruthJoints`` topic such as ``truth/joints``; ``LimbSegment``, ``ActionLabel`` and
+``TruthUnit`` records if present), a ``streamer label`` output (``.jsonl`` or ``.mcap``) or a
+clip file (``.npz``, DESIGN §5). Several sources merge: joints come from the first that has
+them, each annotation level from the last that has it (a recording plus its offline labels).
+
+Time base: frame 0 is the first joints frame; ``t0_ns`` its capture time (``stamp_ns``).
+Frames missing from a recording (dropped) become NaN rows, so frame ``f`` is at ``f / fps``
+seconds. Joints a pose stage marked not ``valid`` are NaN too (the segmenter ignores them
+the same way). Interval times come from the records' ``start_ns``/``end_ns``.
+"""
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from streamer.errors import SchemaError
+from streamer.skeleton import LIMB_NAMES, N_JOINTS
+
+log = logging.getLogger(__name__)
+
+#: annotation levels, in the order exports list them
+LEVELS = ("truth_unit", "action_unit", "behaviour_unit", "primitive")
+
+
+@dataclass
+class Interval:
+    """One annotation: frames ``[start_frame, end_frame)``, seconds ``[start_s, end_s)``.
+
+    ``tier``: the limb for primitives, else the level. ``posterior``: class → probability
+    (action units; empty otherwise). ``label``: the class, or the primitive number as text.
+    """
+
+    level: str
+    tier: str
+    index: int
+    start_frame: int
+    end_frame: int
+    start_s: float
+    end_s: float
+    label: str
+    posterior: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def score(self) -> float | None:
+        """Posterior of the label (None without posteriors)."""
+        return self.posterior.get(self.label) if self.posterior else None
+
+
+@dataclass
+class Session:
+    """Joints (T, 16, 3) float64 metres, world frame z-up, NaN = missing (or None), their rate,
+    and the annotations (:class:`Interval`, any order)."""
+
+    source: str
+    fps: float
+    joints: np.ndarray | None = None
+    t0_ns: int = 0
+    joints_topic: str = ""
+    intervals: list[Interval] = field(default_factory=list)
+
+    @property
+    def n_frames(self) -> int:
+        return 0 if self.joints is None else int(self.joints.shape[0])
+
+    def levels(self) -> list[str]:
+        have = {i.level for i in self.intervals}
+        return [lv for lv in LEVELS if lv in have]
+
+    def level(self, name: str) -> list[Interval]:
+        return sorted((i for i in self.intervals if i.level == name),
+                      key=lambda i: (LIMB_NAMES.index(i.tier) if i.tier in LIMB_NAMES else -1, i.start_frame))
+
+
+# ---------------------------------------------------------------- raw records → Session
+
+@dataclass
+class _Raw:
+    """Records of one source, by kind (plain dicts with the record fields)."""
+
+    source: str
+    joints: list[dict] = field(default_factory=list)      # frame_index, stamp_ns, joints, valid
+    joints_topic: str = ""
+    labels: list[dict] = field(default_factory=list)
+    segments: list[dict] = field(default_factory=list)
+    truth: list[dict] = field(default_factory=list)
+
+
+def _from_mcap(path: str, joints_topic: str | None) -> _Raw:
+    from streamer.io.recording import RecordingReader
+    raw = _Raw(path)
+    by_topic: dict[str, list[dict]] = {}
+    kind: dict[str, str] = {}
+    reader = RecordingReader(path)
+    for m in reader:
+        r, t = m.record, m.record.TYPE
+        if t in ("Joints3D", "TruthJoints"):
+            d = {"frame_index": r.frame_index, "stamp_ns": r.stamp_ns, "joints": r.joints,
+                 "valid": getattr(r, "valid", None)}
+            by_topic.setdefault(m.topic, []).append(d)
+            kind[m.topic] = t
+        elif t == "ActionLabel":
+            raw.labels.append(r.to_dict())
+        elif t == "LimbSegment":
+            raw.segments.append(r.to_dict())
+        elif t == "TruthUnit":
+            raw.truth.append(r.to_dict())
+    if reader.truncated:
+        log.warning("%s is truncated: exporting the %d messages before the damage", path, reader.count)
+    if joints_topic is not None and by_topic and joints_topic not in by_topic:
+        raise SchemaError(f"--joints {joints_topic!r} is not a joints topic of {path}",
+                          f"it has joints on: {', '.join(sorted(by_topic))}")
+    if by_topic:   # measured joints before ground truth; pose/joints before other Joints3D topics
+        raw.joints_topic = joints_topic or min(by_topic, key=lambda t: (kind[t] != "Joints3D", t != "pose/joints", t))
+        raw.joints = by_topic[raw.joints_topic]
+    return raw
+
+
+def _from_jsonl(path: str) -> _Raw:
+    raw = _Raw(path)
+    try:
+        lines = Path(path).read_text().splitlines()
+    except OSError as e:
+        raise SchemaError(f"{path}: cannot read ({e.strerror})", "check the path") from None
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            d = json.loads(line)
+            t = d.get("type")
+        except (ValueError, AttributeError):
+            raise SchemaError(f"{path} line {n}: not a JSON record",
+                              "pass the output of `streamer label --out FILE.jsonl`") from None
+        if t == "ActionLabel":
+            raw.labels.append(d)
+        elif t == "LimbSegment":
+            raw.segments.append(d)
+        elif t == "TruthUnit":
+            raw.truth.append(d)
+        elif t in ("Joints3D", "TruthJoints"):
+            raw.joints_topic = raw.joints_topic or d.get("topic", t)
+            j = np.array([[np.nan if v is None else v for v in row] for row in d["joints"]], np.float64)
+            raw.joints.append({"frame_index": d["frame_index"], "stamp_ns": d["stamp_ns"], "joints": j,
+                               "valid": d.get("valid")})
+    return raw
+
+
+def _from_clip(path: str) -> Session:
+    from streamer.io.clips import load_clip
+    clip = load_clip(path)
+    s = Session(source=path, fps=float(clip.fps), joints=np.asarray(clip.joints, np.float64), joints_topic="clip")
+    if clip.is_continuous:
+        units = list(zip(clip.segments.tolist(), clip.segment_labels))
+    else:
+        units = [((0, clip.n_frames), str(clip.label))]
+    for k, ((a, b), lab) in enumerate(units):
+        s.intervals.append(Interval("truth_unit", "truth_unit", k, int(a), int(b), a / clip.fps, b / clip.fps, lab))
+    return s
+
+
+def _joints_array(rows: list[dict]) -> tuple[np.ndarray, float, int, int]:
+    """(T, 16, 3) with NaN rows for missing frames, fps, t0_ns, first frame index."""
+    rows = sorted(rows, key=lambda d: d["frame_index"])
+    fi = np.array([d["frame_index"] for d in rows], np.int64)
+    ns = np.array([d["stamp_ns"] for d in rows], np.int64)
+    keep = np.r_[True, np.diff(fi) > 0]                      # duplicate frame indices: first wins
+    rows, fi, ns = [r for r, k in zip(rows, keep) if k], fi[keep], ns[keep]
+    df = np.diff(fi)
+    fps = float(np.median(1e9 * df / np.maximum(np.diff(ns), 1))) if len(fi) > 1 else 30.0
+    if not np.isfinite(fps) or fps <= 0:
+        fps = 30.0
+    out = np.full((int(fi[-1] - fi[0]) + 1, N_JOINTS, 3), np.nan)
+    for r, f in zip(rows, fi - fi[0]):
+        j = np.asarray(r["joints"], np.float64).reshape(N_JOINTS, 3)
+        if r.get("valid") is not None:
+            j = np.where(np.asarray(r["valid"], bool)[:, None], j, np.nan)
+        out[f] = j
+    return out, fps, int(ns[0]), int(fi[0])
+
+
+def _interval_fps(raw: _Raw) -> float | None:
+    rates = [1e9 * (d["end_frame"] - d["start_frame"]) / (d["end_ns"] - d["start_ns"])
+             for d in raw.labels + raw.segments + raw.truth
+             if d["end_ns"] > d["start_ns"] and d["end_frame"] > d["start_frame"]]
+    return float(np.median(rates)) if rates else None
+
+
+def _intervals(raw: _Raw, t0_ns: int, offset: int) -> dict[str, list[Interval]]:
+    def sec(ns: int) -> float:
+        return (int(ns) - t0_ns) / 1e9
+
+    out: dict[str, list[Interval]] = {}
+    finals = [d for d in raw.labels if d.get("final")]
+    for k, d in enumerate(sorted(finals, key=lambda d: d["start_frame"])):
+        post = {str(c): float(p) for c, p in zip(d.get("classes") or (), d.get("posterior") or ()) if p is not None}
+        out.setdefault("action_unit", []).append(Interval(
+            "action_unit", "action_unit", int(d.get("unit_index", k)), d["start_frame"] - offset,
+            d["end_frame"] - offset, sec(d["start_ns"]), sec(d["end_ns"]), str(d["label"]), post))
+    closed: dict[tuple[str, int], dict] = {}
+    for d in raw.segments:          # provisional records are superseded by the closed one
+        if not d.get("provisional"):
+            closed[(d["limb"], int(d["seg_index"]))] = d
+    for (limb, idx), d in sorted(closed.items()):
+        out.setdefault("primitive", []).append(Interval(
+            "primitive", limb, idx, d["start_frame"] - offset, d["end_frame"] - offset, sec(d["start_ns"]),
+            sec(d["end_ns"]), str(int(d["primitive"]))))
+    for k, d in enumerate(sorted(raw.truth, key=lambda d: d["start_frame"])):
+        out.setdefault("truth_unit", []).append(Interval(
+            "truth_unit", "truth_unit", k, d["start_frame"] - offset, d["end_frame"] - offset, sec(d["start_ns"]),
+            sec(d["end_ns"]), str(d["label"])))
+    return out
+
+
+def load_session(sources: list[str], joints_topic: str | None = None) -> Session:
+    """Read and merge ``sources`` (see the module docstring); SchemaError names a bad file."""
+    raws: list[_Raw | Session] = []
+    for src in sources:
+        p = Path(src)
+        if not p.is_file():
+            raise SchemaError(f"export source {src!r} not found", "pass a .mcap recording, a .jsonl label output "
+                              "or a .npz clip")
+        suffix = p.suffix.lower()
+        if suffix == ".npz":
+            raws.append(_from_clip(src))
+        elif suffix == ".jsonl":
+            raws.append(_from_jsonl(src))
+        elif suffix == ".mcap":
+            raws.append(_from_mcap(src, joints_topic))
+        else:
+            raise SchemaError(f"export source {src!r}: unknown kind {suffix or '(no suffix)'}",
+                              "pass a .mcap recording, a .jsonl label output or a .npz clip")
+    base = next((r for r in raws if (r.joints is not None and len(r.joints) > 0 if isinstance(r, Session)
+                                     else bool(r.joints))), None)
+    if isinstance(base, Session):
+        session = Session(base.source, base.fps, base.joints, 0, base.joints_topic)
+        offset = 0
+    elif base is not None:
+        j, fps, t0, offset = _joints_array(base.joints)
+        session = Session(base.source, fps, j, t0, base.joints_topic)
+    else:
+        session = Session(sources[0], 30.0)
+        offset = 0
+        first = next((r for r in raws if isinstance(r, _Raw) and (r.labels or r.segments or r.truth)), None)
+        if first is not None:
+            session.fps = _interval_fps(first) or 30.0
+            d = min(first.labels + first.segments + first.truth, key=lambda d: d["start_ns"])
+            session.t0_ns = int(d["start_ns"] - round(d["start_frame"] * 1e9 / session.fps))
+    levels: dict[str, list[Interval]] = {}
+    for r in raws:
+        got = ({lv: r.level(lv) for lv in r.levels()} if isinstance(r, Session)
+               else _intervals(r, session.t0_ns, offset))
+        levels.update(got)                     # the last source with a level wins
+    session.intervals = [i for lv in LEVELS for i in levels.get(lv, [])]
+    return session

@@ -4,8 +4,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
+from streamer.commands import _plots
 from streamer.commands._common import progress
+from streamer.io.atomic import ensure_dir
 from streamer.io.clips import expand_clip_paths, load_clip
 from streamer.recognise.evaluation import UnitScore, format_confusion, match_units
 from streamer.recognise.model import load_model
@@ -19,12 +22,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clips", nargs="+", required=True, metavar="PATH", help="clip files, directories or globs")
     p.add_argument("--json", metavar="OUT", help="also write the results as JSON")
     p.add_argument("--decoder", choices=DECODERS, default=None, help="override the model's decoder")
+    p.add_argument("--plots", metavar="DIR", help="write confusion.png and a timeline PNG per continuous clip here")
 
 
 def run(args: argparse.Namespace) -> int:
     from streamer.recognise.training import recognise, segment
     model = load_model(args.model)
     paths = expand_clip_paths(args.clips)
+    plots = ensure_dir(args.plots) if args.plots else None
+    stems: set[str] = set()
     total = UnitScore()
     per_clip = []
     for i, p in enumerate(paths):
@@ -40,6 +46,13 @@ def run(args: argparse.Namespace) -> int:
         total.extend(s)
         per_clip.append({"clip": p, "units": s.n, "correct": s.correct, "insertions": s.insertions,
                          "truth": s.truth, "pred": s.pred})
+        if plots is not None and sc.continuous:
+            stem, k = Path(p).stem, 1
+            while stem in stems:                       # same-named clips from different folders
+                stem, k = f"{Path(p).stem}-{k}", k + 1
+            stems.add(stem)
+            _plots.clip_timeline(plots / f"{stem}.timeline.png", sc, labels, model,
+                                 title=f"{Path(p).name}: {s.correct}/{s.n} units correct")
         progress(f"evaluating {i + 1}/{len(paths)} clips", i + 1, len(paths))
     print(file=sys.stderr)
     classes = list(model.classes) + sorted(set(total.truth) - set(model.classes))
@@ -55,6 +68,9 @@ def run(args: argparse.Namespace) -> int:
     print("\nconfusion (rows: true, columns: predicted; 'none' = no overlapping label)")
     print(format_confusion(conf, classes))
     print(f"\nunits: {total.n}  correct: {total.correct}  insertions: {total.insertions}")
+    if plots is not None:
+        _plots.confusion(plots / "confusion.png", conf, classes,
+                         title=f"{len(paths)} clips, {total.n} units: accuracy {total.accuracy:.3f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"accuracy": total.accuracy, "units": total.n, "correct": total.correct,

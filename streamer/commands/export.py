@@ -35,6 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--name", help="file name stem (default: the first source's)")
     p.add_argument("--bvh-units", choices=("m", "cm", "mm"), default="m",
                    help="BVH length unit (default m: Blender's default import scale; cm for MotionBuilder)")
+    p.add_argument("--bvh-rigid", action="store_true",
+                   help="BVH rotations only (bones rigid at the session's lengths; for readers without position "
+                        "channels on joints): positions then deviate by the bone-length variation")
     p.add_argument("--trc-units", choices=("m", "mm"), default="m", help="TRC length unit (default m, as Pose2Sim)")
 
 
@@ -44,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     if s.fps <= 0:
         raise ConfigError(f"{args.src[0]}: frame rate {s.fps}", "the recording's stamps must increase")
     res = export_session(s, args.to, args.formats, stem=args.name, bvh_units=args.bvh_units,
-                         trc_units=args.trc_units)
+                         trc_units=args.trc_units, bvh_rigid=args.bvh_rigid)
     what = f"{s.n_frames} frames at {s.fps:.4g} fps" if s.n_frames else "no joints"
     levels = ", ".join(f"{len(s.level(lv))} {lv.replace('_', ' ')}s" for lv in s.levels()) or "no annotations"
     print(f"{s.source}: {what} ({s.joints_topic or '-'}); {levels}", file=sys.stderr)

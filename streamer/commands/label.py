@@ -16,8 +16,11 @@ from pathlib import Path
 
 from nodes import KINDS
 from streamer.codec import to_jsonable
+from streamer.commands import _plots
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
+from streamer.export.session import RecordCollector
+from streamer.io.atomic import ensure_dir
 from streamer.io.recording import RecordingReader, RecordingWriter
 from streamer.io.replay import recording_channels
 from streamer.messages import ActionLabel
@@ -32,6 +35,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", help="recorded session (.mcap)")
     p.add_argument("--config", required=True, help="pipeline TOML whose stages to run")
     p.add_argument("--out", help="write the results to this .jsonl or .mcap file instead of stdout")
+    p.add_argument("--timeline", metavar="PNG", help="also draw the session's timeline: true units (if recorded), "
+                                                     "final labels and each limb's primitives")
     p.add_argument("--topics", help="comma-separated recorded topics to feed (default: every recorded "
                                     "topic a stage needs and no included stage recomputes)")
 
@@ -74,16 +79,30 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"no stage of {args.config} can run on {args.recording}",
                           f"its topics ({', '.join(sorted(recorded))}) feed none of the config's inputs")
     wanted = wanted_topics(plan, ids)
+    produced = {f"{i}/{o}" for i in ids for o in plan.node(i).outputs}
+    timeline = RecordCollector(args.recording) if args.timeline else None
+    if args.timeline:                          # fail before the work, not after it
+        ensure_dir(Path(args.timeline).resolve().parent)
     sink = _Sink(args.out, plan)
     reader = RecordingReader(args.recording)
     try:                                       # an error mid-way still leaves a complete --out file
         with InlineGraph(plan, ids) as g:
             for m in reader:
-                if m.topic in feed:
-                    sink.write([o for o in g.feed(m.topic, m.record) if o[0] in wanted])
-            sink.write([o for o in g.flush() if o[0] in wanted])
+                out = g.feed(m.topic, m.record) if m.topic in feed else []
+                sink.write([o for o in out if o[0] in wanted])
+                if timeline is not None:
+                    for t, r in ([] if m.topic in produced else [(m.topic, m.record)]) + out:
+                        timeline.add(t, r)
+            out = g.flush()
+            sink.write([o for o in out if o[0] in wanted])
+            for t, r in out if timeline is not None else ():
+                timeline.add(t, r)
     finally:
         sink.close()
+    if timeline is not None:
+        session = timeline.session()
+        print(f"timeline -> {_plots.session_timeline(args.timeline, session, title=Path(args.recording).name)}",
+              file=sys.stderr)
     if args.out:
         print(f"{sink.n} records from {reader.count} messages ({', '.join(sorted(wanted))}) -> {args.out}",
               file=sys.stderr)

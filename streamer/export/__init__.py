@@ -88,7 +88,7 @@ def timeline_of(s: Session, title: str = "") -> bytes:
 
 
 def export_session(s: Session, outdir: str | Path, formats: list[str] | None = None, stem: str | None = None,
-                   bvh_units: str = "m", trc_units: str = "m") -> ExportResult:
+                   bvh_units: str = "m", trc_units: str = "m", bvh_rigid: bool = False) -> ExportResult:
     """Write ``formats`` (default: all the session supports) of ``s`` into ``outdir``."""
     fmts, notes = plan_formats(s, formats)
     out = ensure_dir(outdir)
@@ -101,14 +101,15 @@ def export_session(s: Session, outdir: str | Path, formats: list[str] | None = N
         path = out / (stem + SUFFIX[f])
         if f == "bvh":
             from streamer.export.bvh import bvh_joint_positions, format_bvh, solve_bvh
-            m = solve_bvh(s.joints, s.fps, scale=scale)
+            m = solve_bvh(s.joints, s.fps, scale=scale, stretch=not bvh_rigid)
             err = np.linalg.norm(bvh_joint_positions(m, scale) - s.joints, axis=-1)
             err = np.where(m.filled | ~np.isfinite(err), 0.0, err)
             res.bvh_error_m = float(err.max(initial=0.0))
             data: bytes | str = format_bvh(m)
             held = int(m.filled.any(1).sum())
-            res.notes.append(f"BVH: joints reproduced within {1000 * res.bvh_error_m:.3f} mm (bone lengths held "
-                             f"fixed); {held} of {len(m.motion)} frames fill missing joints")
+            res.notes.append(f"BVH: joints reproduced within {1000 * res.bvh_error_m:.3f} mm "
+                             + ("(rigid bones: the lengths' variation) " if bvh_rigid else "")
+                             + f"on the frames measured; {held} of {len(m.motion)} frames fill missing joints")
         elif f == "trc":
             from streamer.export.mocap import trc_text
             data = trc_text(s.joints, s.fps, path.name, units=trc_units)

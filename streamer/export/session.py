@@ -92,34 +92,55 @@ class _Raw:
     truth: list[dict] = field(default_factory=list)
 
 
-def _from_mcap(path: str, joints_topic: str | None) -> _Raw:
-    from streamer.io.recording import RecordingReader
-    raw = _Raw(path)
-    by_topic: dict[str, list[dict]] = {}
-    kind: dict[str, str] = {}
-    reader = RecordingReader(path)
-    for m in reader:
-        r, t = m.record, m.record.TYPE
+class RecordCollector:
+    """Collects the records an export uses from ``(topic, record)`` pairs (a recording being
+    read, or the outputs of ``streamer label`` as they are made); :meth:`session` → Session."""
+
+    def __init__(self, source: str, joints_topic: str | None = None):
+        self.raw = _Raw(source)
+        self.joints_topic = joints_topic
+        self.by_topic: dict[str, list[dict]] = {}
+        self.kind: dict[str, str] = {}
+
+    def add(self, topic: str, r) -> None:
+        t = r.TYPE
         if t in ("Joints3D", "TruthJoints"):
             d = {"frame_index": r.frame_index, "stamp_ns": r.stamp_ns, "joints": r.joints,
                  "valid": getattr(r, "valid", None)}
-            by_topic.setdefault(m.topic, []).append(d)
-            kind[m.topic] = t
+            self.by_topic.setdefault(topic, []).append(d)
+            self.kind[topic] = t
         elif t == "ActionLabel":
-            raw.labels.append(r.to_dict())
+            if r.final:
+                self.raw.labels.append(r.to_dict())
         elif t == "LimbSegment":
-            raw.segments.append(r.to_dict())
+            self.raw.segments.append(r.to_dict())
         elif t == "TruthUnit":
-            raw.truth.append(r.to_dict())
+            self.raw.truth.append(r.to_dict())
+
+    def finish(self) -> _Raw:
+        raw, by_topic = self.raw, self.by_topic
+        if self.joints_topic is not None and by_topic and self.joints_topic not in by_topic:
+            raise SchemaError(f"--joints {self.joints_topic!r} is not a joints topic of {raw.source}",
+                              f"it has joints on: {', '.join(sorted(by_topic))}")
+        if by_topic:   # measured joints before ground truth; pose/joints before other Joints3D topics
+            raw.joints_topic = self.joints_topic or min(
+                by_topic, key=lambda t: (self.kind[t] != "Joints3D", t != "pose/joints", t))
+            raw.joints = by_topic[raw.joints_topic]
+        return raw
+
+    def session(self) -> Session:
+        return _merge([self.finish()], self.raw.source)
+
+
+def _from_mcap(path: str, joints_topic: str | None) -> _Raw:
+    from streamer.io.recording import RecordingReader
+    col = RecordCollector(path, joints_topic)
+    reader = RecordingReader(path)
+    for m in reader:
+        col.add(m.topic, m.record)
     if reader.truncated:
         log.warning("%s is truncated: exporting the %d messages before the damage", path, reader.count)
-    if joints_topic is not None and by_topic and joints_topic not in by_topic:
-        raise SchemaError(f"--joints {joints_topic!r} is not a joints topic of {path}",
-                          f"it has joints on: {', '.join(sorted(by_topic))}")
-    if by_topic:   # measured joints before ground truth; pose/joints before other Joints3D topics
-        raw.joints_topic = joints_topic or min(by_topic, key=lambda t: (kind[t] != "Joints3D", t != "pose/joints", t))
-        raw.joints = by_topic[raw.joints_topic]
-    return raw
+    return col.finish()
 
 
 def _from_jsonl(path: str) -> _Raw:
@@ -138,7 +159,8 @@ def _from_jsonl(path: str) -> _Raw:
             raise SchemaError(f"{path} line {n}: not a JSON record",
                               "pass the output of `streamer label --out FILE.jsonl`") from None
         if t == "ActionLabel":
-            raw.labels.append(d)
+            if d.get("final"):
+                raw.labels.append(d)
         elif t == "LimbSegment":
             raw.segments.append(d)
         elif t == "TruthUnit":
@@ -196,9 +218,10 @@ def _intervals(raw: _Raw, t0_ns: int, offset: int) -> dict[str, list[Interval]]:
         return (int(ns) - t0_ns) / 1e9
 
     out: dict[str, list[Interval]] = {}
-    finals = [d for d in raw.labels if d.get("final")]
-    for k, d in enumerate(sorted(finals, key=lambda d: d["start_frame"])):
-        post = {str(c): float(p) for c, p in zip(d.get("classes") or (), d.get("posterior") or ()) if p is not None}
+    for k, d in enumerate(sorted(raw.labels, key=lambda d: d["start_frame"])):
+        pv = d.get("posterior")
+        post = {str(c): float(p) for c, p in zip(d.get("classes") or (), () if pv is None else pv)
+                if p is not None and np.isfinite(p)}
         out.setdefault("action_unit", []).append(Interval(
             "action_unit", "action_unit", int(d.get("unit_index", k)), d["start_frame"] - offset,
             d["end_frame"] - offset, sec(d["start_ns"]), sec(d["end_ns"]), str(d["label"]), post))
@@ -235,6 +258,10 @@ def load_session(sources: list[str], joints_topic: str | None = None) -> Session
         else:
             raise SchemaError(f"export source {src!r}: unknown kind {suffix or '(no suffix)'}",
                               "pass a .mcap recording, a .jsonl label output or a .npz clip")
+    return _merge(raws, sources[0])
+
+
+def _merge(raws: list[_Raw | Session], source: str) -> Session:
     base = next((r for r in raws if (r.joints is not None and len(r.joints) > 0 if isinstance(r, Session)
                                      else bool(r.joints))), None)
     if isinstance(base, Session):
@@ -244,7 +271,7 @@ def load_session(sources: list[str], joints_topic: str | None = None) -> Session
         j, fps, t0, offset = _joints_array(base.joints)
         session = Session(base.source, fps, j, t0, base.joints_topic)
     else:
-        session = Session(sources[0], 30.0)
+        session = Session(source, 30.0)
         offset = 0
         first = next((r for r in raws if isinstance(r, _Raw) and (r.labels or r.segments or r.truth)), None)
         if first is not None:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 
 def add_config(p: argparse.ArgumentParser) -> None:
@@ -16,9 +17,90 @@ def add_run_dir(p: argparse.ArgumentParser) -> None:
                                      "(default /tmp/streamer-<uid>/<pipeline name>)")
 
 
-def progress(msg: str, i: int, n: int) -> None:
-    """One updating line on a terminal; every ~10 % otherwise (logs stay short)."""
-    if sys.stderr.isatty():
-        print(f"\r{msg}", end="", file=sys.stderr, flush=True)
-    elif i == n or i % max(1, n // 10) == 0:
-        print(msg, end="\n" if i < n else "", file=sys.stderr, flush=True)
+class Progress:
+    """Progress of a long command on stderr: a bar (tqdm) on a terminal, plain lines otherwise.
+
+    Not on a terminal (a log, CI, a pipe) it prints ``desc: i/n`` every ~10 % of ``total`` (or
+    ``desc: i`` every ``every`` items when the total is unknown) and a closing ``desc: done,
+    i in S s`` line, so logs stay short and the last line says what happened. Use as a context
+    manager; ``update(k)`` adds k items, ``note`` sets the text after the bar.
+    """
+
+    def __init__(self, desc: str, total: int | None = None, unit: str = "it", every: int = 100,
+                 stream=None, tty: bool | None = None):
+        self.desc, self.total, self.unit, self.every = desc, total, unit, max(1, int(every))
+        self.stream = stream or sys.stderr
+        self.n = 0
+        self._t0 = time.monotonic()
+        self._next = self._step()
+        self._bar = None
+        if (self.stream.isatty() if tty is None else tty):
+            from tqdm import tqdm
+            self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream, leave=True, dynamic_ncols=True)
+
+    def _step(self) -> int:
+        if self.total:
+            return self.n + max(1, -(-self.total // 10))
+        return self.n + self.every
+
+    def set_total(self, total: int) -> None:
+        """The total, once it is known (after the first item of a stream that counts itself)."""
+        self.total = int(total)
+        self._next = self._step()
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.refresh()
+
+    def update(self, k: int = 1, note: str | None = None) -> None:
+        self.n += k
+        if self._bar is not None:
+            if note is not None:
+                self._bar.set_postfix_str(note, refresh=False)
+            self._bar.update(k)
+        elif self.n >= self._next and (not self.total or self.n < self.total):
+            self._next = self._step()
+            of = f"/{self.total}" if self.total else ""
+            print(f"{self.desc}: {self.n}{of} {self.unit}" + (f" ({note})" if note else ""),
+                  file=self.stream, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        elif self._t0 is not None:
+            count = f"{self.n} {self.unit} " if self.unit else ""
+            print(f"{self.desc}: done, {count}in {time.monotonic() - self._t0:.1f} s", file=self.stream, flush=True)
+        self._t0 = None
+
+    def __enter__(self) -> Progress:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def progress_iter(items, desc: str, total: int | None = None, unit: str = "it"):
+    """Iterate ``items`` with a :class:`Progress` (total from ``len`` when it has one)."""
+    n = total if total is not None else (len(items) if hasattr(items, "__len__") else None)
+    with Progress(desc, n, unit) as p:
+        for x in items:
+            yield x
+            p.update()
+
+
+def phase(desc: str) -> Progress:
+    """An indeterminate step (``with phase("compiling numba kernels"):``): a spinner on a
+    terminal, one closing line with its duration otherwise."""
+    return Progress(desc, None, "", every=1 << 30)
+
+
+def warm_numba(fps: float = 30.0) -> None:
+    """Compile (or load from numba's cache) the segmenter's kernels under a visible phase, so the
+    first clip does not look stuck."""
+    from streamer.segment.segmenter import BodySegmenter, warm_joints
+    with phase("numba warm-up (segmenter kernels; cached after the first run)") as p:
+        seg = BodySegmenter(fps)
+        for t, j in enumerate(warm_joints()):
+            seg.update(t, t, j)
+        seg.flush()
+        p.update()

@@ -22,6 +22,7 @@ from streamer.calib.board import board_from_dict
 from streamer.calib.detect import EMPTY
 from streamer.calib.rig import ASPECT, REFINE
 from streamer.capture import ImageSource, RecordingSource, VideoSource, frameset_images, source_images
+from streamer.commands._common import Progress, phase
 from streamer.errors import CaptureError, ConfigError
 from streamer.geometry.camera import save_calibration
 from streamer.io.recording import RecordingReader
@@ -143,16 +144,18 @@ def run(args: argparse.Namespace) -> int:
     dets: list[list] = []
     sizes: list[tuple[int, int] | None] = []
     t0 = time.monotonic()
-    for k, row in enumerate(frames):
-        if k % max(1, args.every):
-            continue
-        if not dets:
-            dets = [[] for _ in row]
-            sizes = [None] * len(row)
-        for c, img in enumerate(row):
-            if img is not None and sizes[c] is None:
-                sizes[c] = (img.shape[1], img.shape[0])
-            dets[c].append(det.detect(img) if img is not None else EMPTY)
+    with Progress("detecting the board", None, "frames", every=50) as bar:
+        for k, row in enumerate(frames):
+            if k % max(1, args.every):
+                continue
+            if not dets:
+                dets = [[] for _ in row]
+                sizes = [None] * len(row)
+            for c, img in enumerate(row):
+                if img is not None and sizes[c] is None:
+                    sizes[c] = (img.shape[1], img.shape[0])
+                dets[c].append(det.detect(img) if img is not None else EMPTY)
+            bar.update()
     if not dets:
         raise CalibrationError(f"{source}: no frames", "check that the files hold images OpenCV can decode")
     n_cams = len(dets)
@@ -165,9 +168,10 @@ def run(args: argparse.Namespace) -> int:
                                "check its input file(s)")
     seen = [sum(len(d) >= args.min_corners for d in dc) for dc in dets]
     log.info("detected the board in %s of %d frames (%.1f s)", seen, len(dets[0]), time.monotonic() - t0)
-    res = calibrate_rig(dets, spec, sizes, names, model=args.model, min_corners=args.min_corners,
-                        min_views=args.min_views, world=args.world, refine=args.refine, aspect=args.aspect,
-                        fix_principal_point=args.fix_principal_point)
+    with phase("solving the rig (intrinsics, stereo pairs, bundle adjustment)"):
+        res = calibrate_rig(dets, spec, sizes, names, model=args.model, min_corners=args.min_corners,
+                            min_views=args.min_views, world=args.world, refine=args.refine, aspect=args.aspect,
+                            fix_principal_point=args.fix_principal_point)
     meta = {"tool": "streamer calibrate", "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "source": source, "board": spec.kind, "board_columns": spec.columns, "board_rows": spec.rows,
             "board_square_m": spec.square_m, "board_marker_m": spec.marker_m, "board_dictionary": spec.dictionary,

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from streamer.commands import _plots
-from streamer.commands._common import progress
+from streamer.commands._common import Progress, warm_numba
 from streamer.io.atomic import ensure_dir
 from streamer.io.clips import expand_clip_paths, load_clip
 from streamer.recognise.evaluation import UnitScore, format_confusion, match_units
@@ -33,7 +32,9 @@ def run(args: argparse.Namespace) -> int:
     stems: set[str] = set()
     total = UnitScore()
     per_clip = []
-    for i, p in enumerate(paths):
+    warm_numba(model.fps)
+    bar = Progress("evaluating", len(paths), "clips")
+    for p in paths:
         clip = load_clip(p)
         sc = segment(clip, model.fps)     # resampled to the model's fps; NaNs handled by the segmenter
         labels = recognise(model, sc.segments, decoder=args.decoder)
@@ -53,8 +54,8 @@ def run(args: argparse.Namespace) -> int:
             stems.add(stem)
             _plots.clip_timeline(plots / f"{stem}.timeline.png", sc, labels, model,
                                  title=f"{Path(p).name}: {s.correct}/{s.n} units correct")
-        progress(f"evaluating {i + 1}/{len(paths)} clips", i + 1, len(paths))
-    print(file=sys.stderr)
+        bar.update(note=f"{total.accuracy:.3f} of {total.n} units")
+    bar.close()
     classes = list(model.classes) + sorted(set(total.truth) - set(model.classes))
     print(f"{'class':12s} {'units':>6s} {'correct':>8s} {'accuracy':>9s}")
     per_class = {}

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from streamer.commands._common import progress_iter
 from streamer.errors import ConfigError, SchemaError
 from streamer.io.clips import expand_paths
 
@@ -44,7 +45,7 @@ def run(args) -> int:
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     n, failed = 0, []
-    for f in files:
+    for f in progress_iter(files, f"importing {args.format}", unit="files"):
         try:
             if args.format == "msr":
                 clip = load_msr_action3d(f, level=not args.no_level)

@@ -17,12 +17,13 @@ from pathlib import Path
 from nodes import KINDS
 from streamer.codec import to_jsonable
 from streamer.commands import _plots
+from streamer.commands._common import Progress
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
 from streamer.export.session import RecordCollector
 from streamer.io.atomic import ensure_dir
 from streamer.io.recording import RecordingReader, RecordingWriter
-from streamer.io.replay import recording_channels
+from streamer.io.replay import recording_channels, recording_message_count
 from streamer.messages import ActionLabel
 from streamer.runtime.inline import InlineGraph
 from streamer.runtime.plan import Plan, validate
@@ -85,9 +86,15 @@ def run(args: argparse.Namespace) -> int:
         ensure_dir(Path(args.timeline).resolve().parent)
     sink = _Sink(args.out, plan)
     reader = RecordingReader(args.recording)
+    warm = Progress("opening stages (numba warm-up)", len(ids), "nodes")
+    bar = None
     try:                                       # an error mid-way still leaves a complete --out file
-        with InlineGraph(plan, ids) as g:
+        with InlineGraph(plan, ids, on_open=lambda nid: warm.update(note=nid)) as g:
+            warm.close()
+            bar = Progress(f"labelling {Path(args.recording).name}", recording_message_count(args.recording),
+                           "messages", every=1000)
             for m in reader:
+                bar.update()
                 out = g.feed(m.topic, m.record) if m.topic in feed else []
                 sink.write([o for o in out if o[0] in wanted])
                 if timeline is not None:
@@ -98,6 +105,9 @@ def run(args: argparse.Namespace) -> int:
             for t, r in out if timeline is not None else ():
                 timeline.add(t, r)
     finally:
+        warm.close()
+        if bar is not None:
+            bar.close()
         sink.close()
     if timeline is not None:
         session = timeline.session()

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from streamer.commands._common import Progress
 from streamer.errors import ConfigError
 from streamer.skeleton import JOINT_INDEX, JOINT_NAMES
 from streamer.synth.motion import ACTIONS, Motion, generate_session, random_performer, random_script
@@ -180,12 +181,22 @@ def run(args: argparse.Namespace) -> int:
               "performer": {"name": perf.name, "height": perf.height, "dims": perf.dims},
               "rig": {"distance_m": args.distance, "separation_deg": args.separation, "hfov_deg": args.hfov,
                       "cam_height_m": args.cam_height, "target": target}, "frame_drop": args.frame_drop}
-    s = write_session(args.out, m.joints, args.fps, cams, rng, units=m.units, jpeg_quality=args.jpeg_quality,
-                      noise=args.noise, blur=args.blur, dropout=args.dropout, brightness=args.brightness,
-                      occluders=args.occluders, marker_m=msize, max_tilt_deg=args.max_tilt,
-                      draw_body=not args.no_body, clock_offset_ms=args.clock_offset_ms,
-                      clock_jitter_ms=args.clock_jitter_ms, frame_drop=args.frame_drop, seed=args.seed, params=params,
-                      per_camera=args.streams != "synced", synced=args.streams != "per-camera")
+    bar = Progress(f"rendering {Path(args.out).name}", None, "images")
+
+    def show(i: int, n: int) -> None:
+        if bar.total is None:
+            bar.set_total(n)
+        bar.update()
+
+    with bar:
+        s = write_session(args.out, m.joints, args.fps, cams, rng, units=m.units, jpeg_quality=args.jpeg_quality,
+                          noise=args.noise, blur=args.blur, dropout=args.dropout, brightness=args.brightness,
+                          occluders=args.occluders, marker_m=msize, max_tilt_deg=args.max_tilt,
+                          draw_body=not args.no_body, clock_offset_ms=args.clock_offset_ms,
+                          clock_jitter_ms=args.clock_jitter_ms, frame_drop=args.frame_drop, seed=args.seed,
+                          params=params,
+                          per_camera=args.streams != "synced", synced=args.streams != "per-camera",
+                          progress=show)
     print(f"wrote {s.path}: {s.n_frames} frames at {s.fps:g} fps ({s.n_frames / s.fps:.1f} s), "
           f"{len(cams)} cameras {cams[0].size[0]}x{cams[0].size[1]}, {s.bytes / 1e6:.1f} MB")
     print(f"  performer {perf.name} {perf.height:.2f} m; {s.units_written} units: "

@@ -13,7 +13,7 @@ import argparse
 import sys
 import time
 
-from streamer.commands._common import progress
+from streamer.commands._common import Progress, warm_numba
 from streamer.errors import ConfigError, SchemaError
 from streamer.io.clips import expand_clip_paths, load_clip
 from streamer.recognise.hmm_train import TOPOLOGIES, TrainParams
@@ -63,20 +63,22 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.time()
     clips = [load_clip(p) for p in paths]
     fps = float(args.fps or clips[0].fps)
+    warm_numba(fps)
     seg = []
-    for i, c in enumerate(clips):
-        seg.append(segment(c, fps))
-        progress(f"segmenting {i + 1}/{len(clips)} clips", i + 1, len(clips))
-    print(f" ({time.time() - t0:.1f} s)", file=sys.stderr)
+    with Progress("segmenting", len(clips), "clips") as bar:
+        for c in clips:
+            seg.append(segment(c, fps))
+            bar.update()
     n_units = sum(len(s.truth) for s in seg)
     if n_units == 0:
         raise SchemaError("no labelled units in the clips", "clips need 'label' or 'segments'")
     params = TrainParams(n_states=args.states, topology=args.topology, n_iter=args.iters,
                          n_restarts=args.restarts, seed=args.seed)
-    model = train_model(seg, args.clusters, fps, units=UnitParams(lam=args.lam), params=params, seed=args.seed,
-                        decoder=DecoderParams(decoder=args.decoder),
-                        progress=lambda m: print(m, file=sys.stderr, flush=True),
-                        feature_set=args.feature_set, plane_fraction=args.plane_fraction)
+    with Progress("training HMMs", None, "classes", every=1) as bar:
+        model = train_model(seg, args.clusters, fps, units=UnitParams(lam=args.lam), params=params, seed=args.seed,
+                            decoder=DecoderParams(decoder=args.decoder),
+                            progress=lambda m: bar.update(note=m),
+                            feature_set=args.feature_set, plane_fraction=args.plane_fraction)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
     model.train_params["n_clips"] = len(clips)
     save_model(args.out, model)

@@ -56,6 +56,18 @@ def recording_channels(path: str | Path) -> dict[str, str]:
     return out
 
 
+def recording_message_count(path: str | Path) -> int | None:
+    """Messages in a recording by its summary statistics (None for a file without a summary,
+    e.g. cut short by a crash)."""
+    with open(path, "rb") as f:
+        try:
+            summary = make_reader(f).get_summary()
+        except _READ_ERRORS:
+            return None
+    st = summary.statistics if summary is not None else None
+    return int(st.message_count) if st is not None else None
+
+
 def recording_attachment(path: str | Path, name: str) -> bytes | None:
     """The data of attachment ``name`` of a recording (None if absent), via the summary index
     when the file was closed properly, else by scanning (a truncated file)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import logging
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from streamer.messages import Record
@@ -27,8 +27,10 @@ class InlineGraph:
     ``(topic, record)`` pairs, in the order they were produced.
     """
 
-    def __init__(self, plan: Plan, node_ids: Iterable[str] | None = None, run_dir: str | Path | None = None):
+    def __init__(self, plan: Plan, node_ids: Iterable[str] | None = None, run_dir: str | Path | None = None,
+                 on_open: Callable[[str], None] | None = None):
         self.plan = plan
+        self.on_open = on_open                 # called with each node id before its open() (warm-up)
         ids = {n.id for n in plan.nodes} if node_ids is None else set(node_ids)
         self.order = [n for n in plan.topological() if n.id in ids]
         pl = plan.pipeline
@@ -50,6 +52,8 @@ class InlineGraph:
     def open(self) -> None:
         for pn in self.order:
             node = self.nodes[pn.id]
+            if self.on_open is not None:
+                self.on_open(pn.id)
             node.open()
             self._opened.append(node)
 

@@ -29,7 +29,7 @@ import io
 import json
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -121,7 +121,8 @@ def write_session(path: str | Path, joints: np.ndarray, fps: float, cams: Sequen
                   max_roll_deg: float = 20.0,
                   draw_body: bool = True, per_camera: bool = True, synced: bool = True,
                   start_ns: int = DEFAULT_START_NS, seed: int | None = None,
-                  params: dict[str, Any] | None = None) -> SessionSummary:
+                  params: dict[str, Any] | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> SessionSummary:
     """Render ``joints`` with ``cams`` and write the recording (topics: module docstring).
 
     Parameters
@@ -141,6 +142,7 @@ def write_session(path: str | Path, joints: np.ndarray, fps: float, cams: Sequen
     per_camera, synced : write the ``<cam>/frames`` streams / the ``camera/frames`` stream (each
         alone halves the file; JPEGs dominate its size, ≈ 55 KB per 640×480 image at q90).
     seed, params : recorded in ``synth.json`` / metadata (the caller's generation parameters).
+    progress : called as ``progress(images rendered, images in all)`` after each image.
     """
     J = np.asarray(joints, np.float64)
     if J.ndim != 3 or J.shape[1:] != (N_JOINTS, 3) or len(J) == 0:
@@ -193,6 +195,7 @@ def write_session(path: str | Path, joints: np.ndarray, fps: float, cams: Sequen
     states = np.full((nc, T, N_JOINTS), -1, np.int8)  # -1 = frame lost
     uvs = np.full((nc, T, N_JOINTS, 2), np.nan, np.float32)
     render_s, n_img, written, sets = 0.0, 0, [0] * nc, 0
+    n_total = int(sum(int(d.sum()) for d in delivered))
     enc = [int(cv2.IMWRITE_JPEG_QUALITY), int(jpeg_quality)]
     with RecordingWriter(path, flush_every=64) as w:
         for t_pub, _, kind, a, b in ev:
@@ -205,6 +208,8 @@ def write_session(path: str | Path, joints: np.ndarray, fps: float, cams: Sequen
                                       blur=blur, gain=float(gains[i][k]), occluders=occl[i][k])
                 render_s += time.process_time() - t0
                 n_img += 1
+                if progress is not None:
+                    progress(n_img, n_total)
                 states[i, k], uvs[i, k] = res.state, res.uv
                 _ok, buf = cv2.imencode(".jpg", res.image, enc)
                 jpg = buf.tobytes()

@@ -9,7 +9,9 @@ them, each annotation level from the last that has it (a recording plus its offl
 Time base: frame 0 is the first joints frame; ``t0_ns`` its capture time (``stamp_ns``).
 Frames missing from a recording (dropped) become NaN rows, so frame ``f`` is at ``f / fps``
 seconds. Joints a pose stage marked not ``valid`` are NaN too (the segmenter ignores them
-the same way). Interval times come from the records' ``start_ns``/``end_ns``.
+the same way). Interval times come from the records' ``start_ns``/``end_ns`` and their frames
+from those times. Without joints, frame 0 is placed so that the records' own frame numbers
+stay (time = frame / fps).
 """
 from __future__ import annotations
 
@@ -213,9 +215,14 @@ def _interval_fps(raw: _Raw) -> float | None:
     return float(np.median(rates)) if rates else None
 
 
-def _intervals(raw: _Raw, t0_ns: int, offset: int) -> dict[str, list[Interval]]:
+def _intervals(raw: _Raw, t0_ns: int, fps: float) -> dict[str, list[Interval]]:
+    """Intervals timed by their records' capture times; frames from the same times (so every
+    stage's numbering, whatever its base, lands on the session's frames)."""
     def sec(ns: int) -> float:
         return (int(ns) - t0_ns) / 1e9
+
+    def fr(ns: int) -> int:
+        return int(round(sec(ns) * fps))
 
     out: dict[str, list[Interval]] = {}
     for k, d in enumerate(sorted(raw.labels, key=lambda d: d["start_frame"])):
@@ -223,19 +230,19 @@ def _intervals(raw: _Raw, t0_ns: int, offset: int) -> dict[str, list[Interval]]:
         post = {str(c): float(p) for c, p in zip(d.get("classes") or (), () if pv is None else pv)
                 if p is not None and np.isfinite(p)}
         out.setdefault("action_unit", []).append(Interval(
-            "action_unit", "action_unit", int(d.get("unit_index", k)), d["start_frame"] - offset,
-            d["end_frame"] - offset, sec(d["start_ns"]), sec(d["end_ns"]), str(d["label"]), post))
+            "action_unit", "action_unit", int(d.get("unit_index", k)), fr(d["start_ns"]),
+            fr(d["end_ns"]), sec(d["start_ns"]), sec(d["end_ns"]), str(d["label"]), post))
     closed: dict[tuple[str, int], dict] = {}
     for d in raw.segments:          # provisional records are superseded by the closed one
         if not d.get("provisional"):
             closed[(d["limb"], int(d["seg_index"]))] = d
     for (limb, idx), d in sorted(closed.items()):
         out.setdefault("primitive", []).append(Interval(
-            "primitive", limb, idx, d["start_frame"] - offset, d["end_frame"] - offset, sec(d["start_ns"]),
+            "primitive", limb, idx, fr(d["start_ns"]), fr(d["end_ns"]), sec(d["start_ns"]),
             sec(d["end_ns"]), str(int(d["primitive"]))))
     for k, d in enumerate(sorted(raw.truth, key=lambda d: d["start_frame"])):
         out.setdefault("truth_unit", []).append(Interval(
-            "truth_unit", "truth_unit", k, d["start_frame"] - offset, d["end_frame"] - offset, sec(d["start_ns"]),
+            "truth_unit", "truth_unit", k, fr(d["start_ns"]), fr(d["end_ns"]), sec(d["start_ns"]),
             sec(d["end_ns"]), str(d["label"])))
     return out
 
@@ -266,13 +273,11 @@ def _merge(raws: list[_Raw | Session], source: str) -> Session:
                                      else bool(r.joints))), None)
     if isinstance(base, Session):
         session = Session(base.source, base.fps, base.joints, 0, base.joints_topic)
-        offset = 0
     elif base is not None:
-        j, fps, t0, offset = _joints_array(base.joints)
+        j, fps, t0, _ = _joints_array(base.joints)
         session = Session(base.source, fps, j, t0, base.joints_topic)
     else:
         session = Session(source, 30.0)
-        offset = 0
         first = next((r for r in raws if isinstance(r, _Raw) and (r.labels or r.segments or r.truth)), None)
         if first is not None:
             session.fps = _interval_fps(first) or 30.0
@@ -281,7 +286,7 @@ def _merge(raws: list[_Raw | Session], source: str) -> Session:
     levels: dict[str, list[Interval]] = {}
     for r in raws:
         got = ({lv: r.level(lv) for lv in r.levels()} if isinstance(r, Session)
-               else _intervals(r, session.t0_ns, offset))
+               else _intervals(r, session.t0_ns, session.fps))
         levels.update(got)                     # the last source with a level wins
     session.intervals = [i for lv in LEVELS for i in levels.get(lv, [])]
     return session

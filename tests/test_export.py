@@ -1,0 +1,308 @@
+"""`streamer export`: BVH, TRC, C3D and annotation files, each checked by an independent reader
+(bvhio and pybvh for BVH, OpenSim's own TRC reader, ezc3d for C3D, pympi-ling for ELAN)."""
+from __future__ import annotations
+
+import json
+import warnings
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from streamer.cli import main
+from streamer.export import export_session, load_session
+from streamer.export.bvh import HIERARCHY, TO_FILE, bvh_joint_positions, format_bvh, solve_bvh
+from streamer.export.mocap import TRC_FROM_WORLD, c3d_bytes, trc_text
+from streamer.io.atomic import atomic_write
+from streamer.io.clips import Clip, save_clip
+from streamer.io.recording import RecordingWriter
+from streamer.messages import ActionLabel, Joints3D, LimbSegment, TruthUnit
+from streamer.skeleton import JOINT_INDEX, JOINT_NAMES
+from streamer.synth.motion import generate_session, random_performer
+
+FPS = 30.0
+T0 = 1_700_000_000_000_000_000
+NS = 10**9 / FPS
+
+
+def ns(f: float) -> int:
+    """Capture time of frame ``f`` (integer ns, like a camera's)."""
+    return T0 + int(round(f * NS))
+
+
+@pytest.fixture(scope="module")
+def motion():
+    """A continuous synthetic session (exact bone lengths) and the same with 3 mm joint noise,
+    whose bone lengths vary from frame to frame like a real pose stage's output."""
+    rng = np.random.default_rng(7)
+    m = generate_session(["punch", "squat", "squat_up", "kick", "bend", "bend_up", "march"], random_performer(rng), rng,
+                         fps=FPS)
+    exact = m.joints.astype(np.float64)
+    return exact, exact + rng.normal(0.0, 0.003, exact.shape), m.units
+
+
+def _bvhio_positions(path) -> np.ndarray:
+    """Joint origins (F, 16, 3), metres, world frame, as bvhio computes them."""
+    with warnings.catch_warnings():        # its PyGLM dependency announces a future import path
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
+        import bvhio
+    root = bvhio.readAsHierarchy(str(path))
+    joints = {j.Name: j for j, _, _ in root.layout()}
+    F = len(root.Keyframes) if root.Keyframes else 0
+    out = np.full((F, len(JOINT_NAMES), 3), np.nan)
+    for f in range(F):
+        root.loadPose(f)
+        for name, j, parent, rest in HIERARCHY:
+            if rest is not None or parent is None:
+                w = joints[name].PositionWorld
+                out[f, j] = (w.x, w.y, w.z)
+    return out @ TO_FILE
+
+
+def test_bvh_reread_by_bvhio_reproduces_joints_within_1mm(motion, tmp_path):
+    _, noisy, _ = motion
+    X = noisy.copy()
+    X[40:55, JOINT_INDEX["l_elbow"]] = np.nan          # a joint lost for half a second
+    X[90:93, JOINT_INDEX["pelvis"]] = np.nan
+    m = solve_bvh(X, FPS)
+    (tmp_path / "s.bvh").write_text(format_bvh(m))
+    P = _bvhio_positions(tmp_path / "s.bvh")
+    assert P.shape == X.shape
+    err = np.linalg.norm(P - X, axis=-1)
+    measured = ~m.filled & np.isfinite(X).all(-1)
+    assert measured.sum() > 0.95 * measured.size
+    assert err[measured].max() < 1e-3                   # the acceptance: 1 mm over the whole session
+    # only the lost joints and what hangs off them are filled, and only in those frames
+    assert m.filled[40:55, JOINT_INDEX["l_hand"]].all() and not m.filled[40:55, JOINT_INDEX["r_hand"]].any()
+    assert m.filled[90:93].all() and not m.filled[:40].any()
+    assert np.isfinite(P).all()                         # a player gets a pose in every frame
+
+
+def test_bvh_rigid_read_by_pybvh_matches_forward_kinematics(motion, tmp_path):
+    import pybvh
+    exact, noisy, _ = motion
+    for X, tol in ((exact, 1e-3), (noisy, None)):
+        m = solve_bvh(X, FPS, stretch=False)
+        (tmp_path / "r.bvh").write_text(format_bvh(m))
+        b = pybvh.read_bvh_file(str(tmp_path / "r.bvh"))
+        Q = b.joint_positions()
+        P = np.empty_like(X)
+        names = list(b.joint_names)
+        for name, j, parent, rest in HIERARCHY:
+            if rest is not None or parent is None:
+                P[:, j] = Q[:, names.index(name)]
+        P = P @ TO_FILE
+        np.testing.assert_allclose(P, bvh_joint_positions(m), atol=1e-5)   # same FK as ours
+        assert b.frame_time == pytest.approx(1 / FPS, rel=1e-6)
+        if tol is not None:                                # rigid bones reproduce exact-length skeletons
+            assert np.abs(P - X).max() < tol
+        else:                                              # ... and cannot follow varying lengths
+            assert np.abs(P - X).max() > 1e-3
+
+
+def test_bvh_own_reader_reads_the_export(motion, tmp_path):
+    from streamer.io.bvh import load_bvh
+    _, noisy, _ = motion
+    (tmp_path / "s.bvh").write_text(format_bvh(solve_bvh(noisy, FPS, scale=100.0)))   # centimetres
+    clip = load_bvh(tmp_path / "s.bvh")                    # units found by the standing height
+    want = noisy - np.r_[np.median(noisy[:, 0, :2], axis=0), 0.0]   # load_bvh centres the pelvis track
+    assert clip.fps == pytest.approx(FPS)
+    assert np.abs(clip.joints - want).max() < 1e-4
+
+
+def test_trc_read_by_opensim_equals_the_joints(motion, tmp_path):
+    opensim = pytest.importorskip("opensim")
+    _, noisy, _ = motion
+    X = noisy[:120].copy()
+    X[10:20, JOINT_INDEX["r_hand"]] = np.nan
+    for units, scale, tol in (("m", 1.0, 6e-7), ("mm", 1000.0, 6e-4)):
+        path = tmp_path / f"s_{units}.trc"
+        path.write_text(trc_text(X, FPS, path.name, units=units))
+        tab = opensim.TimeSeriesTableVec3(str(path))
+        assert tab.getTableMetaDataAsString("Units") == units
+        assert float(tab.getTableMetaDataAsString("DataRate")) == FPS
+        assert list(tab.getColumnLabels()) == list(JOINT_NAMES)
+        np.testing.assert_allclose(np.array(list(tab.getIndependentColumn())), np.arange(len(X)) / FPS, atol=1e-6)
+        A = np.array([[[*tab.getDependentColumnAtIndex(j)[i].to_numpy()] for j in range(len(JOINT_NAMES))]
+                      for i in range(tab.getNumRows())])
+        want = X @ TRC_FROM_WORLD.T * scale
+        np.testing.assert_array_equal(np.isnan(A), np.isnan(want))          # missing = OpenSim's NaN
+        assert np.nanmax(np.abs(A - want)) < tol
+        # Y up: the TRC's Y column is the world's height
+        np.testing.assert_allclose(A[..., 1], X[..., 2] * scale, atol=tol)
+
+
+def test_c3d_round_trips_through_ezc3d(motion, tmp_path):
+    ezc3d = pytest.importorskip("ezc3d")
+    _, noisy, _ = motion
+    X = noisy.copy()
+    X[5:9, JOINT_INDEX["head"]] = np.nan
+    (tmp_path / "s.c3d").write_bytes(c3d_bytes(X, FPS))
+    c = ezc3d.c3d(str(tmp_path / "s.c3d"))
+    pt = c["parameters"]["POINT"]
+    assert [s.strip() for s in pt["LABELS"]["value"]] == list(JOINT_NAMES)
+    assert pt["UNITS"]["value"][0].strip() == "mm" and float(pt["RATE"]["value"][0]) == FPS
+    P = np.transpose(c["data"]["points"][:3], (2, 1, 0))             # (F, 16, 3) mm
+    want = (X * 1000.0).astype(np.float32).astype(np.float64)
+    np.testing.assert_array_equal(np.isnan(P), np.isnan(X))
+    assert np.nanmax(np.abs(P - want)) == 0.0                          # float32 in, float32 out
+
+
+def _write_session(path, joints, units, provisional=True):
+    """A recording like the replay config records: pose/joints (with one dropped frame and an
+    invalid joint), segments (one superseded provisional record), labels, true units."""
+    rng = np.random.default_rng(0)
+    classes = ("bend", "kick", "punch", "squat")
+    with RecordingWriter(path) as w:
+        for f, j in enumerate(joints):
+            if f == 17:
+                continue                                              # dropped by the camera
+            valid = np.ones(16, bool)
+            valid[JOINT_INDEX["l_foot"]] = f != 30
+            w.write("pose/joints", Joints3D(stamp_ns=ns(f), frame_index=100 + f,
+                                            joints=j.astype(np.float32), valid=valid,
+                                            flags=np.zeros(16, np.uint8), reproj_px=np.zeros(16, np.float32)))
+        for limb in ("left_arm", "right_leg"):
+            for k, (a, b) in enumerate([(0, 40), (40, 90)]):
+                if provisional and k == 1:
+                    w.write("segment/segments", LimbSegment(
+                        stamp_ns=ns(80), limb=limb, seg_index=k, start_frame=100 + a, end_frame=100 + 80,
+                        start_ns=ns(a), end_ns=ns(80), primitive=9, residual=0.0,
+                        plane=np.zeros(4, np.float32), features=np.zeros(4, np.float32),
+                        descriptor=np.zeros(0, np.float32), provisional=True))
+                w.write("segment/segments", LimbSegment(
+                    stamp_ns=ns(b), limb=limb, seg_index=k, start_frame=100 + a, end_frame=100 + b,
+                    start_ns=ns(a), end_ns=ns(b), primitive=k + 1, residual=0.0,
+                    plane=np.zeros(4, np.float32), features=np.zeros(4, np.float32),
+                    descriptor=np.zeros(0, np.float32)))
+        for k, (a, b, lab) in enumerate(units):
+            post = rng.dirichlet(np.ones(len(classes)))
+            for final in (False, True):
+                w.write("recognise/labels", ActionLabel(
+                    stamp_ns=ns(b), unit_index=k, start_frame=100 + a, end_frame=100 + b,
+                    start_ns=ns(a), end_ns=ns(b), label=lab if final else "kick", final=final,
+                    classes=classes, posterior=post, log_likelihood=np.log(post)))
+            w.write("truth/units", TruthUnit(stamp_ns=ns(b), start_frame=a, end_frame=b,
+                                             start_ns=ns(a), end_ns=ns(b), label=lab))
+
+
+@pytest.fixture
+def recording(motion, tmp_path):
+    exact, _, _ = motion
+    units = [(5, 60, "punch"), (60, 120, "squat"), (130, 180, "bend")]
+    _write_session(tmp_path / "s.mcap", exact[:200], units)
+    return tmp_path / "s.mcap", exact[:200], units
+
+
+def test_session_reads_joints_gaps_and_annotations(recording):
+    path, X, units = recording
+    s = load_session([str(path)])
+    assert s.fps == pytest.approx(FPS) and s.t0_ns == T0 and s.n_frames == 200 and s.joints_topic == "pose/joints"
+    assert np.isnan(s.joints[17]).all() and np.isnan(s.joints[30, JOINT_INDEX["l_foot"]]).all()
+    ok = np.isfinite(s.joints)
+    np.testing.assert_allclose(s.joints[ok], X.astype(np.float32).astype(np.float64)[ok])
+    au = s.level("action_unit")
+    assert [(i.start_frame, i.end_frame, i.label) for i in au] == units    # finals only, frames from 0
+    assert au[0].start_s == pytest.approx(5 / FPS) and abs(sum(au[0].posterior.values()) - 1) < 1e-9
+    prims = s.level("primitive")
+    assert [(i.tier, i.end_frame, i.label) for i in prims] == [
+        ("left_arm", 40, "1"), ("left_arm", 90, "2"), ("right_leg", 40, "1"), ("right_leg", 90, "2")]
+    assert [(i.start_frame, i.label) for i in s.level("truth_unit")] == [(a, lab) for a, _, lab in units]
+
+
+def test_export_cli_writes_every_format_atomically(recording, tmp_path, capsys):
+    path, _, units = recording
+    out = tmp_path / "out"
+    assert main(["export", str(path), "--to", str(out)]) == 0
+    files = sorted(p.name for p in out.iterdir())
+    assert files == sorted(["s.bvh", "s.trc", "s.c3d", "s.annotations.json", "s.annotations.csv", "s.eaf",
+                            "s.timeline.png"])                       # and no temporary file left behind
+    err = capsys.readouterr().err
+    assert "200 frames at 30 fps (pose/joints)" in err and "BVH: joints reproduced within 0.000 mm" in err
+    doc = json.loads((out / "s.annotations.json").read_text())
+    assert [r["label"] for r in doc["levels"]["action_unit"]] == [u[2] for u in units]
+    rows = (out / "s.annotations.csv").read_text().splitlines()
+    assert rows[0].split(",")[:3] == ["level", "tier", "index"] and len(rows) == 1 + 3 + 3 + 4
+    assert main(["export", str(path), "--to", str(out), "--formats", "trc,json", "--name", "x"]) == 0
+    assert (out / "x.trc").is_file() and (out / "x.annotations.json").is_file() and not (out / "x.bvh").exists()
+
+
+def test_elan_file_is_valid_xml_that_pympi_opens(recording, tmp_path):
+    from pympi.Elan import Eaf
+    path, _, units = recording
+    res = export_session(load_session([str(path)]), tmp_path / "o", ["eaf"])
+    ET.parse(res.files[0])                                             # well-formed XML
+    eaf = Eaf(str(res.files[0]))
+    tiers = set(eaf.get_tier_names())
+    assert {"truth units", "action units", "action units posterior", "primitives left_arm",
+            "primitives right_leg"} <= tiers
+    got = sorted(eaf.get_annotation_data_for_tier("action units"))
+    assert [(a, b, v) for a, b, v in got] == [(round(s * 1000 / FPS), round(e * 1000 / FPS), lab)
+                                              for s, e, lab in units]
+    assert len(eaf.get_annotation_data_for_tier("action units posterior")) == len(units)
+
+
+def test_label_output_merges_with_the_recording(recording, tmp_path):
+    path, _, units = recording
+    lines = [json.dumps({"topic": "recognise/labels", "type": "ActionLabel", "unit_index": 0, "start_frame": 100 + 10,
+                         "end_frame": 100 + 50, "start_ns": ns(10), "end_ns": ns(50),
+                         "label": "kick", "final": True, "classes": ["kick", "punch"], "posterior": [0.9, 0.1]})]
+    (tmp_path / "l.jsonl").write_text("\n".join(lines) + "\n")
+    s = load_session([str(path), str(tmp_path / "l.jsonl")])
+    assert [(i.start_frame, i.end_frame, i.label, i.score) for i in s.level("action_unit")] == [(10, 50, "kick", 0.9)]
+    assert len(s.level("truth_unit")) == len(units) and s.n_frames == 200
+    only = load_session([str(tmp_path / "l.jsonl")])                      # labels alone: annotations only
+    lab = only.level("action_unit")[0]             # without joints, the recorded frame numbers stay
+    assert only.joints is None and lab.start_frame == 110 and lab.start_s == pytest.approx(110 / FPS)
+    res = export_session(only, tmp_path / "o")
+    assert sorted(p.suffix for p in res.files) == [".csv", ".eaf", ".json", ".png"]
+    assert any("no joints" in n for n in res.notes)
+
+
+def test_clip_export(motion, tmp_path):
+    exact, _, units = motion
+    save_clip(tmp_path / "c.npz", Clip(joints=exact.astype(np.float32), fps=FPS,
+                                      segments=np.array([(a, b) for a, b, _ in units]),
+                                      segment_labels=tuple(lab for _, _, lab in units)))
+    assert main(["export", str(tmp_path / "c.npz"), "--to", str(tmp_path / "o"), "--formats", "bvh,csv"]) == 0
+    rows = (tmp_path / "o" / "c.annotations.csv").read_text().splitlines()[1:]
+    assert [r.split(",")[7] for r in rows] == [lab for _, _, lab in units]
+
+
+def test_bad_inputs_give_one_line(recording, tmp_path, capsys):
+    path, _, _ = recording
+    with RecordingWriter(tmp_path / "empty.mcap"):
+        pass
+    with RecordingWriter(tmp_path / "nojoints.mcap") as w:
+        w.write("truth/units", TruthUnit(stamp_ns=ns(0), start_frame=0, end_frame=9, start_ns=ns(0),
+                                         end_ns=ns(9), label="kick"))
+    (tmp_path / "file").write_text("x")
+    cases = [([str(tmp_path / "empty.mcap")], "holds no records"),
+             ([str(tmp_path / "nojoints.mcap"), "--formats", "bvh"], "has no joints"),
+             ([str(path), "--joints", "cam/joints"], "not a joints topic"),
+             ([str(tmp_path / "missing.mcap")], "not found"),
+             ([str(tmp_path / "file")], "unknown kind")]
+    for argv, text in cases:
+        assert main(["export", *argv, "--to", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and text in err and len(err.strip().splitlines()) == 1, err
+    assert main(["export", str(path), "--to", str(tmp_path / "file" / "sub")]) == 2      # through a file
+    err = capsys.readouterr().err
+    assert "cannot create directory" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit):
+        main(["export", str(path), "--to", str(tmp_path / "o"), "--formats", "fbx"])
+
+
+def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
+    import os
+    target = tmp_path / "a.txt"
+    atomic_write(target, "old")
+
+    def boom(a, b):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", boom)
+    from streamer.errors import ConfigError
+    with pytest.raises(ConfigError, match="No space left"):
+        atomic_write(target, "new")
+    assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]

@@ -1,9 +1,11 @@
 """Confusion-matrix picture: rows true class, columns predicted class (+ ``none`` = no label).
 
 Cells are coloured by the row share (so rare classes read as well as common ones) and carry
-the count; the diagonal is outlined. Long class names (HDM05's ``depositFloorR``…) get
-rotated column labels and a figure that grows with the names. Input is the plain count matrix
-of :meth:`streamer.recognise.evaluation.UnitScore.confusion`; output PNG bytes (Agg).
+the count; the diagonal is outlined. Rows are the classes with true units, columns the classes
+true or predicted (a model's classes that never occur are left out) and ``none``. Long class
+names (HDM05's ``depositFloorR``…) get rotated column labels and a figure that grows with the
+names. Input is the plain count matrix of
+:meth:`streamer.recognise.evaluation.UnitScore.confusion`; output PNG bytes (Agg).
 """
 from __future__ import annotations
 
@@ -22,13 +24,20 @@ def confusion_png(counts: np.ndarray, classes: Sequence[str], title: str = "", d
     C = len(classes)
     if m.shape not in ((C, C), (C, C + 1)):
         raise ValueError(f"confusion counts {m.shape} do not fit {C} classes")
-    cols = list(classes) + (["none"] if m.shape[1] == C + 1 else [])
-    if m.shape[1] == C + 1 and not m[:, -1].any():      # nothing unmatched: drop the empty column
-        m, cols = m[:, :C], cols[:C]
+    # rows: classes with true units; columns: classes that are true or predicted, then "none"
+    rows = [i for i in range(C) if m[i].sum() > 0] or list(range(C))
+    cols = [j for j in range(m.shape[1]) if m[:, j].sum() > 0 or (j < C and j in rows)]
+    names = [classes[j] if j < C else "none" for j in cols]
+    diag = [(r, cols.index(i)) for r, i in enumerate(rows) if i in cols]
+    row_names = [classes[i] for i in rows]
+    m = m[np.ix_(rows, cols)]
+    C = len(rows)
     rows_n = m.sum(1, keepdims=True)
     share = np.divide(m, rows_n, out=np.zeros_like(m), where=rows_n > 0)
-    name_in = 0.075 * max(len(c) for c in cols) + 0.3     # inches for the longest (8 pt) name
-    cell = 0.42 if C <= 15 else 0.3
+    cols = names
+    name_in = 0.075 * max(len(c) for c in cols + row_names) + 0.3     # inches for the longest (8 pt) name
+    big = max(C, len(cols)) > 15
+    cell = 0.3 if big else 0.42
     w = name_in + cell * len(cols) + 1.4
     h = 0.82 * name_in + 0.25 + cell * C + (0.5 if title else 0.3)
     fig = Figure(figsize=(max(w, 4.0), max(h, 3.0)), dpi=dpi)
@@ -37,16 +46,16 @@ def confusion_png(counts: np.ndarray, classes: Sequence[str], title: str = "", d
     bottom = (0.82 * name_in + 0.25) / H
     ax = fig.add_axes((name_in / W + 0.25 / W, bottom, cell * len(cols) / W, cell * C / H))
     im = ax.imshow(share, cmap="Blues", vmin=0, vmax=1, aspect="auto")
-    fs = 8 if C <= 15 else 6
+    fs = 7 if big else 8
     for i in range(C):
         for j in range(len(cols)):
             if m[i, j]:
                 ax.text(j, i, f"{int(m[i, j])}", ha="center", va="center", fontsize=fs,
                         color="white" if share[i, j] > 0.55 else "black")
-        if i < len(cols):
-            ax.add_patch(_square(i, fs))
+    for r, c in diag:
+        ax.add_patch(_square(r, c))
     ax.set_xticks(range(len(cols)), cols, rotation=55, ha="right", rotation_mode="anchor", fontsize=fs)
-    ax.set_yticks(range(C), [f"{c} ({int(n)})" for c, n in zip(classes, rows_n[:, 0])], fontsize=fs)
+    ax.set_yticks(range(C), [f"{c} ({int(n)})" for c, n in zip(row_names, rows_n[:, 0])], fontsize=fs)
     ax.set_xlabel("predicted", fontsize=9)
     ax.set_ylabel("true (units)", fontsize=9)
     ax.tick_params(length=0)
@@ -63,6 +72,6 @@ def confusion_png(counts: np.ndarray, classes: Sequence[str], title: str = "", d
     return buf.getvalue()
 
 
-def _square(i: int, fs: int):
+def _square(r: int, c: int):
     from matplotlib.patches import Rectangle
-    return Rectangle((i - 0.5, i - 0.5), 1, 1, fill=False, edgecolor="0.25", linewidth=0.8)
+    return Rectangle((c - 0.5, r - 0.5), 1, 1, fill=False, edgecolor="0.25", linewidth=0.8)

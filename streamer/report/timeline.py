@@ -90,10 +90,10 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
         _boxes(ax, y["labels"], labels, lambda c, k: colours.get(c, "0.7"), fig_w_px, t_end, dpi,
                hatch=lambda k: "////" if wrong[k] else None)
     from matplotlib import colormaps
-    pal = colormaps["tab20"]
+    pal = colormaps["Set3"]
     for limb in limbs:
         spans = [(s, e, str(int(p))) for s, e, p in (primitives or {}).get(limb, ())]
-        _boxes(ax, y[limb.replace("_", " ")], spans, lambda c, k: pal((int(c) * 2 + 1) % 20 if int(c) >= 0 else 15),
+        _boxes(ax, y[limb.replace("_", " ")], spans, lambda c, k: pal(int(c) % 12) if int(c) >= 0 else "0.85",
                fig_w_px, t_end, dpi, fontsize=7)
     if limbs and labels:
         for t in sorted({round(t, 3) for s, e, _ in labels for t in (s, e)}):

@@ -73,7 +73,9 @@ def clips(tmp_path_factory):
 def test_evaluate_plots(clips, tmp_path, capsys):
     out = tmp_path / "plots"
     assert main(["evaluate", "--model", str(MODEL), "--clips", str(clips), "--plots", str(out)]) == 0
-    assert "accuracy:" in capsys.readouterr().out
+    cap = capsys.readouterr()
+    assert "accuracy:" in cap.out
+    assert "numba warm-up" in cap.err and "evaluating: done, 3 clips in" in cap.err     # progress, not a TTY
     assert sorted(p.name for p in out.iterdir()) == ["c0.timeline.png", "c1.timeline.png", "confusion.png"]
     check_png(out / "confusion.png", min_w=300, min_h=300)
     for name in ("c0", "c1"):

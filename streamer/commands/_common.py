@@ -88,10 +88,10 @@ def progress_iter(items, desc: str, total: int | None = None, unit: str = "it"):
             p.update()
 
 
-def phase(desc: str) -> Progress:
-    """An indeterminate step (``with phase("compiling numba kernels"):``): a spinner on a
-    terminal, one closing line with its duration otherwise."""
-    return Progress(desc, None, "", every=1 << 30)
+def phase(desc: str, stream=None, tty: bool | None = None) -> Progress:
+    """An indeterminate step (``with phase("compiling numba kernels"):``): a counter with the
+    elapsed time on a terminal, one closing line with its duration otherwise."""
+    return Progress(desc, None, "", every=1 << 30, stream=stream, tty=tty)
 
 
 def warm_numba(fps: float = 30.0) -> None:

@@ -115,6 +115,7 @@ def test_trc_read_by_opensim_equals_the_joints(motion, tmp_path):
     _, noisy, _ = motion
     X = noisy[:120].copy()
     X[10:20, JOINT_INDEX["r_hand"]] = np.nan
+    X[30:33, JOINT_INDEX["r_foot"]] = np.nan                # the last marker of a row
     for units, scale, tol in (("m", 1.0, 6e-7), ("mm", 1000.0, 6e-4)):
         path = tmp_path / f"s_{units}.trc"
         path.write_text(trc_text(X, FPS, path.name, units=units))

@@ -36,7 +36,9 @@ class Progress:
         self._bar = None
         if (self.stream.isatty() if tty is None else tty):
             from tqdm import tqdm
-            self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream, leave=True, dynamic_ncols=True)
+            fmt = None if unit else "{desc}: {elapsed}"            # a phase: just the time it has taken
+            self._bar = tqdm(total=total, desc=desc, unit=unit, file=self.stream, leave=True, dynamic_ncols=True,
+                             bar_format=fmt)
 
     def _step(self) -> int:
         if self.total:

@@ -7,7 +7,9 @@ TRC: OpenSim's tab-separated layout as Pose2Sim writes it (``PathFileType 4 (X/Y
 ``DataRate … OrigNumFrames`` header, ``Frame#`` from 1, ``Time`` in s from the session start).
 Axes are turned Y-up the way Pose2Sim does (``zup2yup``): X_trc = world y, Y_trc = world z
 (up), Z_trc = world x — a rotation, so handedness is kept. Units ``m`` (default) or ``mm``.
-A missing joint is an empty field, which OpenSim reads as NaN (a gap its IK skips).
+A missing joint is written ``NaN`` (OpenSim's reader and pandas/Pose2Sim read it as missing, a
+gap OpenSim's IK skips; empty fields, which some writers use, break OpenSim's reader when the
+last marker of a row is missing).
 
 C3D: through the ``c3d`` package, float points in millimetres (``POINT:UNITS mm``), the world
 frame as is (Z up, as in most labs), ``POINT:RATE`` = fps, ``POINT:LABELS`` = joint names. A
@@ -48,7 +50,7 @@ def trc_text(joints: np.ndarray, fps: float, name: str = "session.trc", units: s
     out.write("\t\t" + "\t".join(f"X{i + 1}\tY{i + 1}\tZ{i + 1}" for i in range(M)) + "\n")
     out.write("\n")
     for f in range(F):
-        vals = ["" if not np.isfinite(v) else f"{v:.{dec}f}" for v in X[f].ravel()]
+        vals = ["NaN" if not np.isfinite(v) else f"{v:.{dec}f}" for v in X[f].ravel()]
         out.write(f"{f + 1}\t{f / fps:.6f}\t" + "\t".join(vals) + "\n")
     return out.getvalue()
 

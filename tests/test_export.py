@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import shutil
+import subprocess
 import warnings
 import xml.etree.ElementTree as ET
 
@@ -98,6 +100,42 @@ def test_bvh_rigid_read_by_pybvh_matches_forward_kinematics(motion, tmp_path):
             assert np.abs(P - X).max() < tol
         else:                                              # ... and cannot follow varying lengths
             assert np.abs(P - X).max() > 1e-3
+
+
+BLENDER_SCRIPT = """
+import builtins, json, sys
+import bpy
+_open = builtins.open   # Debian's Blender 3.4 importer opens files with mode 'rU', gone in Python 3.11
+builtins.open = lambda f, mode="r", *a, **k: _open(f, mode.replace("U", ""), *a, **k)
+path, out = sys.argv[sys.argv.index("--") + 1:]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_anim.bvh(filepath=path, update_scene_fps=True, update_scene_duration=True)   # the defaults
+arm = next(o for o in bpy.context.scene.objects if o.type == "ARMATURE")
+sc, frames = bpy.context.scene, []
+for f in range(sc.frame_start, sc.frame_end + 1):
+    sc.frame_set(f)
+    frames.append({b.name: list(arm.matrix_world @ b.head) for b in arm.pose.bones})
+json.dump({"fps": sc.render.fps / sc.render.fps_base, "frames": frames}, open(out, "w"))
+"""
+
+
+@pytest.mark.skipif(shutil.which("blender") is None, reason="Blender is not installed (apt-get install blender)")
+def test_bvh_plays_in_blender(motion, tmp_path):
+    """Blender's own BVH importer, default settings: its bone heads are our joints, in metres, z up."""
+    _, noisy, _ = motion
+    X = noisy[:90]
+    (tmp_path / "s.bvh").write_text(format_bvh(solve_bvh(X, FPS)))
+    (tmp_path / "check.py").write_text(BLENDER_SCRIPT)
+    r = subprocess.run(["blender", "-b", "--factory-startup", "--python", str(tmp_path / "check.py"), "--",
+                        str(tmp_path / "s.bvh"), str(tmp_path / "out.json")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0 and (tmp_path / "out.json").is_file(), r.stdout[-2000:] + r.stderr[-2000:]
+    d = json.loads((tmp_path / "out.json").read_text())
+    assert d["fps"] == pytest.approx(FPS, rel=1e-6) and len(d["frames"]) >= len(X)
+    P = np.array([[fr[name] for name, _j, parent, rest in HIERARCHY if rest is not None or parent is None]
+                  for fr in d["frames"][:len(X)]])
+    cols = [j for _n, j, parent, rest in HIERARCHY if rest is not None or parent is None]
+    assert np.abs(P - X[:, cols]).max() < 1e-5
 
 
 def test_bvh_own_reader_reads_the_export(motion, tmp_path):

@@ -9,10 +9,11 @@ names. Input is the plain count matrix of
 """
 from __future__ import annotations
 
-import io
 from collections.abc import Sequence
 
 import numpy as np
+
+from streamer.report import png_bytes
 
 
 def confusion_png(counts: np.ndarray, classes: Sequence[str], title: str = "", dpi: int = 110) -> bytes:
@@ -67,9 +68,7 @@ def confusion_png(counts: np.ndarray, classes: Sequence[str], title: str = "", d
     cb.ax.tick_params(labelsize=7)
     if title:
         fig.suptitle(title, x=0.02, ha="left", y=1 - 0.08 / H, va="top", fontsize=10)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
+    return png_bytes(fig)
 
 
 def _square(r: int, c: int):

@@ -8,11 +8,11 @@ bytes (matplotlib's Agg canvas, no display, no global pyplot state).
 """
 from __future__ import annotations
 
-import io
 from collections.abc import Sequence
 
 import numpy as np
 
+from streamer.report import png_bytes
 from streamer.skeleton import LIMB_NAMES
 
 Span = tuple[float, float, str]                  # (start s, end s, label)
@@ -115,6 +115,4 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
     if handles:
         fig.legend(handles=handles, loc="lower left", bbox_to_anchor=(0.08, 0.02 / height), ncol=min(len(handles), 10),
                    fontsize=8, frameon=False, handlelength=1.2, columnspacing=1.0)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()
+    return png_bytes(fig)

@@ -10,13 +10,17 @@ Hierarchy (CMU/Mixamo names, so :mod:`streamer.io.bvh` and Blender's importer re
 
 ``LeftShoulder``/``RightShoulder`` (clavicles) and ``L/RHipJoint`` have zero offsets: they sit on
 the chest and the pelvis and carry the rotation of the bone to the shoulder/hip, so every bone
-has its own joint and the measured positions are reproduced exactly whenever their bone lengths
-equal the offsets (the pose stage holds them fixed). Offsets: the session's bone lengths
-(median over all frames with both ends seen, :class:`streamer.pose.bones.BoneLengths`) along a
-T-pose. Rotations: the pelvis and chest frames from the spine and the hip/shoulder lines; every
-other joint the shortest-arc (swing, no twist) rotation that aims its bone, relative to its
-parent. End joints (head, hands, feet) keep their parent's rotation; their End Site has zero
-length (the reader takes the head at the joint, not half-way up the End Site).
+has its own joint. Offsets: the session's bone lengths (:func:`bone_lengths`) along a T-pose
+facing +Z. Rotations: the pelvis and chest frames from the spine and the hip/shoulder lines;
+every other joint the shortest-arc (swing, no twist) rotation that aims its bone, relative to
+its parent. End joints (head, hands, feet) keep their parent's rotation; their End Site has
+zero length (:mod:`streamer.io.bvh` takes the head at the joint, not half-way up the End Site).
+
+Stretch (default): every joint with an offset also gets position channels holding that offset
+stretched to the frame's bone length (position channels replace the OFFSET, as Blender reads
+and writes them), so the joints are reproduced exactly even though a pose stage's bone lengths
+vary by millimetres. ``stretch=False``: rotations only (rigid bones), for readers that refuse
+position channels on joints; positions then deviate by the bone-length variation.
 
 File axes and units: Y up, X = world x, Z = −world y (a rotation of the z-up world; Blender's
 default BVH import, forward −Z / up Y, brings it back to Blender's z-up scene unchanged);
@@ -25,7 +29,8 @@ Channels ``Zrotation Xrotation Yrotation`` (R = Rz·Rx·Ry), angles unwrapped ac
 
 Missing joints (NaN): a joint whose bone cannot be aimed in a frame (either end missing) keeps
 its previous local rotation (the T-pose before its first good frame); a missing pelvis holds the
-previous root position. :func:`solve_bvh` returns that mask (``held``) so callers can report it.
+previous root position. :func:`solve_bvh` returns those masks (``held``, ``filled``) so callers
+can report them.
 """
 from __future__ import annotations
 

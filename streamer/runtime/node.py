@@ -34,11 +34,13 @@ class Input:
 
     ``latest`` — drain the socket and keep only the newest message (frames);
     ``all`` — every message in order, seq gaps counted (segments, labels).
-    ``record = None`` accepts any record type (the recorder).
+    ``record = None`` accepts any record type (the recorder). ``optional`` inputs may be left
+    unconnected (the node then never receives anything on them).
     """
 
     record: type[Record] | None
     policy: str = "all"
+    optional: bool = False
 
 
 @dataclass(frozen=True)
@@ -152,6 +154,14 @@ class Node:
         may derive it from their params. An input declared as ``Input(None)`` accepts any
         record type; the plan resolves the concrete type from the upstream's outputs."""
         return dict(configured)
+
+    @classmethod
+    def serves(cls, params: dict[str, Any]) -> list[str]:
+        """URLs this node listens on besides its ZeroMQ socket (its own output device, e.g. the
+        view's web server: ``["http://127.0.0.1:8765/"]``). ``streamer plan`` and the runner
+        refuse one reachable from other machines unless ``[pipeline.security]`` is configured.
+        May raise ConfigError for inconsistent params."""
+        return []
 
     @classmethod
     def is_source(cls, params: dict[str, Any]) -> bool:

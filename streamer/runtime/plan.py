@@ -16,9 +16,11 @@ from typing import Any
 
 from streamer.config import RESTART_POLICIES, NodeConfig, Pipeline
 from streamer.errors import ConfigError
-from streamer.messages import Record
+from streamer.messages import Heartbeat, Record
 from streamer.runtime import transport
+from streamer.runtime.inputs import HEARTBEAT
 from streamer.runtime.node import POLICIES, Node, NodeKinds
+from streamer.runtime.wiring import check_served
 
 ID_RE = re.compile(r"^[a-z0-9_-]+$")
 TOP_KEYS = {"pipeline", "nodes"}
@@ -167,6 +169,8 @@ def _resolve_topic(pl, where, topic, out_specs):
     if node_id not in out_specs:
         raise _fail(pl, where, f"topic {topic!r} names unknown node {node_id!r}",
                     f"node ids are: {', '.join(out_specs)}")
+    if output == HEARTBEAT:   # every node publishes its runner's heartbeats
+        return node_id, output, Heartbeat
     if output not in out_specs[node_id]:
         raise _fail(pl, where, f"node {node_id!r} has no output {output!r}",
                     f"its outputs are: {', '.join(out_specs[node_id]) or '(none)'}")
@@ -245,6 +249,8 @@ def validate(pipeline: Pipeline, run_dir: str | Path | None = None, *, kinds: No
         for name, spec in specs.items():
             where = f"node {nc.id!r}.inputs.{name}"
             if name not in wiring:
+                if spec.optional:
+                    continue
                 raise _fail(pl, where, f"input {name!r} of kind {nc.kind!r} is not connected",
                             f"add {name} = \"<node id>/<output>\" under [nodes.inputs]")
             if spec.policy not in POLICIES:
@@ -271,6 +277,11 @@ def validate(pipeline: Pipeline, run_dir: str | Path | None = None, *, kinds: No
     except ConfigError as e:
         raise _fail(pl, "pipeline.security", e.problem, e.remedy) from None
     _check_endpoints(pl, sorted(nodes, key=lambda n: order[n.id]), curve)  # report in config order
+    for n in sorted(nodes, key=lambda n: order[n.id]):
+        try:
+            check_served(pl, n.id, n.cls, n.params)
+        except ConfigError as e:
+            raise _fail(pl, f"node {n.id!r}.params", e.problem, e.remedy) from None
     return Plan(pl, run_dir, nodes, kinds, curve)
 
 

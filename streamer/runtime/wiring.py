@@ -10,6 +10,7 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 from streamer.config import Pipeline
 from streamer.errors import ConfigError
@@ -73,6 +74,21 @@ def _mentions(n, topics: set[str]) -> bool:
     return any(isinstance(v, str) and v in topics for v in vals)
 
 
+def check_served(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, Any]) -> None:
+    """Refuse a URL the node serves beyond this machine (:meth:`Node.serves`) unless the pipeline
+    has ``[pipeline.security]`` with its server key, as for a non-loopback ZeroMQ endpoint."""
+    for url in cls.serves(params):
+        host = urlsplit(url).hostname or ""
+        if transport.is_loopback(f"tcp://{host}:1"):
+            continue
+        curve = transport.security_settings(pipeline)
+        if curve is None or curve.server_secret is None:
+            raise ConfigError(f"node {node_id!r} serves {url}, reachable from other machines, but "
+                              "[pipeline.security] is not configured",
+                              "serve on 127.0.0.1, or configure [pipeline.security] (curve_secret_key_file, "
+                              "curve_authorized_dir) for a pipeline open to the network")
+
+
 def wiring(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, Any],
            run_dir: Path | str, kinds: NodeKinds) -> Wiring:
     """Everything the runner needs to know about ``node_id``'s sockets. Raises ConfigError."""
@@ -88,7 +104,7 @@ def wiring(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, 
     if extra:
         raise ConfigError(f"node {node_id!r} ({cls.kind}) has no input {extra[0]!r}",
                           f"its inputs are: {', '.join(sorted(in_specs)) or '(none)'}")
-    missing = sorted(set(in_specs) - set(cfg_inputs))
+    missing = sorted(k for k in set(in_specs) - set(cfg_inputs) if not in_specs[k].optional)
     if missing:
         raise ConfigError(f"input {missing[0]!r} of node {node_id!r} is not connected",
                           f'add {missing[0]} = "<node id>/<output>" under [nodes.inputs]')
@@ -112,6 +128,7 @@ def wiring(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, 
             expected[t] = expected.get(t, 0) + 1
             if any(pol == "all" for v, pol in ins.values() if v == t):
                 lossless.add(t)
+    check_served(pipeline, node_id, cls, params)
     secure = {u for u in ups if not transport.is_loopback(eps[u])}
     needs_curve = not transport.is_loopback(eps[node_id]) or bool(secure)
     return Wiring(eps[node_id], outputs, bindings, ups, secure, expected, lossless, needs_curve)

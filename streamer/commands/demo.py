@@ -11,6 +11,7 @@ and ``streamer label DIR/session.mcap --config DIR/demo.toml`` labels it offline
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 from pathlib import Path
@@ -69,21 +70,37 @@ labels = "recognise/labels"
 truth = "camera/units"
 """
 
+VIEW_TEMPLATE = """
+[[nodes]]
+id = "view"                   # the live view: open the URL it prints in a browser
+kind = "view"
+[nodes.params]
+port = {port}
+nodes = ["camera", "pose", "segment", "recognise", "monitor"]
+[nodes.inputs]
+joints = "pose/joints"
+labels = "recognise/labels"
+segments = "segment/segments"
+frames = "camera/frames"
+"""
+
 
 READY_TIMEOUT_S = 180.0  # a cold numba cache (fresh install) takes ~20-40 s per node to compile on 2 cores
 
 
 def write_config(path: str | Path, recording: str | Path, model: str | Path, *, speed: float = 1.0,
                  provisional: bool = False, name: str = "demo",
-                 ready_timeout_s: float = READY_TIMEOUT_S) -> Path:
-    """Write the demo pipeline (replayer as camera → pose → segment → recognise → monitor).
+                 ready_timeout_s: float = READY_TIMEOUT_S, view_port: int | None = None) -> Path:
+    """Write the demo pipeline (replayer as camera → pose → segment → recognise → monitor, and a
+    live ``view`` node serving on ``view_port`` unless it is None).
 
     ``recording`` is written as given (relative paths are relative to the config's directory).
     """
     path = Path(path)
-    path.write_text(CONFIG_TEMPLATE.format(name=name, recording=str(recording), speed=float(speed),
-                                           model=Path(model).resolve(), provisional=str(bool(provisional)).lower(),
-                                           ready_timeout_s=ready_timeout_s))
+    text = CONFIG_TEMPLATE.format(name=name, recording=str(recording), speed=float(speed),
+                                  model=Path(model).resolve(), provisional=str(bool(provisional)).lower(),
+                                  ready_timeout_s=ready_timeout_s)
+    path.write_text(text + ("" if view_port is None else VIEW_TEMPLATE.format(port=int(view_port))))
     return path
 
 
@@ -100,6 +117,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--provisional", action="store_true", help="also print provisional labels")
     p.add_argument("--seconds", type=float, help="stop after this many seconds")
     p.add_argument("--fresh", action="store_true", help="render the session again even if it exists")
+    p.add_argument("--view", action="store_true",
+                   help="also serve the live view (skeleton, labels, timeline) on http://127.0.0.1:PORT/")
+    p.add_argument("--view-port", type=int, default=8765, metavar="PORT", help="port of the live view (default 8765)")
+
+
+def _announce_view(url: str) -> None:
+    """Print the view's URL; open a browser only where there is a desktop to show it on."""
+    print(f"live view: {url} (open it in a browser; it is up once the view node reports ready)", flush=True)
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        import webbrowser
+        with contextlib.suppress(webbrowser.Error):
+            webbrowser.open(url, new=2)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -126,9 +155,14 @@ def run(args: argparse.Namespace) -> int:
         if rc:
             return rc
         stamp.write_text(want)
-    cfg = write_config(base / "demo.toml", "session.mcap", model, speed=args.speed, provisional=args.provisional)
+    if args.view and not 1 <= args.view_port <= 65535:
+        raise ConfigError(f"--view-port {args.view_port} is not a port", "use 1024..65535, e.g. 8765")
+    cfg = write_config(base / "demo.toml", "session.mcap", model, speed=args.speed, provisional=args.provisional,
+                       view_port=args.view_port if args.view else None)
     plan = validate(load_pipeline(cfg), kinds=KINDS)
     print(format_plan(plan), flush=True)
+    if args.view:
+        _announce_view(f"http://127.0.0.1:{args.view_port}/")
     plan.run_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     logging.getLogger("streamer.launch").setLevel(logging.INFO)
     print(f"starting {len(plan.nodes)} processes; each warms up before its producer starts (the first run "

@@ -29,7 +29,7 @@ from streamer.runtime.inline import InlineGraph
 from streamer.runtime.plan import Plan, validate
 
 HELP = "label a recording offline: run the config's stages over it in one process (JSON lines)"
-OFFLINE_EXCLUDED = {"recorder"}
+OFFLINE_EXCLUDED = {"recorder", "view"}   # no files or web servers from an offline run
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

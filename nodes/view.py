@@ -1,0 +1,139 @@
+"""``view``: a live web page of the skeleton, the labels, the timeline, latency and node states.
+
+Subscribes to joints, labels, segments and (optionally) camera frames — every input is
+optional — and to the heartbeats of the nodes named in ``nodes``; serves the page on
+``http://127.0.0.1:8765/`` (printed when it is up, and written to ``<run dir>/<id>.url``).
+Open it in any browser; it needs nothing from the internet. See ``docs/view.md``::
+
+    [[nodes]]
+    id = "view"
+    kind = "view"
+    [nodes.params]
+    port = 8765                                      # 0 = any free port
+    nodes = ["camera", "pose", "segment", "recognise"]   # whose states to show
+    [nodes.inputs]
+    joints = "pose/joints"
+    labels = "recognise/labels"
+    segments = "segment/segments"
+    frames = "camera/frames"                         # optional: pictures at frames_hz
+
+The web server runs on a thread of this process (the node's output device); the runner owns
+ZeroMQ as for every node. A ``host`` other than loopback needs ``[pipeline.security]`` and a
+``token_file`` (the page then asks for ``?token=…``); give ``tls_cert_file``/``tls_key_file``
+to serve https.
+"""
+from __future__ import annotations
+
+import ssl
+import sys
+import time
+from pathlib import Path
+
+from streamer.errors import ConfigError
+from streamer.messages import ActionLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
+from streamer.runtime.node import Input, Node, Param
+from streamer.view.server import ViewServer, bind
+from streamer.view.state import ViewState
+
+DATA_INPUTS = {"joints": Input(Joints3D, "latest", optional=True), "labels": Input(ActionLabel, "all", optional=True),
+               "segments": Input(LimbSegment, "all", optional=True), "frames": Input(FrameSet, "latest", optional=True)}
+LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
+
+
+class View(Node):
+    kind = "view"
+    dynamic_io = True
+    params = {
+        "host": Param(str, "127.0.0.1", "address to serve on (not loopback: needs [pipeline.security] and token_file)"),
+        "port": Param(int, 8765, "TCP port of the page (0 = any free port)"),
+        "nodes": Param(list, [], "ids of the nodes whose heartbeat states the page shows"),
+        "frames_hz": Param(float, 5.0, "camera pictures per second on the page (0 = none)"),
+        "window": Param(int, 2, "states a page may have unacknowledged (keep-latest beyond that)"),
+        "max_pages": Param(int, 8, "pages open at once"),
+        "token_file": Param(str, "", "file holding the access token (required off loopback)", path=True),
+        "tls_cert_file": Param(str, "", "PEM certificate: serve https", path=True),
+        "tls_key_file": Param(str, "", "PEM private key of tls_cert_file", path=True),
+    }
+
+    @classmethod
+    def input_specs(cls, params):
+        nodes = params["nodes"]
+        if not all(isinstance(n, str) and n and "/" not in n for n in nodes):
+            raise ConfigError(f"param 'nodes' = {nodes!r} is not a list of node ids", 'e.g. nodes = ["pose"]')
+        return DATA_INPUTS | {f"{n}/heartbeat": Input(Heartbeat, "latest") for n in nodes}
+
+    @classmethod
+    def input_topics(cls, params, configured):
+        return {f"{n}/heartbeat": f"{n}/heartbeat" for n in params["nodes"]} | configured
+
+    @classmethod
+    def serves(cls, params):
+        port, host = params["port"], params["host"]
+        for k, v, lo, hi in (("port", port, 0, 65535), ("window", params["window"], 1, 64),
+                             ("max_pages", params["max_pages"], 1, 1000)):
+            if not lo <= v <= hi:
+                raise ConfigError(f"param {k!r} = {v} is out of range", f"use {lo}..{hi}")
+        if params["frames_hz"] < 0:
+            raise ConfigError(f"param 'frames_hz' = {params['frames_hz']} is negative", "use 0 (no pictures) or > 0")
+        if bool(params["tls_cert_file"]) != bool(params["tls_key_file"]):
+            raise ConfigError("params 'tls_cert_file' and 'tls_key_file' go together", "give both or neither")
+        if host not in LOOPBACK and not host.startswith("127.") and not params["token_file"]:
+            raise ConfigError(f"param 'host' = {host!r} serves the page beyond this machine without a token",
+                              "set token_file (a file holding a long random string), or serve on 127.0.0.1")
+        h = f"[{host}]" if ":" in host and not host.startswith("[") else host
+        return [f"{'https' if params['tls_cert_file'] else 'http'}://{h}:{port}/"]
+
+    def open(self) -> None:
+        self.serves(self.p)
+        token = None
+        if self.p["token_file"]:
+            token = Path(self.p["token_file"]).read_text().strip()
+            if len(token) < 16 or not token.isascii() or not token.replace("-", "").replace("_", "").isalnum():
+                raise ConfigError(f"view: token in {self.p['token_file']!r} is too short or has odd characters",
+                                  "use >= 16 letters, digits, - or _, e.g. python -c 'import secrets; "
+                                  "print(secrets.token_urlsafe(24))'")
+        tls = None
+        if self.p["tls_cert_file"]:
+            tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+            try:
+                tls.load_cert_chain(self.p["tls_cert_file"], self.p["tls_key_file"])
+            except (ssl.SSLError, OSError) as e:
+                raise ConfigError(f"view: cannot load the TLS certificate/key ({e})",
+                                  "give PEM files that match") from None
+        self.state = ViewState(frames_hz=self.p["frames_hz"])
+        self.server = ViewServer(bind(self.p["host"], self.p["port"]), token=token, tls=tls,
+                                 window=self.p["window"], max_pages=self.p["max_pages"])
+        url = self.server.start()
+        (Path(self.ctx.run_dir) / f"{self.id}.url").write_text(url + "\n")
+        sys.stdout.write(f"view: open {url} in a browser\n")
+        sys.stdout.flush()
+
+    def on_input(self, name, record):
+        now, st = time.time_ns(), self.state
+        if name == "joints":
+            self.server.publish_events(st.update_joints(record, now))
+        elif name == "labels":
+            self.server.publish_events(st.update_label(record, now))
+        elif name == "segments":
+            self.server.publish_events(st.update_segment(record, now))
+        elif name == "frames":
+            img = st.update_frames(record, now)
+            if img is not None:
+                self.server.publish_image({k: v for k, v in img.items() if k != "blobs"}, img["blobs"])
+            return ()
+        else:
+            st.update_heartbeat(record, now)
+        self.server.publish_state(st.state(now))
+        for k, v in self.server.stats.items():   # counters of the server thread, into our heartbeat
+            self.stats[k] = v
+        return ()
+
+    def flush(self):
+        self.server.publish_state(self.state.state(time.time_ns()))
+        self.server.publish_end()
+        return ()
+
+    def close(self) -> None:
+        server = getattr(self, "server", None)
+        if server is not None:
+            server.stop()

@@ -114,8 +114,9 @@ class View(Node):
             self.server.publish_events(st.update_joints(record, now))
         elif name == "labels":
             self.server.publish_events(st.update_label(record, now))
-        elif name == "segments":
+        elif name == "segments":   # the timeline only: the state (skeleton, label) is unchanged
             self.server.publish_events(st.update_segment(record, now))
+            return ()
         elif name == "frames":
             img = st.update_frames(record, now)
             if img is not None:

@@ -12,7 +12,6 @@ import threading
 import time
 import urllib.error
 import urllib.request
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -371,7 +370,6 @@ def test_a_replayed_session_reaches_a_page_with_every_final_label(tmp_path):
     """replayer (as the pipeline) → view, launched by ``streamer run``; a websocket client in
     this test is the page: it acknowledges every state and must see every recorded final label,
     in order, then the end of the stream."""
-    sys.path.insert(0, str(Path(__file__).parent))
     from _viewkit import labelled_session, view_pipeline
     info = labelled_session(tmp_path / "s.mcap", n_units=8, seed=2)
     cfg = view_pipeline(tmp_path / "v.toml", tmp_path / "s.mcap", 0, speed=2.0, name="vproc")

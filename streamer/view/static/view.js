@@ -9,6 +9,8 @@
   const COLORS = { torso: "#e2e8f0", left: "#60a5fa", right: "#fb923c", floor: "#334155" };
   const PALETTE = ["#38bdf8", "#a78bfa", "#f472b6", "#34d399", "#fbbf24", "#f87171", "#2dd4bf", "#c084fc",
                    "#fb7185", "#a3e635", "#60a5fa", "#facc15", "#4ade80", "#e879f9", "#fdba74", "#93c5fd"];
+  const CLASS_COLORS = ["#f472b6", "#a78bfa", "#fbbf24", "#34d399", "#38bdf8", "#fb7185", "#a3e635", "#fdba74",
+                        "#2dd4bf", "#c084fc", "#facc15", "#93c5fd"];  // by class index: neighbours differ
   const $ = (id) => document.getElementById(id);
 
   const S = {                      // everything the page knows; exposed for tests and the curious
@@ -159,7 +161,7 @@
       for (const name of lab.classes) {
         const row = document.createElement("div"); row.className = "bar";
         row.innerHTML = '<span></span><div class="track"><div class="fill"></div></div><span></span>';
-        row.children[0].textContent = name; bars.appendChild(row);
+        row.children[0].textContent = name; row.children[0].title = name; bars.appendChild(row);
       }
     }
     let best = -1, bi = -1;
@@ -208,14 +210,21 @@
     g.font = "12px system-ui, sans-serif"; g.textBaseline = "middle";
     rows.forEach((r, i) => { g.fillStyle = "#94a3b8"; g.fillText(r.replace("_", " "), 6, 10 + i * rowH + rowH / 2); });
     const bar = (row, a, b, color, text, alpha) => {
-      const x0 = Math.max(left, x(a)), x1 = Math.min(left + w, x(b));
+      const x0 = Math.max(left, x(a)), x1 = Math.min(left + w, x(b)), y = 12 + row * rowH;
       if (x1 <= x0) return;
-      g.globalAlpha = alpha; g.fillStyle = color; g.fillRect(x0, 12 + row * rowH, x1 - x0 - 1, rowH - 4);
+      g.globalAlpha = alpha; g.fillStyle = color; g.fillRect(x0, y, x1 - x0 - 1, rowH - 4);
       g.globalAlpha = 1;
-      if (text && x1 - x0 > 8 * text.length) { g.fillStyle = "#0f172a"; g.fillText(text, x0 + 4, 10 + row * rowH + rowH / 2); }
+      if (text && x1 - x0 > 14) {        // the text, cut to the bar
+        g.save(); g.beginPath(); g.rect(x0, y, x1 - x0 - 2, rowH - 4); g.clip();
+        g.fillStyle = "#0f172a"; g.fillText(text, x0 + 3, y - 2 + rowH / 2); g.restore();
+      }
     };
     S.labels = S.labels.filter((e) => e.t1 >= t0 - TIMELINE_S);      // bounded: only what can be shown
-    for (const e of S.labels) bar(0, e.t0, e.t1, colorOf(e.label), e.label, 1);
+    const classes = st && st.label ? st.label.classes : [];
+    for (const e of S.labels) {
+      const ci = classes.indexOf(e.label);
+      bar(0, e.t0, e.t1, ci >= 0 ? CLASS_COLORS[ci % CLASS_COLORS.length] : colorOf(e.label), e.label, 1);
+    }
     for (const [k, e] of S.segs) {
       if (e.t1 < t0 - TIMELINE_S) { S.segs.delete(k); continue; }
       bar(1 + e.limb, e.t0, e.t1, e.prim < 0 ? "#475569" : PALETTE[e.prim % PALETTE.length], String(e.prim), e.prov ? 0.45 : 1);
@@ -224,7 +233,7 @@
     for (let t = Math.ceil(t0); t <= now; t += 1) {
       if (t < 0 || t % 5) continue;
       g.beginPath(); g.moveTo(x(t), 10); g.lineTo(x(t), 12 + rows.length * rowH); g.stroke();
-      g.fillText(t + " s", x(t) + 2, 12 + rows.length * rowH + 8);
+      g.fillText(t + " s", Math.min(x(t) + 2, c.width - 30), 12 + rows.length * rowH + 8);
     }
   }
 

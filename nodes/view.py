@@ -100,10 +100,11 @@ class View(Node):
             except (ssl.SSLError, OSError) as e:
                 raise ConfigError(f"view: cannot load the TLS certificate/key ({e})",
                                   "give PEM files that match") from None
-        self.state = ViewState(frames_hz=self.p["frames_hz"])
+        self.state = ViewState(frames_hz=self.p["frames_hz"], nodes=self.p["nodes"])
         self.server = ViewServer(bind(self.p["host"], self.p["port"]), token=token, tls=tls,
                                  window=self.p["window"], max_pages=self.p["max_pages"])
         url = self.server.start()
+        self.server.publish_state(self.state.state(time.time_ns()))
         (Path(self.ctx.run_dir) / f"{self.id}.url").write_text(url + "\n")
         sys.stdout.write(f"view: open {url} in a browser\n")
         sys.stdout.flush()

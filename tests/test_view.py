@@ -5,13 +5,16 @@ from __future__ import annotations
 
 import contextlib
 import json
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +25,8 @@ from nodes import KINDS
 from nodes.view import View
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
-from streamer.messages import ActionLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
+from streamer.io.recording import RecordingWriter
+from streamer.messages import ActionLabel, FrameSet, Heartbeat, Joints3D, LimbSegment, TruthUnit
 from streamer.runtime.node import NodeContext
 from streamer.runtime.plan import validate
 from streamer.skeleton import JOINT_INDEX, N_JOINTS
@@ -152,7 +156,8 @@ def test_events_finals_and_segments_and_a_reset_when_time_goes_back():
 
 
 def test_node_states_from_heartbeats_turn_silent():
-    st = ViewState()
+    st = ViewState(nodes=["pose", "camera"])
+    assert st.state(NOW)["nodes"]["camera"]["state"] == "not seen yet"
     st.update_heartbeat(Heartbeat(stamp_ns=NOW, node="pose", state="running", pid=7,
                                   stats={"dropped_frames": 3, "superseded_frames": 2, "bad_frames": 1,
                                          "recv_frames": 100}), NOW)
@@ -405,3 +410,59 @@ def test_a_replayed_session_reaches_a_page_with_every_final_label(tmp_path):
     assert finals == info["finals"] and len(finals) >= 6
     assert states > 50 and nodes == {"pose"}
     assert any("view: open http://127.0.0.1:" in line for line in out)
+
+
+def test_the_runner_too_refuses_a_page_beyond_loopback_without_security(tmp_path, caplog):
+    from streamer.runtime.runner import run_node
+    (tmp_path / "token").write_text("0123456789abcdef0123")
+    cfg = tmp_path / "v.toml"
+    cfg.write_text(TICK_VIEW.format(params='host = "0.0.0.0"\ntoken_file = "token"\nnodes = ["tick"]'))
+    run = Path(tempfile.mkdtemp(prefix="st-", dir="/tmp"))
+    try:
+        assert run_node(load_pipeline(cfg), "view", run, kinds=KINDS) == 2   # plan was skipped: still refused
+    finally:
+        shutil.rmtree(run, ignore_errors=True)
+    assert "[pipeline.security] is not configured" in caplog.text
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="needs the openssl command for a test certificate")
+def test_https_and_wss_with_a_certificate(tmp_path):
+    import ssl
+    crt, key = tmp_path / "c.pem", tmp_path / "k.pem"
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out", str(crt),
+                    "-days", "2", "-subj", "/CN=127.0.0.1", "-addext", "subjectAltName=IP:127.0.0.1"],
+                   check=True, capture_output=True)
+    node = View("view", {"port": 0, "tls_cert_file": str(crt), "tls_key_file": str(key)},
+                NodeContext.for_tests("view", tmp_path))
+    node.open()
+    try:
+        url = (tmp_path / "view.url").read_text().strip()
+        assert url.startswith("https://127.0.0.1:")
+        trust = ssl.create_default_context(cafile=str(crt))
+        with urllib.request.urlopen(url, context=trust, timeout=10) as r:
+            assert b"view.js" in r.read()
+        with connect(url.replace("https", "wss") + "ws", ssl=trust, open_timeout=10) as ws:
+            assert _until(ws, "hello")
+    finally:
+        node.close()
+
+
+def test_demo_view_adds_a_view_node_to_the_demo_pipeline(tmp_path, capsys, monkeypatch):
+    from streamer.commands.demo import _announce_view, default_model, write_config
+    rec = tmp_path / "session.mcap"
+    with RecordingWriter(rec) as w:       # the demo's replayer needs the recorded topics to exist
+        w.write("camera/frames", FrameSet(stamp_ns=1, frame_index=0, cameras=("a",), encoding="jpeg", images=(b"",),
+                                          stamps_ns=np.zeros(1, np.int64), sizes=np.array([[4, 4]], np.int32)))
+        w.write("truth/units", TruthUnit(stamp_ns=1, start_frame=0, end_frame=1, start_ns=0, end_ns=1, label="kick"))
+    plain = validate(load_pipeline(write_config(tmp_path / "a.toml", rec, default_model())), kinds=KINDS)
+    assert "view" not in [n.kind for n in plain.nodes]
+    plan = validate(load_pipeline(write_config(tmp_path / "b.toml", rec, default_model(), view_port=8123)), kinds=KINDS)
+    v = plan.node("view")
+    assert {i.topic for i in v.inputs.values()} == {
+        "pose/joints", "recognise/labels", "segment/segments", "camera/frames", "camera/heartbeat",
+        "pose/heartbeat", "segment/heartbeat", "recognise/heartbeat", "monitor/heartbeat"}
+    assert View.serves(v.params) == ["http://127.0.0.1:8123/"]
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    _announce_view("http://127.0.0.1:8123/")                 # no desktop: print only, open nothing
+    assert "live view: http://127.0.0.1:8123/" in capsys.readouterr().out

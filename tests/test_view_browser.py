@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import time
 from pathlib import Path
 
@@ -37,6 +38,8 @@ def _skip_reason() -> str | None:
 
 
 if _skip_reason():
+    if os.environ.get("STREAMER_REQUIRE_BROWSER"):    # CI installs the browser: its absence is a failure
+        pytest.fail(f"STREAMER_REQUIRE_BROWSER is set but {_skip_reason()}", pytrace=False)
     pytest.skip(_skip_reason(), allow_module_level=True)
 
 

@@ -16,6 +16,8 @@ Last line: ``publish_to_drawn_ms_p50: A p95: B vs_transport_ratio: C drawn_ratio
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
 import tempfile
 import time
@@ -25,6 +27,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from _viewkit import Live  # the same harness as tests/test_view_browser.py
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far."""
+    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def main() -> int:
@@ -42,6 +50,8 @@ def main() -> int:
             time.sleep(2.0)
             lv.js("streamerView.takeDrawLog()")
             heap0, _ = lv.heap()
+            pid = int(re.search(r"started view \(pid (\d+)\)", "".join(lv.out)).group(1))
+            cpu0 = _cpu_s(pid)
             t0 = time.monotonic()
             n0 = len(lv.sent)
             rows: list[list] = []
@@ -49,6 +59,7 @@ def main() -> int:
                 time.sleep(1.0)
                 rows += lv.js("streamerView.takeDrawLog()")
             published = len(lv.sent) - n0
+            cpu = (_cpu_s(pid) - cpu0) / (time.monotonic() - t0)
             heap1, _ = lv.heap()
             if args.screenshot:
                 lv.page.screenshot(path=args.screenshot)
@@ -66,7 +77,8 @@ def main() -> int:
     drawn = len({s for s, *_ in rows})
     p50, p95 = float(np.median(hops["publish_to_drawn"])), float(np.percentile(hops["publish_to_drawn"], 95))
     print(f"frames published {published}, drawn {drawn} ({drawn / max(published, 1):.3f}); "
-          f"frame period {1000 / 30:.1f} ms; JS heap {heap0 // 1024} -> {heap1 // 1024} KB")
+          f"frame period {1000 / 30:.1f} ms; JS heap {heap0 // 1024} -> {heap1 // 1024} KB; "
+          f"view node CPU {100 * cpu:.1f} % of one core")
     print(f"publish_to_drawn_ms_p50: {p50:.1f} p95: {p95:.1f} vs_transport_ratio: {p50 / np.median(base):.1f} "
           f"drawn_ratio: {drawn / max(published, 1):.3f} heap_growth_kb: {(heap1 - heap0) // 1024}")
     return 0

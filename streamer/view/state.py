@@ -57,11 +57,12 @@ class ViewState:
     return the new timeline events (a list, often empty); :meth:`state` is the newest state.
     """
 
-    def __init__(self, frames_hz: float = 5.0):
+    def __init__(self, frames_hz: float = 5.0, nodes: tuple[str, ...] | list[str] = ()):
         self.frames_hz = float(frames_hz)
         self.scene = Scene()
         self.reset()
-        self.nodes: dict[str, dict[str, Any]] = {}
+        self.nodes: dict[str, dict[str, Any]] = {
+            n: {"state": "not seen yet", "pid": 0, "dropped": 0, "errors": 0, "restarts": 0} for n in nodes}
         self._hb_seen: dict[str, int] = {}
 
     def reset(self) -> None:
@@ -167,8 +168,10 @@ class ViewState:
         """The newest state (the page's ``state`` message without ``seq``)."""
         nodes = {}
         for nid, info in self.nodes.items():
-            age = (now_ns - self._hb_seen[nid]) / 1e9
-            nodes[nid] = dict(info, age_s=round(age, 1), silent=age > STALE_S)
+            seen = self._hb_seen.get(nid)
+            age = None if seen is None else (now_ns - seen) / 1e9
+            nodes[nid] = dict(info, age_s=None if age is None else round(age, 1),
+                              silent=age is not None and age > STALE_S)
         return {"t": "state", "skeleton": self.skeleton, "label": self.label, "nodes": nodes,
                 "replay": self.replay_offset_ns is not None}
 

@@ -41,7 +41,7 @@
     ws.binaryType = "arraybuffer";
     ws.onopen = () => { retry = 500; setConn("live", "ok"); };
     ws.onclose = () => {
-      setConn(S.ended ? "stream ended" : "disconnected — reconnecting", S.ended ? "" : "bad");
+      setConn(S.ended ? "closed" : "disconnected — reconnecting", S.ended ? "" : "bad");
       setTimeout(connect, retry);
       retry = Math.min(5000, retry * 2);
     };
@@ -194,7 +194,8 @@
         row.cells[0].textContent = id; nodeRows.set(id, row);
       }
       const state = n.silent ? `silent ${n.age_s.toFixed(0)} s` : n.state;
-      row.cells[1].textContent = state; row.cells[1].className = "st-" + (n.silent ? "silent" : n.state);
+      row.cells[1].textContent = state;
+      row.cells[1].className = "st-" + (n.silent ? "silent" : n.age_s === null ? "unseen" : n.state);
       row.cells[2].textContent = n.dropped; row.cells[3].textContent = n.errors; row.cells[4].textContent = n.restarts;
     }
   }

@@ -17,14 +17,11 @@ Open it in any browser; it needs nothing from the internet. See ``docs/view.md``
     segments = "segment/segments"
     frames = "camera/frames"                         # optional: pictures at frames_hz
 
-The web server runs on a thread of this process (the node's output device); the runner owns
-ZeroMQ as for every node. A ``host`` other than loopback needs ``[pipeline.security]`` and a
-``token_file`` (the page then asks for ``?token=…``); give ``tls_cert_file``/``tls_key_file``
-to serve https.
+The web server is this node's output device, on a thread of its own; the runner owns ZeroMQ.
+Off loopback it needs ``[pipeline.security]`` and ``token_file`` (and should get TLS files).
 """
 from __future__ import annotations
 
-import ssl
 import sys
 import time
 from pathlib import Path
@@ -32,12 +29,12 @@ from pathlib import Path
 from streamer.errors import ConfigError
 from streamer.messages import ActionLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
 from streamer.runtime.node import Input, Node, Param
-from streamer.view.server import ViewServer, bind
+from streamer.view.server import ViewServer
 from streamer.view.state import ViewState
+from streamer.view.web import bind, load_token, page_url, tls_context
 
 DATA_INPUTS = {"joints": Input(Joints3D, "latest", optional=True), "labels": Input(ActionLabel, "all", optional=True),
                "segments": Input(LimbSegment, "all", optional=True), "frames": Input(FrameSet, "latest", optional=True)}
-LOOPBACK = ("127.0.0.1", "localhost", "::1", "[::1]")
 
 
 class View(Node):
@@ -68,38 +65,12 @@ class View(Node):
 
     @classmethod
     def serves(cls, params):
-        port, host = params["port"], params["host"]
-        for k, v, lo, hi in (("port", port, 0, 65535), ("window", params["window"], 1, 64),
-                             ("max_pages", params["max_pages"], 1, 1000)):
-            if not lo <= v <= hi:
-                raise ConfigError(f"param {k!r} = {v} is out of range", f"use {lo}..{hi}")
-        if params["frames_hz"] < 0:
-            raise ConfigError(f"param 'frames_hz' = {params['frames_hz']} is negative", "use 0 (no pictures) or > 0")
-        if bool(params["tls_cert_file"]) != bool(params["tls_key_file"]):
-            raise ConfigError("params 'tls_cert_file' and 'tls_key_file' go together", "give both or neither")
-        if host not in LOOPBACK and not host.startswith("127.") and not params["token_file"]:
-            raise ConfigError(f"param 'host' = {host!r} serves the page beyond this machine without a token",
-                              "set token_file (a file holding a long random string), or serve on 127.0.0.1")
-        h = f"[{host}]" if ":" in host and not host.startswith("[") else host
-        return [f"{'https' if params['tls_cert_file'] else 'http'}://{h}:{port}/"]
+        return [page_url(params)]
 
     def open(self) -> None:
         self.serves(self.p)
-        token = None
-        if self.p["token_file"]:
-            token = Path(self.p["token_file"]).read_text().strip()
-            if len(token) < 16 or not token.isascii() or not token.replace("-", "").replace("_", "").isalnum():
-                raise ConfigError(f"view: token in {self.p['token_file']!r} is too short or has odd characters",
-                                  "use >= 16 letters, digits, - or _, e.g. python -c 'import secrets; "
-                                  "print(secrets.token_urlsafe(24))'")
-        tls = None
-        if self.p["tls_cert_file"]:
-            tls = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
-            try:
-                tls.load_cert_chain(self.p["tls_cert_file"], self.p["tls_key_file"])
-            except (ssl.SSLError, OSError) as e:
-                raise ConfigError(f"view: cannot load the TLS certificate/key ({e})",
-                                  "give PEM files that match") from None
+        token = load_token(self.p["token_file"]) if self.p["token_file"] else None
+        tls = tls_context(self.p["tls_cert_file"], self.p["tls_key_file"]) if self.p["tls_cert_file"] else None
         self.state = ViewState(frames_hz=self.p["frames_hz"], nodes=self.p["nodes"])
         self.server = ViewServer(bind(self.p["host"], self.p["port"]), token=token, tls=tls,
                                  window=self.p["window"], max_pages=self.p["max_pages"])

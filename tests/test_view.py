@@ -31,8 +31,9 @@ from streamer.runtime.node import NodeContext
 from streamer.runtime.plan import validate
 from streamer.skeleton import JOINT_INDEX, N_JOINTS
 from streamer.view.scene import Scene, facing, project
-from streamer.view.server import ViewServer, bind
+from streamer.view.server import ViewServer
 from streamer.view.state import ViewState
+from streamer.view.web import bind
 
 J = JOINT_INDEX
 NOW = time.time_ns()

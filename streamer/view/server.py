@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import hmac
-import http
 import json
 import logging
 import socket
@@ -33,44 +31,20 @@ import struct
 import threading
 from collections import deque
 from collections.abc import Callable
-from http.cookies import SimpleCookie
-from importlib import resources
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
 
 from websockets.asyncio.server import ServerConnection, serve
-from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
-from websockets.http11 import Request, Response
 
 from streamer.errors import ConfigError
+from streamer.view.state import static_info
+from streamer.view.web import Gate
 
 log = logging.getLogger("streamer.view")
-STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/view.js": ("view.js", "text/javascript"),
-          "/view.css": ("view.css", "text/css")}
 #: counters in :attr:`ViewServer.stats` (fixed keys: the node copies them into its heartbeat stats)
 STAT_KEYS = ("clients", "pages_opened", "pages_refused", "http_requests", "http_refused", "states_sent",
              "states_skipped", "states_drawn", "images_sent", "images_skipped", "events_sent", "resyncs",
              "view_latency_us_p50", "view_latency_us_p95")
-_CSP = "default-src 'self'; img-src 'self' blob:; connect-src 'self'; style-src 'self'; script-src 'self'"
-
-
-def _static_files() -> dict[str, tuple[bytes, str]]:
-    root = resources.files("streamer.view") / "static"
-    return {path: (root.joinpath(name).read_bytes(), mime) for path, (name, mime) in STATIC.items()}
-
-
-def bind(host: str, port: int) -> socket.socket:
-    """A listening TCP socket on ``host:port`` (0 = any free port). ConfigError when taken."""
-    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
-    try:
-        return socket.create_server((host.strip("[]"), port), family=fam, backlog=16)
-    except OSError as e:
-        raise ConfigError(f"view: cannot listen on {host}:{port} ({e.strerror or e})",
-                          "another program (an earlier run?) holds the port: stop it, or set the view's "
-                          "param 'port' (0 = any free port)") from None
-
-
 class _Page:
     """One open page: its connection, flow-control counters and queued events."""
 
@@ -91,9 +65,9 @@ class ViewServer:
 
     Parameters
     ----------
-    sock : a bound listening socket (:func:`bind`).
+    sock : a bound listening socket (:func:`streamer.view.web.bind`).
     token : str or None
-        When set, every request must carry it (``?token=`` or the cookie set by the page).
+        When set, every request must carry it (see :class:`streamer.view.web.Gate`).
     tls : ssl.SSLContext or None
         Serve https/wss.
     window : int
@@ -106,11 +80,11 @@ class ViewServer:
 
     def __init__(self, sock: socket.socket, *, token: str | None = None, tls: _ssl.SSLContext | None = None,
                  window: int = 2, max_pages: int = 8, max_events: int = 5000):
-        self.sock, self.token, self.tls = sock, token, tls
+        self.sock, self.tls = sock, tls
         self.window, self.max_pages, self.max_events = max(1, int(window)), int(max_pages), int(max_events)
         self.host, self.port = sock.getsockname()[:2]
         self.stats: dict[str, int] = dict.fromkeys(STAT_KEYS, 0)
-        self.files = _static_files()
+        self.gate = Gate(self.host, self.port, token=token, tls=tls is not None, stats=self.stats)
         self.pages: set[_Page] = set()
         self.history: dict[tuple, dict[str, Any]] = {}   # timeline events a new page starts with
         self.history_s = 120.0
@@ -128,9 +102,7 @@ class ViewServer:
 
     @property
     def url(self) -> str:
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        q = f"?token={self.token}" if self.token else ""
-        return f"{'https' if self.tls else 'http'}://{host}:{self.port}/{q}"
+        return self.gate.url
 
     # ---- lifecycle ---------------------------------------------------------------------------
     def start(self, timeout_s: float = 10.0) -> str:
@@ -166,21 +138,12 @@ class ViewServer:
     async def _main(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._stop = self._loop.create_future()
-        async with serve(self._page, sock=self.sock, ssl=self.tls, process_request=self._http,
-                         origins=self._origins(), compression=None, max_size=1 << 16, ping_interval=20,
+        async with serve(self._page, sock=self.sock, ssl=self.tls, process_request=self.gate.respond,
+                         origins=self.gate.origins(), compression=None, max_size=1 << 16, ping_interval=20,
                          logger=logging.getLogger("streamer.view.ws")) as server:
             self._ready.set()
             await self._stop
             server.close()
-
-    def _origins(self) -> list[str | None] | None:
-        """Pages may connect from this server's own origin (a page elsewhere cannot read the
-        stream); with a token any origin that knows it may (non-loopback use)."""
-        if self.token:
-            return None
-        sch = "https" if self.tls else "http"
-        hosts = {self.host, "127.0.0.1", "localhost", "[::1]"}
-        return [f"{sch}://{h}:{self.port}" for h in sorted(hosts)] + [None]
 
     # ---- thread-safe feeding (called from the node's thread) ---------------------------------
     def _call(self, fn: Callable, *args: Any) -> None:
@@ -244,37 +207,8 @@ class ViewServer:
             p.wake.set()
 
     def _hello(self) -> str:
-        from streamer.view.state import static_info
         return json.dumps({"t": "hello", "skeleton": static_info(), "events": list(self.history.values()),
                            "ended": self.ended}, separators=(",", ":"))
-
-    def _authorised(self, request: Request) -> bool:
-        if not self.token:
-            return True
-        q = parse_qs(urlsplit(request.path).query).get("token", [""])[0]
-        c = SimpleCookie(request.headers.get("Cookie", ""))
-        got = q or (c["streamer_view"].value if "streamer_view" in c else "")
-        return hmac.compare_digest(got.encode(), self.token.encode())
-
-    def _http(self, conn: ServerConnection, request: Request) -> Response | None:
-        """Static files for plain GETs; None lets a websocket upgrade of ``/ws`` go on."""
-        path = urlsplit(request.path).path
-        if not self._authorised(request):
-            self.stats["http_refused"] += 1
-            return conn.respond(http.HTTPStatus.FORBIDDEN, "open the URL with its ?token=… (see the view's log)\n")
-        if path == "/ws":
-            return None
-        self.stats["http_requests"] += 1
-        if path == "/favicon.ico":
-            return Response(204, "No Content", Headers([("Cache-Control", "max-age=86400")]))
-        if path not in self.files:
-            return conn.respond(http.HTTPStatus.NOT_FOUND, "not found\n")
-        body, mime = self.files[path]
-        h = Headers([("Content-Type", mime), ("Content-Length", str(len(body))), ("Cache-Control", "no-store"),
-                     ("X-Content-Type-Options", "nosniff"), ("Content-Security-Policy", _CSP)])
-        if self.token:
-            h["Set-Cookie"] = f"streamer_view={self.token}; HttpOnly; SameSite=Strict; Path=/"
-        return Response(200, "OK", h, body)
 
     async def _page(self, ws: ServerConnection) -> None:
         if len(self.pages) >= self.max_pages:

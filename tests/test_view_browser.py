@@ -138,7 +138,7 @@ def test_page_keeps_up_at_30_fps_for_a_minute_without_growing(live):
     assert len(stamps) >= 0.8 * published, result                  # the page drew (nearly) every frame
     assert np.median(lags) < 250 and np.median(lat) < 250, result  # and stayed with the newest one
     assert heap1 - heap0 < max(1 << 20, heap0 // 4), result        # no growth beyond noise (after GC)
-    assert abs(dom1 - dom0) <= 20, result
+    assert dom1 - dom0 <= 20, result                            # no DOM growth (a few text nodes come and go)
     assert not live.errors
 
 

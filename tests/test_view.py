@@ -191,10 +191,12 @@ def _ws(srv, **kw):
     return connect(f"ws://127.0.0.1:{srv.port}/ws", open_timeout=10, **kw)
 
 
-def _until(ws, kind):
+def _until(ws, kind, pred=lambda m: True):
+    """The next message of ``kind`` that satisfies ``pred`` (states sent before an input was
+    handled may still be on the way)."""
     while True:
         m = json.loads(ws.recv(timeout=10))
-        if m["t"] == kind:
+        if m["t"] == kind and pred(m):
             return m
 
 
@@ -361,7 +363,7 @@ def test_view_node_in_process_publishes_to_its_page(tmp_path):
             _until(ws, "hello")
             node.on_input("labels", label(True, 4, name="punch"))
             ev = _until(ws, "events")["events"]
-            st = _until(ws, "state")
+            st = _until(ws, "state", lambda m: m.get("label") is not None)
             assert ev[0]["label"] == "punch" and st["label"]["label"] == "punch"
             node.flush()
             _until(ws, "end")

@@ -208,6 +208,40 @@ class ActionLabel(Record):
 
 @register
 @dataclass(frozen=True, eq=False)
+class BehaviourLabel(Record):
+    """A behaviour unit (a known sequence of action units, :mod:`streamer.behaviours`) under way or done.
+
+    Provisional (``final`` False) while a prefix of behaviour ``name`` is under way: ``matched`` of
+    its ``length`` units are seen; ``probability`` = P(this behaviour is under way | the units so
+    far). Final when it completes: the span runs from its first unit's start to its last unit's
+    end. ``occurrence`` numbers the final behaviour occurrences of a stream (0, 1, …); a
+    provisional record carries the number its final would get. ``units`` / ``unit_indices`` are
+    the labels and ``unit_index`` values of the ActionLabels that made it (matched units only; an
+    inserted unit inside the span is not listed). ``behaviours`` / ``posterior``: every known
+    behaviour and P(it is under way or just completed).
+    """
+
+    TYPE: ClassVar[str] = "BehaviourLabel"
+    VERSION: ClassVar[int] = 1
+    stamp_ns: int
+    occurrence: int
+    name: str
+    final: bool
+    probability: float
+    matched: int
+    length: int
+    start_frame: int
+    end_frame: int
+    start_ns: int
+    end_ns: int
+    units: tuple[str, ...]
+    behaviours: tuple[str, ...]
+    unit_indices: np.ndarray = arr("int64", (None,))
+    posterior: np.ndarray = arr("float64", (None,))
+
+
+@register
+@dataclass(frozen=True, eq=False)
 class Heartbeat(Record):
     """Liveness and state of a node: ``state`` in starting/ready/running/done/stopping."""
 

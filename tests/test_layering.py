@@ -17,10 +17,13 @@ FORBIDDEN = {
     "streamer.recognise": ("streamer.pose", "nodes"),
     "streamer.pose": ("streamer.segment", "streamer.recognise", "nodes"),
     "streamer.geometry": ("streamer.pose", "streamer.segment", "streamer.recognise", "nodes"),
+    "streamer.behaviours": ("streamer.pose", "streamer.segment", "streamer.runtime", "nodes"),
 }
+#: the stage above recognise: only the node kinds and the commands use it
+TOP_STAGE, TOP_STAGE_USERS = "streamer.behaviours", ("streamer.behaviours", "streamer.commands")
 #: numerics: no transport or container libraries
 NUMERIC = ("streamer.geometry", "streamer.pose", "streamer.segment", "streamer.recognise", "streamer.calib",
-           "streamer.synth")
+           "streamer.synth", "streamer.behaviours")
 TRANSPORT = ("zmq", "msgpack", "mcap")
 TOP_LEVEL = {"__init__", "cli", "config", "codec", "codec_gen", "errors", "messages", "skeleton"}
 
@@ -66,6 +69,8 @@ def test_imports_go_downward(path):
         assert not _hits(names, TRANSPORT), f"numeric module {mod} imports {_hits(names, TRANSPORT)}"
     if not mod.startswith("streamer.runtime"):
         assert not _hits(names, ("zmq",)), f"{mod} imports zmq: only streamer/runtime touches sockets"
+    if not any(mod == p or mod.startswith(p + ".") for p in TOP_STAGE_USERS):
+        assert not _hits(names, (TOP_STAGE,)), f"{mod} imports {TOP_STAGE}: only nodes and commands may"
 
 
 def test_top_level_holds_only_shared_modules():

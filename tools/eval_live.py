@@ -94,14 +94,15 @@ class LiveRun:
         return dict(hb[-1].stats) if hb else {}
 
 
-def run_live(cfg: Path, timeout_s: float = 120, log_path: Path | None = None, deadline_s: float = 900) -> LiveRun:
-    """``streamer run cfg`` in a child process, subscribed to :data:`TOPICS` from the start.
+def run_live(cfg: Path, timeout_s: float = 120, log_path: Path | None = None, deadline_s: float = 900,
+             topics: list[str] | None = None) -> LiveRun:
+    """``streamer run cfg`` in a child process, subscribed to ``topics`` (default :data:`TOPICS`) from the start.
 
     Gives up after ``timeout_s`` without any record (heartbeats included) or ``deadline_s`` in all.
     """
     run_dir = Path(tempfile.mkdtemp(prefix="st-live-", dir="/tmp"))   # short: ipc path limit
     live = LiveRun()
-    sub = Subscription(TOPICS, config=cfg, run_dir=run_dir)  # connects before anything binds
+    sub = Subscription(topics or TOPICS, config=cfg, run_dir=run_dir)  # connects before anything binds
     log = open(log_path or run_dir / "run.log", "w+")
     t0 = time.monotonic()
     proc = subprocess.Popen([sys.executable, "-m", "streamer.cli", "run", str(cfg), "--run-dir", str(run_dir),

@@ -3,7 +3,9 @@
 Writes ``<action>_<nnn>.npz`` single-unit clips (``--per-class`` of each action, performers
 drawn round-robin from a pool of ``--performers``) and ``session_<nnn>.npz`` continuous clips
 (``--continuous K`` sessions of ``--units U`` random action units), plus ``synth_manifest.json``
-with the parameters and the performers. Deterministic for a given ``--seed``.
+with the parameters and the performers. Deterministic for a given ``--seed``. With ``--plant``
+the sessions hold planted behaviours (:mod:`streamer.synth.planted`) and the manifest lists every
+true behaviour occurrence per session (``behaviours``: file → [name, start frame, end frame]).
 """
 from __future__ import annotations
 
@@ -44,6 +46,11 @@ def add_arguments(p) -> None:
                    help="sessions: chance of a small arm movement in a still gap/rest ≥ 0.6 s (default 0)")
     p.add_argument("--turn-deg", type=float, default=0.0,
                    help="sessions: the performer may turn on the spot between units, within ±this (default 0)")
+    p.add_argument("--plant", action="append", default=[], metavar="SPEC",
+                   help="sessions: plant a behaviour, 'a,b,c' or 'NAME=a,b,c' (repeatable); 'default' = "
+                        "punch,uppercut,kick and march,bend,bend_up")
+    p.add_argument("--plant-prob", type=float, default=0.35,
+                   help="sessions with --plant: chance that the next item is a planted behaviour (default 0.35)")
     p.add_argument("--rest-s", type=float, nargs=2, default=(0.1, 0.4), metavar=("LO", "HI"),
                    help="still time before/after each single clip, uniform in [LO, HI] s (default 0.1 0.4)")
 
@@ -58,6 +65,7 @@ def run(args) -> int:
         random_script,
         random_variation,
     )
+    from streamer.synth.planted import parse_plants, planted_script
 
     actions = tuple(a.strip() for a in args.actions.split(",") if a.strip()) or ACTIONS
     bad = [a for a in actions if a not in ACTIONS]
@@ -107,19 +115,31 @@ def run(args) -> int:
                                 facing_deg=rng.normal(0, 10))
             write(out / f"{a}_{i:03d}.npz", m, rng)
             n += 1
+    plants = parse_plants(args.plant) if args.plant else {}
+    if plants and args.rest_prob > 0:
+        raise ConfigError("--rest-prob cannot be combined with --plant", "drop one of them")
+    truth: dict[str, list] = {}
     for k in range(args.continuous):
         rng = np.random.default_rng(s_sess.spawn(1)[0])
         perf = perfs[k % len(perfs)]
-        m = generate_session(random_script(rng, args.units, args.rest_prob), perf, rng, fps=args.fps,
+        if plants:
+            script, occ = planted_script(rng, args.units, plants, args.plant_prob)
+        else:
+            script, occ = random_script(rng, args.units, args.rest_prob), []
+        m = generate_session(script, perf, rng, fps=args.fps,
                              position=(rng.normal(0, 0.1), rng.normal(0, 0.1), 0.0), facing_deg=rng.normal(0, 10),
                              fidget=args.fidget, turn_deg=args.turn_deg)
         write(out / f"session_{k:03d}.npz", m, rng)
+        if plants:
+            truth[f"session_{k:03d}.npz"] = [[name, m.units[a][0], m.units[b][1]] for name, a, b in occ]
         n += 1
     dt = time.perf_counter() - t0
     manifest = {"generator": "streamer.synth.motion", "seed": args.seed, "fps": args.fps,
                 "per_class": counts, "actions": list(actions), "continuous": args.continuous,
                 "units": args.units, "rest_prob": args.rest_prob, "fidget": args.fidget, "turn_deg": args.turn_deg,
                 "noise_mm": args.noise_mm, "dropout": args.dropout,
+                "plants": {k: list(v) for k, v in plants.items()}, "plant_prob": args.plant_prob if plants else 0.0,
+                "behaviours": truth,
                 "performers": [{"name": p.name, "height": round(p.height, 4), "dominant": p.dominant,
                                 "bone_lengths": [round(float(x), 5) for x in p.bone_lengths]} for p in perfs]}
     (out / "synth_manifest.json").write_text(json.dumps(manifest, indent=1))

@@ -167,7 +167,7 @@ def cameras_from_dict(raw: dict[str, Any], where: str = "calibration") -> list[C
     return cams
 
 
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, (int, np.integer)):
@@ -178,7 +178,7 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
@@ -187,7 +187,7 @@ def dumps_tables(tables: dict[str, dict[str, Any]]) -> str:
     out = []
     for name, tab in tables.items():
         out.append(f"[{name}]")
-        out.extend(f"{k} = {_toml_value(v)}" for k, v in tab.items())
+        out.extend(f"{k} = {toml_value(v)}" for k, v in tab.items())
         out.append("")
     return "\n".join(out)
 

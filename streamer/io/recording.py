@@ -118,11 +118,13 @@ class RecordingReader:
 
     After iteration, ``truncated`` is True if the file ended mid-record (a crash) and
     ``errors`` counts messages that did not decode (unknown type/version). Attachments and
-    metadata seen so far are in ``attachments`` (name → bytes) and ``meta`` (dict).
+    metadata seen so far are in ``attachments`` (name → bytes) and ``meta`` (dict). With
+    ``topics``, messages on other topics are skipped without decoding them.
     """
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, topics: set[str] | None = None):
         self.path = Path(path)
+        self.only = set(topics) if topics is not None else None
         if not self.path.is_file():
             raise CaptureError(f"recording {str(self.path)!r} not found", "check the path")
         self.truncated = False
@@ -166,6 +168,8 @@ class RecordingReader:
                     sc = schemas.get(ch.schema_id) if ch else None
                     if ch is None or sc is None:
                         self.errors += 1
+                        continue
+                    if self.only is not None and ch.topic not in self.only:
                         continue
                     try:
                         ver = json.loads(sc.data)["version"] if sc.encoding == SCHEMA_ENCODING else -1

@@ -1,0 +1,248 @@
+"""Mining behaviours: frequent gap-constrained sequences of action units, ranked and selected by
+how much they compress the timelines (minimum description length, as grammar induction does).
+
+**Occurrences.** A sequence (s_1 … s_L) occurs in a timeline at unit positions p_1 < … < p_L
+when unit p_m has label s_m, at most ``max_skip`` other units lie between p_m and p_{m+1}, and
+the still time from unit p_m's end to unit p_{m+1}'s start is at most ``max_gap_s``. Its
+**support** is the largest number of occurrences whose spans [p_1, p_L] do not overlap (greedy
+by earliest end, which is optimal for intervals); extending a sequence never raises it, so the
+enumeration (depth first, PrefixSpan-style, from each occurrence's last unit) prunes at once.
+
+**Description length.** The timelines are coded symbol by symbol with an optimal code for
+their symbol frequencies: L(D) = N log2 N − Σ_s n_s log2 n_s bits (N symbols, n_s of symbol
+s). Replacing the k chosen occurrences of a sequence of L symbols by one new symbol each gives
+N' = N − k(L − 1) symbols; the model pays (L + 1) log2(V + 1) bits to spell the sequence (V =
+symbols in use) and log2 N for its usage count (a code table sends it, as in Krimp/SQS), and
+with ``max_skip`` > 0 each step of each occurrence pays log2(max_skip + 1) bits to say which unit
+comes next. The **gain** is L(D) − L(D') − those costs: a sequence that recurs more often than
+its units' frequencies predict gains, a chance pairing does not.
+
+**Selection** (:func:`mine`): repeatedly take the frequent sequence of highest gain, rewrite
+its occurrences as one unit labelled with its name (spanning its first to last unit), and mine
+the rewritten timelines again — so a later behaviour may contain an earlier one (march, march,
+pick_up), like Re-Pair/Sequitur rules — until no sequence gains or reaches the support.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from streamer.behaviours.sets import Behaviour, BehaviourSet
+from streamer.behaviours.timeline import Timeline, Unit, clean
+from streamer.errors import ConfigError
+
+Occurrence = tuple[int, tuple[int, ...]]      # (timeline index, unit positions)
+
+
+@dataclass(frozen=True)
+class MineParams:
+    """``min_support``: occurrences (≥ 2), or a fraction in (0, 1) of the timelines;
+    ``max_gap_s``: still time allowed between consecutive units (s); ``max_skip``: other units
+    allowed between them; ``min_length``/``max_length``: action units per behaviour;
+    ``min_confidence``: drop recognised units whose own posterior is lower; ``min_duration_s``:
+    drop units shorter than this (a recogniser's fragments); ``merge_repeats``: fuse runs of one
+    label into one unit first (cyclic actions counted per cycle); ``max_behaviours``: stop after
+    this many."""
+
+    min_support: float = 3
+    max_gap_s: float = 2.0
+    max_skip: int = 0
+    min_length: int = 2
+    max_length: int = 6
+    min_confidence: float = 0.0
+    min_duration_s: float = 0.0
+    merge_repeats: bool = False
+    max_behaviours: int = 50
+
+    def check(self) -> None:
+        ms = self.min_support
+        if not ((0 < ms < 1) or (ms >= 2 and float(ms).is_integer())):
+            raise ConfigError(f"support {ms:g} is out of range", "give a count ≥ 2 or a fraction of the timelines in (0, 1)")
+        if not (self.max_gap_s >= 0 and math.isfinite(self.max_gap_s)):
+            raise ConfigError(f"max gap {self.max_gap_s:g} s must be ≥ 0")
+        if self.max_skip < 0:
+            raise ConfigError(f"max skip {self.max_skip} must be ≥ 0")
+        if not 2 <= self.min_length <= self.max_length:
+            raise ConfigError(f"lengths {self.min_length}..{self.max_length} are out of range",
+                              "give 2 ≤ min length ≤ max length")
+        if not 0 <= self.min_confidence <= 1:
+            raise ConfigError(f"min confidence {self.min_confidence:g} must be in [0, 1]")
+        if not self.min_duration_s >= 0:
+            raise ConfigError(f"min duration {self.min_duration_s:g} s must be ≥ 0")
+
+    def support_count(self, n_timelines: int) -> int:
+        if self.min_support < 1:
+            return max(2, math.ceil(self.min_support * n_timelines))
+        return int(self.min_support)
+
+
+@dataclass
+class Pattern:
+    """A frequent sequence: ``occurrences`` (all), ``chosen`` (a largest non-overlapping set)."""
+
+    sequence: tuple[str, ...]
+    occurrences: list[Occurrence]
+    chosen: list[Occurrence] = field(default_factory=list)
+    gain_bits: float = 0.0
+
+    @property
+    def support(self) -> int:
+        return len(self.chosen)
+
+    @property
+    def sequences(self) -> int:
+        return len({i for i, _ in self.chosen})
+
+
+def non_overlapping(occ: list[Occurrence]) -> list[Occurrence]:
+    """A largest set of occurrences with disjoint spans (greedy by earliest end)."""
+    out: list[Occurrence] = []
+    last: dict[int, int] = {}
+    for i, ps in sorted(occ, key=lambda o: (o[0], o[1][-1], o[1][0])):
+        if ps[0] > last.get(i, -1):
+            out.append((i, ps))
+            last[i] = ps[-1]
+    return out
+
+
+def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, flat_len: dict[str, int] | None = None,
+             max_patterns: int = 100_000) -> list[Pattern]:
+    """Every sequence of ≥ 2 symbols (and ``min_length``..``max_length`` action units, a
+    behaviour symbol counting its units via ``flat_len``) with support ≥ ``min_count``."""
+    flat_len = flat_len or {}
+    first: dict[str, list[Occurrence]] = {}
+    for i, units in enumerate(tls):
+        for k, u in enumerate(units):
+            first.setdefault(u.label, []).append((i, (k,)))
+    out: list[Pattern] = []
+    stack = [((lab,), occ) for lab, occ in sorted(first.items()) if len(non_overlapping(occ)) >= min_count]
+    while stack and len(out) < max_patterns:
+        seq, occ = stack.pop()
+        n_units = sum(flat_len.get(s, 1) for s in seq)
+        if len(seq) >= 2 and n_units >= p.min_length:
+            out.append(Pattern(seq, occ, non_overlapping(occ)))
+        ext: dict[str, list[Occurrence]] = {}
+        for i, ps in occ:
+            units, last = tls[i], ps[-1]
+            for q in range(last + 1, min(len(units), last + 2 + p.max_skip)):
+                if units[q].start_s - units[last].end_s > p.max_gap_s:
+                    break
+                ext.setdefault(units[q].label, []).append((i, ps + (q,)))
+        for lab, o in sorted(ext.items()):
+            if n_units + flat_len.get(lab, 1) <= p.max_length and len(non_overlapping(o)) >= min_count:
+                stack.append((seq + (lab,), o))
+    return out
+
+
+def _dl(counts: Counter) -> float:
+    """Bits to code a multiset of symbols with its own optimal code: N log2 N − Σ n log2 n."""
+    n = sum(counts.values())
+    return (n * math.log2(n) if n else 0.0) - sum(c * math.log2(c) for c in counts.values() if c > 0)
+
+
+def gain_bits(counts: Counter, pat: Pattern, max_skip: int = 0) -> float:
+    """Description-length gain of replacing ``pat.chosen`` by a new symbol (module docstring)."""
+    k, L = pat.support, len(pat.sequence)
+    after = counts.copy()
+    for s in pat.sequence:
+        after[s] -= k
+    after["\0new"] = k
+    n = sum(counts.values())
+    # the rule: its symbols and an end mark, and its usage count (as a code table sends it)
+    model = (L + 1) * math.log2(len(counts) + 1) + math.log2(max(n, 2))
+    # where the skipped units are: one of max_skip + 1 offsets per step of every occurrence
+    where = k * (L - 1) * math.log2(max_skip + 1)
+    return _dl(counts) - _dl(after) - model - where
+
+
+def _rewrite(tls: list[list[Unit]], chosen: list[Occurrence], name: str) -> list[list[Unit]]:
+    out = [list(u) for u in tls]
+    for i in sorted({i for i, _ in chosen}):
+        units = tls[i]
+        mine = {ps[0]: ps for j, ps in chosen if j == i}
+        drop = {q for ps in mine.values() for q in ps}
+        new: list[Unit] = []
+        for k, u in enumerate(units):
+            if k in mine:
+                ps = mine[k]
+                a, b = units[ps[0]], units[ps[-1]]
+                new.append(Unit(name, a.start_s, b.end_s, a.start_frame, b.end_frame))
+            elif k not in drop:
+                new.append(u)
+        new.sort(key=lambda u: (u.start_s, u.end_s))
+        out[i] = new
+    return out
+
+
+def _quantiles(x: list[float]) -> list[float]:
+    return [round(float(v), 3) for v in np.quantile(np.asarray(x, float), [0.1, 0.5, 0.9])] if x else []
+
+
+def _stats(pat: Pattern, tls: list[list[Unit]], timelines: list[Timeline]) -> dict:
+    spans = [(i, tls[i][ps[0]].start_s, tls[i][ps[-1]].end_s) for i, ps in pat.chosen]
+    return {"support": pat.support, "sequences": pat.sequences, "gain_bits": round(pat.gain_bits, 2),
+            "duration_s": _quantiles([b - a for _, a, b in spans]),
+            "occurrences": [[timelines[i].name, round(a - timelines[i].origin_s, 3), round(b - timelines[i].origin_s, 3)]
+                            for i, a, b in spans]}
+
+
+def mine(timelines: list[Timeline], p: MineParams, max_patterns: int = 200) -> BehaviourSet:
+    """Mine ``timelines`` (see the module docstring): ``behaviours`` = the selected sequences in
+    selection order (rank 1 = first), ``patterns`` = every frequent sequence of the original
+    units (best gain first, at most ``max_patterns``), ``mining`` = the parameters and data size."""
+    p.check()
+    if not timelines:
+        raise ConfigError("no timelines to mine", "pass clip files, recordings or label outputs")
+    tls = [clean(t, p.min_confidence, p.merge_repeats, p.min_duration_s).units for t in timelines]
+    n_units = sum(len(u) for u in tls)
+    if n_units == 0:
+        raise ConfigError(f"no unit is left after the confidence ≥ {p.min_confidence:g} and duration ≥ "
+                          f"{p.min_duration_s:g} s filters", "lower them")
+    classes = sorted({u.label for units in tls for u in units})
+    min_count = p.support_count(len(tls))
+    counts = Counter(u.label for units in tls for u in units)
+    patterns = frequent(tls, p, min_count)
+    for pat in patterns:
+        pat.gain_bits = gain_bits(counts, pat, p.max_skip)
+    patterns.sort(key=lambda q: (-q.gain_bits, q.sequence))
+    rows = [{"sequence": list(q.sequence), **{k: v for k, v in _stats(q, tls, timelines).items() if k != "occurrences"}}
+            for q in patterns[:max_patterns]]
+    behaviours: list[Behaviour] = []
+    flat_len: dict[str, int] = {}
+    cur = tls
+    while len(behaviours) < p.max_behaviours:
+        cands = [q for q in frequent(cur, p, min_count, flat_len) if _name(q.sequence) not in flat_len]
+        if not cands:
+            break
+        cnt = Counter(u.label for units in cur for u in units)
+        for q in cands:
+            q.gain_bits = gain_bits(cnt, q, p.max_skip)
+        best = max(cands, key=lambda q: (q.gain_bits, len(q.sequence), q.sequence))
+        if best.gain_bits <= 0:
+            break
+        name = _name(best.sequence)
+        st = _stats(best, cur, timelines)
+        behaviours.append(Behaviour(name, best.sequence, (float(p.max_gap_s),) * (len(best.sequence) - 1), 0.0,
+                                    {**st, "rank": len(behaviours) + 1}))
+        flat_len[name] = sum(flat_len.get(s, 1) for s in best.sequence)
+        cur = _rewrite(cur, best.chosen, name)
+    # live priors from the final cover: top-level starts per background step, leftover classes
+    top = Counter(u.label for units in cur for u in units)
+    background = {c: top.get(c, 0) for c in classes}
+    steps = sum(background.values()) + sum(top.get(b.name, 0) for b in behaviours)
+    behaviours = [dataclasses.replace(b, rate=min(max(top.get(b.name, 0), 1) / max(steps, 1), 0.5)) for b in behaviours]
+    mining = {"timelines": len(tls), "units": n_units, "classes_seen": classes, "support": min_count,
+              "max_gap_s": p.max_gap_s, "max_skip": p.max_skip, "min_length": p.min_length, "max_length": p.max_length,
+              "min_confidence": p.min_confidence, "min_duration_s": p.min_duration_s, "merge_repeats": p.merge_repeats,
+              "seconds": round(sum(u[-1].end_s - u[0].start_s for u in tls if u), 2)}
+    return BehaviourSet(behaviours, None, mining, rows, background=background)
+
+
+def _name(seq: tuple[str, ...]) -> str:
+    """A behaviour's name: its symbols joined by '+' (a referenced behaviour's name is its own
+    units joined so, so the name spells out every action unit)."""
+    return "+".join(seq)

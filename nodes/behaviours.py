@@ -50,6 +50,8 @@ class Behaviours(Node):
         "substitution": Param(float, _D.substitution, "chance a behaviour's unit is something else anyway"),
         "insertion": Param(float, _D.insertion, "chance of an extra unit inside a behaviour"),
         "max_insertions": Param(int, _D.max_insertions, "extra units tolerated in a row inside a behaviour"),
+        "merge_repeats": Param(bool, None, "a unit with the previous unit's label extends it (default: as the "
+                               "file was mined, [mining] merge_repeats; else false)"),
     }
 
     @classmethod
@@ -59,8 +61,10 @@ class Behaviours(Node):
 
     def open(self) -> None:
         self.bset = _load(self.p)
+        merge = self.p["merge_repeats"]
+        merge = bool(self.bset.mining.get("merge_repeats", False)) if merge is None else merge
         tp = TrackerParams(**{k: self.p[k] for k in ("p_final", "p_provisional", "substitution", "insertion",
-                                                      "max_insertions")})
+                                                      "max_insertions")}, merge_repeats=merge)
         self.tracker = BehaviourTracker(self.bset, tp, stats=self.ctx.stats)
         self._checked: tuple[str, ...] | None = None
 

@@ -4,8 +4,9 @@ recogniser's unit posteriors (one step per final action unit).
 
 States: 0 = background; (b, k, j) = behaviour b has matched its first k units (1 ≤ k ≤ L_b)
 and j (≤ ``max_insertions``) extra units have followed the k-th one since; (b, L_b, 0) =
-behaviour b just completed. At a new unit t starting ``gap`` seconds after the end of the
-unit that made k (known exactly from j), from (b, k, j), k < L_b:
+behaviour b just completed. At a new unit t starting ``gap`` seconds of still time after the
+end of the unit that made k (known exactly from j; the extra units' own time does not count),
+from (b, k, j), k < L_b:
 
 - to (b, k + 1, 0) — the unit is b's next unit — with 1 − ι − a, if gap ≤ max_gap_s[k];
 - to (b, k, j + 1) — an extra unit inside b (e.g. a recogniser insertion) — with ι, if
@@ -49,6 +50,8 @@ class TrackerParams:
     max_insertions: int = 1       # extra units tolerated in a row inside a behaviour
     abandon: float = 0.05         # a: a started behaviour is left unfinished, per unit
     open_mass: float = 0.05       # decide a completion once open hypotheses claiming its units weigh less
+    merge_repeats: bool = False   # a unit with the previous unit's label extends it (no step)
+    decision_lag: int = 1         # otherwise decide a completion after this many more units
 
     def check(self) -> None:
         for name in ("p_final", "p_provisional", "substitution", "open_mass"):
@@ -57,6 +60,8 @@ class TrackerParams:
                 raise ConfigError(f"behaviours: {name} = {v} must be in (0, 1)")
         if not (0 <= self.insertion < 1 and 0 <= self.abandon < 1 and self.insertion + self.abandon < 1):
             raise ConfigError(f"behaviours: insertion {self.insertion} + abandon {self.abandon} must be in [0, 1)")
+        if self.decision_lag < 0:
+            raise ConfigError(f"behaviours: decision_lag = {self.decision_lag} must be ≥ 0")
         if self.max_insertions < 0:
             raise ConfigError(f"behaviours: max_insertions = {self.max_insertions} must be ≥ 0")
 
@@ -99,7 +104,8 @@ class BehaviourHMM:
         return a
 
     def transitions(self, gap_after: np.ndarray) -> np.ndarray:
-        """(S, S) A_t; ``gap_after[j]`` = new unit's start − end of the unit j + 1 back (s; inf = none)."""
+        """(S, S) A_t; ``gap_after[j]`` = still time (s) from the end of the unit j + 1 back to the new
+        unit's start, the j units between not counted (inf = no such unit)."""
         S, p = self.n_states, self.p
         A = np.zeros((S, S))
         to_bg = np.zeros(S)
@@ -108,7 +114,8 @@ class BehaviourHMM:
             b, k, j = self.beh[s], self.pos[s], self.skip[s]
             L = self.length[b]
             if k == L:
-                continue                           # completed: all back to the background
+                to_bg[s] = 1.0                     # completed: all back to the background
+                continue
             ok = gap_after[j] <= self.behaviours[b].max_gap_s[k - 1]
             if ok:
                 A[s, self.index[(b, k + 1, 0)]] = 1.0 - p.insertion - p.abandon

@@ -3,7 +3,8 @@ how much they compress the timelines (minimum description length, as grammar ind
 
 **Occurrences.** A sequence (s_1 … s_L) occurs in a timeline at unit positions p_1 < … < p_L
 when unit p_m has label s_m, at most ``max_skip`` other units lie between p_m and p_{m+1}, and
-the still time from unit p_m's end to unit p_{m+1}'s start is at most ``max_gap_s``. Its
+the still time from unit p_m's end to unit p_{m+1}'s start (the skipped units' own time not
+counted) is at most ``max_gap_s``. Its
 **support** is the largest number of occurrences whose spans [p_1, p_L] do not overlap (greedy
 by earliest end, which is optimal for intervals); extending a sequence never raises it, so the
 enumeration (depth first, PrefixSpan-style, from each occurrence's last unit) prunes at once.
@@ -19,8 +20,10 @@ its units' frequencies predict gains, a chance pairing does not.
 
 **Selection** (:func:`mine`): repeatedly take the frequent sequence of highest gain, rewrite
 its occurrences as one unit labelled with its name (spanning its first to last unit), and mine
-the rewritten timelines again — so a later behaviour may contain an earlier one (march, march,
-pick_up), like Re-Pair/Sequitur rules — until no sequence gains or reaches the support.
+the rewritten timelines again — so a later behaviour may contain an earlier one (march,
+pick_up), like Re-Pair/Sequitur rules — until no sequence gains or reaches the support. A
+sequence built on a frequent part pays only for what it adds: "march + pick_up" must recur
+often enough *given* pick_up, which needs more data than either alone (greedy, not optimal).
 """
 from __future__ import annotations
 
@@ -128,10 +131,12 @@ def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, flat_len: dic
         ext: dict[str, list[Occurrence]] = {}
         for i, ps in occ:
             units, last = tls[i], ps[-1]
+            busy = 0.0                            # skipped units' own time is no still time
             for q in range(last + 1, min(len(units), last + 2 + p.max_skip)):
-                if units[q].start_s - units[last].end_s > p.max_gap_s:
+                if units[q].start_s - units[last].end_s - busy > p.max_gap_s:
                     break
                 ext.setdefault(units[q].label, []).append((i, ps + (q,)))
+                busy += units[q].end_s - units[q].start_s
         for lab, o in sorted(ext.items()):
             if n_units + flat_len.get(lab, 1) <= p.max_length and len(non_overlapping(o)) >= min_count:
                 stack.append((seq + (lab,), o))
@@ -215,15 +220,10 @@ def mine(timelines: list[Timeline], p: MineParams, max_patterns: int = 200) -> B
     flat_len: dict[str, int] = {}
     cur = tls
     while len(behaviours) < p.max_behaviours:
-        cands = [q for q in frequent(cur, p, min_count, flat_len) if _name(q.sequence) not in flat_len]
-        if not cands:
+        cands = _candidates(cur, p, min_count, flat_len)
+        if not cands or cands[0].gain_bits <= 0:
             break
-        cnt = Counter(u.label for units in cur for u in units)
-        for q in cands:
-            q.gain_bits = gain_bits(cnt, q, p.max_skip)
-        best = max(cands, key=lambda q: (q.gain_bits, len(q.sequence), q.sequence))
-        if best.gain_bits <= 0:
-            break
+        best = cands[0]
         name = _name(best.sequence)
         st = _stats(best, cur, timelines)
         behaviours.append(Behaviour(name, best.sequence, (float(p.max_gap_s),) * (len(best.sequence) - 1), 0.0,
@@ -240,6 +240,15 @@ def mine(timelines: list[Timeline], p: MineParams, max_patterns: int = 200) -> B
               "min_confidence": p.min_confidence, "min_duration_s": p.min_duration_s, "merge_repeats": p.merge_repeats,
               "seconds": round(sum(u[-1].end_s - u[0].start_s for u in tls if u), 2)}
     return BehaviourSet(behaviours, None, mining, rows, background=background)
+
+
+def _candidates(cur: list[list[Unit]], p: MineParams, min_count: int, flat_len: dict[str, int]) -> list[Pattern]:
+    """The frequent sequences of the current timelines not yet chosen, best gain first."""
+    cands = [q for q in frequent(cur, p, min_count, flat_len) if _name(q.sequence) not in flat_len]
+    cnt = Counter(u.label for units in cur for u in units)
+    for q in cands:
+        q.gain_bits = gain_bits(cnt, q, p.max_skip)
+    return sorted(cands, key=lambda q: (-q.gain_bits, -len(q.sequence), q.sequence))
 
 
 def _name(seq: tuple[str, ...]) -> str:

@@ -185,10 +185,11 @@ def load_timelines(sources: list[str], topic: str | None = None) -> list[Timelin
         raise ConfigError(f"no timelines in {', '.join(sources)}",
                           "pass clip files (.npz), recordings (.mcap) or `streamer label` outputs (.jsonl)")
     tls = [load_timeline(f, topic) for f in files]
-    names = [t.name for t in tls]
-    for t in tls:                                  # same stem in two folders: keep names unique
-        if names.count(t.name) > 1:
-            t.name = str(Path(t.source.split(":")[0]).with_suffix(""))
+    for key in (lambda f: Path(f).name, str):     # same stem twice: the file name, else the path
+        names = [t.name for t in tls]
+        for t, f in zip(tls, files):
+            if names.count(t.name) > 1:
+                t.name = key(f)
     return tls
 
 

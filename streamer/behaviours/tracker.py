@@ -6,11 +6,14 @@ step over the unit's posterior. Decisions:
 - **final**: a unit τ where some behaviour may have completed (α_τ of a completed state ≥
   ``open_mass``) becomes a candidate. It is decided once the hypotheses still in progress that
   began at or before τ — a longer behaviour that could claim the same units — weigh less than
-  ``open_mass`` (usually at τ itself: no wait), else at the latest after as many units as the
-  longest behaviour: then the completed state with the largest smoothed posterior γ_τ (fixed-lag
-  forward-backward over the units since τ) is published final if γ_τ ≥ ``p_final``. Its units
+  ``open_mass`` (usually at τ itself: no wait), else ``decision_lag`` units later (default 1:
+  the next unit says whether a longer behaviour goes on): then the completed state with the
+  largest smoothed posterior γ_τ (fixed-lag forward-backward over the units since τ) is
+  published final if γ_τ ≥ ``p_final``. Its units
   are then taken: hypotheses that use them go back to the background. At the end of the stream
   behaviours still in progress cannot complete (β = 0 there) and pending candidates are decided.
+- **repeats**: with ``merge_repeats`` (on when the file was mined so) a final unit with the
+  previous unit's label extends that unit instead of stepping (cyclic actions counted per cycle).
 - **provisional**: after every unit, and for each provisional ActionLabel of the growing unit (a
   tentative step that is not kept), the behaviour most probably under way — P = Σ α over its
   unfinished states ≥ ``p_provisional`` — is published with the units matched so far, when its
@@ -18,6 +21,7 @@ step over the unit's posterior. Decisions:
 """
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 
 import numpy as np
@@ -41,7 +45,7 @@ class BehaviourTracker:
         self.p = params or TrackerParams()
         self.hmm = BehaviourHMM(flat, self.p, bg)
         self.stats = stats if stats is not None else Counter()
-        self.max_lag = int(self.hmm.length.max()) * (1 + self.p.max_insertions)
+        self.max_lag = self.p.decision_lag
         self._known = tuple(sorted({c for b in flat for c in b.sequence} | set(bg or {})))
         self.reset()
 
@@ -63,10 +67,13 @@ class BehaviourTracker:
     def _step(self, alpha, paths, unit: Unit, t: int):
         h = self.hmm
         gaps = np.full(self.p.max_insertions + 1, np.inf)
+        busy = 0.0                                # time the j inserted units take: no still time
         for j in range(len(gaps)):
             prev = self.units.get(t - 1 - j)
-            if prev is not None:
-                gaps[j] = unit.start_s - prev.end_s
+            if prev is None:
+                break
+            gaps[j] = unit.start_s - prev.end_s - busy
+            busy += prev.end_s - prev.start_s
         A = h.transitions(gaps)
         classes, post = unit.classes, unit.posterior
         if not classes:                           # a true unit (clip, truth/units): certain of its label
@@ -84,11 +91,21 @@ class BehaviourTracker:
                 new.append(paths[bp[s]])
         return a, new, A, e, c
 
+    def _repeat(self, unit: Unit) -> bool:
+        prev = self.units.get(self.t - 1)
+        return self.p.merge_repeats and prev is not None and prev.label == unit.label
+
     def update(self, unit: Unit, stamp_ns: int) -> list[BehaviourLabel]:
         """A final action unit (in stream order)."""
         t = self.t
-        self.units[t] = unit
         self.stamp_ns = stamp_ns
+        if self._repeat(unit):                    # the same label again: the previous unit goes on
+            prev = self.units[t - 1]
+            self.units[t - 1] = dataclasses.replace(prev, end_s=max(prev.end_s, unit.end_s), end_ns=max(prev.end_ns, unit.end_ns),
+                                                    end_frame=max(prev.end_frame, unit.end_frame))
+            self.stats["merged_repeats"] += 1
+            return self._provisional(self.alpha, self.paths, stamp_ns)
+        self.units[t] = unit
         self.alpha, self.paths, A, e, c = self._step(self.alpha, self.paths, unit, t)
         if c == 0.0:
             self.stats["impossible_unit"] += 1
@@ -104,6 +121,8 @@ class BehaviourTracker:
 
     def provisional(self, unit: Unit, stamp_ns: int) -> list[BehaviourLabel]:
         """The growing unit's provisional label: a tentative step, not kept."""
+        if self._repeat(unit):
+            return self._provisional(self.alpha, self.paths, stamp_ns)
         a, paths, *_ = self._step(self.alpha, self.paths, unit, self.t)
         units = self.units
         self.units = {**units, self.t: unit}

@@ -90,17 +90,19 @@ def _check(args) -> int:
 
 
 def _label(args) -> int:
+    from streamer.behaviours.hmm import TrackerParams
     from streamer.behaviours.sets import load_behaviours
     from streamer.behaviours.timeline import load_timelines
     from streamer.behaviours.tracker import BehaviourTracker
     from streamer.codec import to_jsonable
     bs = load_behaviours(args.behaviours)
+    tp = TrackerParams(merge_repeats=bool(bs.mining.get("merge_repeats", False)))
     tls = load_timelines(args.src, args.topic)
     f = open(args.out, "w") if args.out else sys.stdout
     n = 0
     try:
         for tl in tls:
-            tr = BehaviourTracker(bs)
+            tr = BehaviourTracker(bs, tp)
             out = []
             for u in tl.units:
                 out += tr.update(u, u.end_ns)

@@ -4,8 +4,8 @@ The config's non-source nodes (recorders excluded) run in this process, determin
 as fast as possible (:mod:`streamer.runtime.inline`). Recorded topics feed the inputs that
 reference them; a recorded topic that an included node recomputes is ignored, unless it is
 named with ``--topics`` (then its producer is left out and the recording feeds it). Nodes whose
-inputs nothing can feed are left out. Printed: every ``ActionLabel`` output as a JSON line (or,
-when no node produces labels, the outputs of the last stages).
+inputs nothing can feed are left out. Printed: every ``ActionLabel`` and ``BehaviourLabel`` output
+as a JSON line (or, when no node produces labels, the outputs of the last stages).
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from streamer.export.session import RecordCollector
 from streamer.io.atomic import ensure_dir
 from streamer.io.recording import RecordingReader, RecordingWriter
 from streamer.io.replay import recording_channels, recording_message_count
-from streamer.messages import ActionLabel
+from streamer.messages import ActionLabel, BehaviourLabel
 from streamer.runtime.inline import InlineGraph
 from streamer.runtime.plan import Plan, validate
 
@@ -58,8 +58,8 @@ def select(plan: Plan, recorded: set[str], forced: set[str]) -> tuple[list[str],
 
 
 def wanted_topics(plan: Plan, ids: list[str]) -> set[str]:
-    """ActionLabel outputs if any, else the outputs of nodes no included node consumes."""
-    labels = {f"{i}/{o}" for i in ids for o, t in plan.node(i).outputs.items() if t is ActionLabel}
+    """ActionLabel/BehaviourLabel outputs if any, else the outputs of nodes no included node consumes."""
+    labels = {f"{i}/{o}" for i in ids for o, t in plan.node(i).outputs.items() if t in (ActionLabel, BehaviourLabel)}
     if labels:
         return labels
     consumed = {t.producer for i in ids for t in plan.node(i).inputs.values()}

@@ -1,0 +1,261 @@
+"""Behaviour units end to end: timelines from every source, `streamer behaviours`, the behaviours
+node in-process and over real processes, planted synthetic sessions, bad input as one line."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nodes.behaviours import Behaviours
+from streamer.behaviours.timeline import load_timeline, load_timelines
+from streamer.behaviours.tracker import BehaviourTracker
+from streamer.codec import to_jsonable
+from streamer.errors import ConfigError, SchemaError
+from streamer.io.clips import Clip, save_clip
+from streamer.io.recording import RecordingWriter, read_all
+from streamer.messages import ActionLabel, TruthUnit
+from streamer.runtime.node import NodeContext, run_inline
+from streamer.synth.motion import check_script
+from streamer.synth.planted import DEFAULT_PLANTS, STRUCTURAL, parse_plants, planted_script
+
+PY = sys.executable
+REPO = Path(__file__).resolve().parents[1]
+MODEL = REPO / "configs" / "model-default.npz"
+CLASSES = ("bend", "bend_up", "squat", "squat_up", "kick", "punch", "uppercut", "march")
+SEQ = ["kick", "punch", "uppercut", "kick", "march", "bend", "bend_up", "squat", "squat_up",
+       "punch", "uppercut", "kick", "march"]
+
+
+def labels(seq=SEQ, wrong: dict[int, str] | None = None, provisional=True, t0=10**18):
+    """The ActionLabels a recogniser would publish for ``seq`` (1 s units, 0.3 s apart, 30 fps)."""
+    out = []
+    for i, lab in enumerate(seq):
+        shown = (wrong or {}).get(i, lab)
+        post = np.full(len(CLASSES), 0.01)
+        post[CLASSES.index(shown)] = 1.0
+        if shown != lab:                                    # a wrong argmax, the true class second
+            post[CLASSES.index(shown)], post[CLASSES.index(lab)] = 0.6, 0.4
+        post /= post.sum()
+        s, e = i * 39, i * 39 + 30
+        kw = {"unit_index": i, "start_frame": s, "start_ns": t0 + s * 33_333_333, "classes": CLASSES,
+                  "log_likelihood": np.zeros(len(CLASSES))}
+        if provisional:
+            out.append(ActionLabel(stamp_ns=t0 + (s + 15) * 33_333_333, end_frame=s + 15,
+                                   end_ns=t0 + (s + 15) * 33_333_333, label=shown, final=False, posterior=post, **kw))
+        out.append(ActionLabel(stamp_ns=t0 + e * 33_333_333, end_frame=e, end_ns=t0 + e * 33_333_333, label=shown,
+                               final=True, posterior=post, **kw))
+    return out
+
+
+BEHAVIOURS = """\
+max_gap_s = 1.0
+[[behaviour]]
+name = "combo"
+sequence = ["punch", "uppercut", "kick"]
+[[behaviour]]
+name = "pick_up"
+sequence = ["bend", "bend_up"]
+[[behaviour]]
+name = "march_pick"
+sequence = ["march", "pick_up"]
+"""
+
+
+@pytest.fixture
+def bfile(tmp_path):
+    p = tmp_path / "behaviours.toml"
+    p.write_text(BEHAVIOURS)
+    return p
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([PY, "-m", "streamer.cli", *map(str, args)], capture_output=True, text=True, timeout=120,
+                          cwd=cwd or REPO)
+
+
+# ---- timelines from every source -------------------------------------------------------------
+def test_timelines_from_recordings_label_outputs_and_clips(tmp_path):
+    labs = labels()
+    with RecordingWriter(tmp_path / "s.mcap") as w:
+        for lab in labs:
+            w.write("recognise/labels", lab)
+        w.write("truth/units", TruthUnit(10**18, 0, 30, 10**18, 10**18 + 10**9, "kick"))
+    rec = load_timeline(tmp_path / "s.mcap")
+    assert rec.labels() == SEQ and rec.units[1].index == 1 and rec.units[0].posterior and rec.origin_s == 1e9
+    assert load_timeline(tmp_path / "s.mcap", topic="truth/units").labels() == ["kick"]
+    with open(tmp_path / "s.jsonl", "w") as f:
+        for lab in labs:
+            f.write(json.dumps({"topic": "recognise/labels", **to_jsonable(lab)}) + "\n")
+    js = load_timeline(tmp_path / "s.jsonl")
+    assert [(u.label, u.start_ns, u.end_frame) for u in js.units] == [(u.label, u.start_ns, u.end_frame) for u in rec.units]
+    save_clip(tmp_path / "c.npz", Clip(np.zeros((200, 16, 3), np.float32), 30.0, segments=np.array([[0, 30], [60, 90]]),
+                                       segment_labels=("kick", "punch")))
+    c = load_timeline(tmp_path / "c.npz")
+    assert c.labels() == ["kick", "punch"] and c.units[1].start_s == 2.0
+    assert [t.name for t in load_timelines([str(tmp_path)])] == ["c", "s.jsonl", "s.mcap"]   # all three
+
+
+def test_empty_and_unreadable_timelines_are_one_line(tmp_path):
+    (tmp_path / "e.jsonl").write_text("")
+    with pytest.raises(SchemaError, match="no ActionLabel"):
+        load_timeline(tmp_path / "e.jsonl")
+    with RecordingWriter(tmp_path / "p.mcap") as w:          # only provisional labels: nothing final
+        for lab in labels(provisional=True)[:1]:
+            w.write("recognise/labels", lab)
+    with pytest.raises(SchemaError, match="empty timeline") as e:
+        load_timeline(tmp_path / "p.mcap")
+    assert "\n" not in str(e.value)
+    with pytest.raises(ConfigError, match="unknown source type"):
+        load_timeline(tmp_path / "x.txt")
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_timelines([str(tmp_path / "nope.mcap")])
+
+
+# ---- the node --------------------------------------------------------------------------------
+def test_node_in_process_equals_the_tracker(bfile, tmp_path):
+    node = Behaviours("behaviours", {"behaviours": str(bfile)}, NodeContext.for_tests())
+    out = [r for _, r in run_inline(node, [("labels", lab) for lab in labels()])]
+    fin = [(b.name, tuple(int(i) for i in b.unit_indices)) for b in out if b.final]
+    assert fin == [("combo", (1, 2, 3)), ("march_pick", (4, 5, 6)), ("combo", (9, 10, 11))]
+    assert any(not b.final for b in out) and node.stats["final_behaviours"] == 3
+    from streamer.behaviours.sets import load_behaviours
+    from streamer.behaviours.timeline import unit_of
+    tr = BehaviourTracker(load_behaviours(bfile))
+    ref = [b for lab in labels(provisional=False) for b in tr.update(unit_of(lab), lab.stamp_ns)] + tr.flush()
+    assert [(b.name, b.start_ns, b.end_ns) for b in out if b.final] == [(b.name, b.start_ns, b.end_ns) for b in ref if b.final]
+
+
+def test_node_keeps_a_behaviour_through_one_wrong_label(bfile):
+    """The recogniser's argmax of unit 10 is wrong (squat 0.6) but its posterior keeps 0.4 on uppercut."""
+    node = Behaviours("behaviours", {"behaviours": str(bfile), "provisional": False}, NodeContext.for_tests())
+    out = [r for _, r in run_inline(node, [("labels", lab) for lab in labels(wrong={10: "squat"})])]
+    assert [(b.name, b.units) for b in out] == [("combo", ("punch", "uppercut", "kick")),
+                                                ("march_pick", ("march", "bend", "bend_up")),
+                                                ("combo", ("punch", "squat", "kick"))]
+
+
+def test_node_checks_classes(bfile, tmp_path, caplog):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(BEHAVIOURS.replace('"kick"]', '"kik"]'))
+    with pytest.raises(ConfigError, match="unknown class 'kik'"):
+        Behaviours.output_specs(Behaviours.resolve_params({"behaviours": str(bad), "model": str(MODEL)}, tmp_path))
+    node = Behaviours("behaviours", {"behaviours": str(bad)}, NodeContext.for_tests())
+    out = run_inline(node, [("labels", lab) for lab in labels()])
+    assert node.stats["unknown_class"] == 1 and all(r.name != "combo" for _, r in out if r.final)
+    assert sum("kik" in r.message for r in caplog.records) == 1
+
+
+# ---- over real processes ---------------------------------------------------------------------
+def test_behaviours_node_over_processes(bfile, tmp_path):
+    with RecordingWriter(tmp_path / "labels.mcap") as w:
+        for lab in labels():
+            w.write("recognise/labels", lab)
+    (tmp_path / "p.toml").write_text(f"""\
+[pipeline]
+name = "behtest"
+[[nodes]]
+id = "recognise"
+kind = "replayer"
+params = {{ path = "labels.mcap", topics = ["recognise/labels"], speed = 0.0 }}
+[[nodes]]
+id = "behaviours"
+kind = "behaviours"
+params = {{ behaviours = "{bfile.name}", model = "{MODEL}" }}
+inputs = {{ labels = "recognise/labels" }}
+[[nodes]]
+id = "rec"
+kind = "recorder"
+params = {{ path = "out.mcap", topics = ["behaviours/behaviours"] }}
+""")
+    r = subprocess.run([PY, "-m", "streamer.cli", "run", "p.toml", "--run-dir", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    got = [m.record for m in read_all(tmp_path / "out.mcap")[0]]
+    fin = [(b.name, b.occurrence, tuple(int(i) for i in b.unit_indices)) for b in got if b.final]
+    assert fin == [("combo", 0, (1, 2, 3)), ("march_pick", 1, (4, 5, 6)), ("combo", 2, (9, 10, 11))]
+    off = cli("label", "labels.mcap", "--config", "p.toml", cwd=tmp_path)   # offline: the same finals
+    assert off.returncode == 0, off.stderr
+    rows = [json.loads(x) for x in off.stdout.splitlines()]
+    assert [(d["name"], d["unit_indices"]) for d in rows if d["final"]] == [(n, list(u)) for n, _, u in fin]
+
+
+# ---- the command line ------------------------------------------------------------------------
+def test_mine_check_and_label_on_planted_clips(tmp_path):
+    r = cli("synth-clips", tmp_path / "c", "--per-class", "0", "--continuous", "3", "--units", "30", "--plant", "default",
+            "--seed", "3")
+    assert r.returncode == 0, r.stderr
+    man = json.loads((tmp_path / "c" / "synth_manifest.json").read_text())
+    assert set(man["plants"]) == set(DEFAULT_PLANTS) and len(man["behaviours"]) == 3
+    r = cli("behaviours", "mine", tmp_path / "c", "--out", tmp_path / "b.toml", "--support", "4")
+    assert r.returncode == 0, r.stderr
+    from streamer.behaviours.sets import load_behaviours
+    got = {b.sequence for b in load_behaviours(tmp_path / "b.toml").flat()}
+    true = set(DEFAULT_PLANTS.values()) | set(STRUCTURAL.values())
+    assert got <= true and len(got) >= 3, got          # from the true units: nothing unplanted
+    r = cli("behaviours", "check", tmp_path / "b.toml", "--model", MODEL)
+    assert r.returncode == 0 and r.stdout.strip().endswith(f"ok: {len(got)} behaviours, classes checked against {MODEL}")
+    r = cli("behaviours", "label", tmp_path / "c", "--behaviours", tmp_path / "b.toml")
+    assert r.returncode == 0, r.stderr
+    rows = [json.loads(x) for x in r.stdout.splitlines()]
+    names = {"+".join(g) for g in got}
+    for k in range(3):
+        truth = [(s, e, n) for n, s, e in man["behaviours"][f"session_{k:03d}.npz"]]
+        pred = [(d["start_frame"], d["end_frame"], d["name"]) for d in rows if d["source"] == f"session_{k:03d}"]
+        assert {t for t in truth if t[2] in names} <= set(pred)                 # every mined one found, exactly
+        assert all(any(s <= ps and pe <= e for s, e, _ in truth) for ps, pe, _ in pred)   # and nothing outside
+
+
+@pytest.mark.parametrize("text, args, words", [
+    (BEHAVIOURS.replace('"kick"]', '"kik"]'), ["--model", str(MODEL)], "names unknown class 'kik'"),
+    ('[[behaviour]]\nname = "a"\nsequence = ["b"]\n[[behaviour]]\nname = "b"\nsequence = ["a"]\n', [], "is cyclic (a → b → a)"),
+    ('[[behaviour]]\nname = "a"\nsequence = []\n', [], "empty sequence"),
+])
+def test_bad_behaviour_files_on_the_command_line(tmp_path, text, args, words):
+    (tmp_path / "b.toml").write_text(text)
+    r = cli("behaviours", "check", tmp_path / "b.toml", *args)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: ") and words in r.stderr, r.stderr
+
+
+def test_empty_timeline_and_bad_plan_on_the_command_line(tmp_path, bfile):
+    (tmp_path / "e.jsonl").write_text("")
+    r = cli("behaviours", "mine", tmp_path / "e.jsonl", "--out", tmp_path / "o.toml")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "no ActionLabel" in r.stderr, r.stderr
+    assert not (tmp_path / "o.toml").exists()
+    (tmp_path / "bad.toml").write_text('[[behaviour]]\nname = "a"\nsequence = ["a", "b"]\n')
+    (tmp_path / "p.toml").write_text(f"""\
+[pipeline]
+name = "bad"
+[[nodes]]
+id = "recognise"
+kind = "replayer"
+params = {{ path = "{tmp_path / 'x.mcap'}" }}
+[[nodes]]
+id = "behaviours"
+kind = "behaviours"
+params = {{ behaviours = "bad.toml" }}
+inputs = {{ labels = "recognise/labels" }}
+""")
+    with RecordingWriter(tmp_path / "x.mcap") as w:
+        w.write("recognise/labels", labels()[0])
+    r = cli("plan", tmp_path / "p.toml")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "cyclic (a → a)" in r.stderr, r.stderr
+
+
+# ---- planted synthetic scripts ---------------------------------------------------------------
+def test_planted_script_is_valid_and_its_occurrences_are_exact():
+    rng = np.random.default_rng(0)
+    script, occ = planted_script(rng, 60, DEFAULT_PLANTS, 0.4)
+    check_script(script)
+    true = {**DEFAULT_PLANTS, **STRUCTURAL}
+    assert all(tuple(script[a:b + 1]) == true[n] for n, a, b in occ)
+    covered = [i for _, a, b in occ for i in range(a, b + 1)]
+    assert len(covered) == len(set(covered))                         # no unit in two occurrences
+    assert {n for n, *_ in occ} == set(true)
+    assert list(planted_script(np.random.default_rng(0), 60, DEFAULT_PLANTS, 0.4)[1]) == occ
+    assert parse_plants(["k=kick,punch"]) == {"k": ("kick", "punch")}
+    with pytest.raises(ConfigError, match="needs posture"):
+        parse_plants(["bend_up,kick"])

@@ -1,0 +1,134 @@
+"""Behaviour mining on real data: UTKinect-Action3D's recordings perform their ten actions in
+nearly one order (16 of 20 exactly walk, sitDown, standUp, pickUp, carry, throw, push, pull,
+waveHands, clapHands). Mining the recogniser's own final labels of held-out recordings (not the
+truth) should recover that order's sub-sequences.
+
+Protocol (two folds by subject, so every labelled recording is held out from its model):
+``streamer import-clips utkinect`` → clips; ``streamer train`` on the odd subjects' clips → model A,
+on the even subjects' → model B (the documented defaults); each fold's recordings are segmented and
+recognised offline by the *other* fold's model (as ``streamer evaluate`` does) and their final
+labels written as ``streamer label``-style JSON lines (``WORK/labels_odd/``, ``WORK/labels_even/``).
+The **validation** fold (odd subjects, labelled by model B) is where mining parameters may be
+chosen; the **test** fold (even subjects, labelled by model A) is reported. Mined: every frequent
+sequence of 2–4 units (the ``[[pattern]]`` list of ``streamer behaviours mine``) at the given
+support; reference: the true order's sub-sequences of 2–4 units whose consecutive elements are at
+most ``--max-skip`` + 1 apart in the order (``--max-skip 0``: the 24 contiguous ones). Printed per
+fold: unit accuracy of the labels, the mined patterns, precision and recall, and the same mining
+on the true units for reference; the command that mines the test fold.
+
+Last line: ``utk_precision: P utk_recall: R`` (test fold).
+
+    python tools/eval_behaviours_utk.py --dir /tmp/utk-beh          # ~4 min (2 trainings), reuses WORK
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from streamer.behaviours.mine import MineParams, mine
+from streamer.behaviours.score import pattern_scores, true_order_patterns
+from streamer.behaviours.timeline import load_timelines
+from streamer.codec import to_jsonable
+from streamer.io.clips import load_clip
+from streamer.recognise.evaluation import match_units
+from streamer.recognise.model import load_model
+from streamer.recognise.recognizer import Recognizer
+from streamer.recognise.training import segment
+
+ORDER = ["walk", "sitDown", "standUp", "pickUp", "carry", "throw", "push", "pull", "waveHands", "clapHands"]
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "utkinect-action3d" / "joints"
+
+
+def cli(*args: str) -> None:
+    subprocess.run([sys.executable, "-m", "streamer.cli", *args], check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+
+
+def subject(p: Path) -> int:
+    return int(re.search(r"_s(\d+)_", p.name).group(1))
+
+
+def label_fold(model_path: Path, clips: list[Path], out: Path) -> tuple[int, int]:
+    """Recognise each clip offline, write its final labels as JSON lines; (correct, units)."""
+    model = load_model(model_path)
+    out.mkdir(parents=True, exist_ok=True)
+    correct = total = 0
+    for c in clips:
+        clip = load_clip(c)
+        sc = segment(clip, model.fps)
+        rec = Recognizer(model, provisional=False)
+        labels = [lab for s in sc.segments for lab in rec.update(s)] + rec.flush()
+        finals = [lab for lab in labels if lab.final]
+        with open(out / (c.stem + ".jsonl"), "w") as f:
+            for lab in finals:
+                f.write(json.dumps({"topic": "recognise/labels", **to_jsonable(lab)}) + "\n")
+        s = match_units(sc.truth, [(lab.start_frame, lab.end_frame, lab.label) for lab in finals])
+        correct, total = correct + s.correct, total + s.n
+    return correct, total
+
+
+def report(tag: str, srcs: list[str], p: MineParams, ref: set) -> tuple[float, float]:
+    bs = mine(load_timelines(srcs), p)
+    got = {tuple(r["sequence"]) for r in bs.patterns if 2 <= len(r["sequence"]) <= 4}
+    prec, rec = pattern_scores(got, ref)
+    print(f"  {tag}: {bs.mining['timelines']} timelines, {bs.mining['units']} units, support ≥ {bs.mining['support']}: "
+          f"{len(got)} patterns of 2-4 units; precision {prec:.3f} recall {rec:.3f}")
+    print(f"    missed: {sorted('+'.join(x) for x in ref - got)[:12]}")
+    print(f"    extra:  {sorted('+'.join(x) for x in got - ref)[:12]}")
+    print(f"    behaviours (description-length cover): {[b.name for b in bs.behaviours]}")
+    return prec, rec
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--data", default=str(DATA), help="UTKinect joints folder (joints_sNN_eMM.txt, actionLabel.txt)")
+    ap.add_argument("--dir", required=True, help="work folder (clips, models, labels; reused when present)")
+    ap.add_argument("--support", type=float, default=0.5, help="mining support (default: half of the recordings)")
+    ap.add_argument("--max-gap", type=float, default=10.0, help="still time allowed between units, s")
+    ap.add_argument("--max-skip", type=int, default=0)
+    ap.add_argument("--min-duration", type=float, default=0.0)
+    ap.add_argument("--min-confidence", type=float, default=0.0)
+    ap.add_argument("--merge-repeats", action="store_true")
+    a = ap.parse_args(argv)
+    if not Path(a.data).is_dir():
+        print(f"error: UTKinect data not found at {a.data}", file=sys.stderr)
+        return 2
+    work = Path(a.dir)
+    clips_dir = work / "clips"
+    if not clips_dir.is_dir():
+        cli("import-clips", "utkinect", a.data, str(clips_dir))
+    clips = sorted(clips_dir.glob("joints_s*_e*.npz"))
+    folds = {"odd": [c for c in clips if subject(c) % 2], "even": [c for c in clips if not subject(c) % 2]}
+    for name, fc in folds.items():
+        m = work / f"model_{name}.npz"
+        if not m.is_file():
+            print(f"training {m.name} on the {name} subjects ({len(fc)} recordings) ...", flush=True)
+            cli("train", "--clips", *map(str, fc), "--out", str(m))
+    p = MineParams(min_support=a.support, max_gap_s=a.max_gap, max_skip=a.max_skip, min_length=2, max_length=4,
+                   min_duration_s=a.min_duration, min_confidence=a.min_confidence, merge_repeats=a.merge_repeats)
+    ref = true_order_patterns(ORDER, 2, 4, a.max_skip)
+    print(f"reference: {len(ref)} sub-sequences of 2-4 units of {' '.join(ORDER)} (max skip {a.max_skip})")
+    out = {}
+    for fold, other, role in (("odd", "even", "validation"), ("even", "odd", "test")):
+        lab_dir = work / f"labels_{fold}"
+        c, n = label_fold(work / f"model_{other}.npz", folds[fold], lab_dir)
+        print(f"{role} fold: {fold} subjects labelled by model_{other}: unit accuracy {c}/{n} = {c / n:.3f}", flush=True)
+        report("true units (reference)", [str(x) for x in folds[fold]], p, ref)
+        out[role] = report("recognised final labels (the check)", [str(lab_dir)], p, ref)
+        if role == "test":
+            print(f"  command: streamer behaviours mine {lab_dir} --out behaviours.toml --support {a.support:g} "
+                  f"--max-gap {a.max_gap:g} --max-skip {a.max_skip} --min-length 2 --max-length 4"
+                  + (f" --min-duration {a.min_duration:g}" if a.min_duration else "")
+                  + (f" --min-confidence {a.min_confidence:g}" if a.min_confidence else "")
+                  + (" --merge-repeats" if a.merge_repeats else "") + "   (the [[pattern]] rows)")
+    prec, rec = out["test"]
+    print(f"utk_precision: {prec:.3f} utk_recall: {rec:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -259,3 +259,34 @@ def test_planted_script_is_valid_and_its_occurrences_are_exact():
     assert parse_plants(["k=kick,punch"]) == {"k": ("kick", "punch")}
     with pytest.raises(ConfigError, match="needs posture"):
         parse_plants(["bend_up,kick"])
+
+
+# ---- exports and the timeline show the behaviour level ---------------------------------------
+def test_exports_carry_the_behaviour_level(bfile, tmp_path):
+    import xml.etree.ElementTree as ET
+
+    from streamer.export import export_session, load_session
+    from streamer.report.timeline import timeline_png
+    node = Behaviours("behaviours", {"behaviours": str(bfile)}, NodeContext.for_tests())
+    labs = labels()
+    outs = [r for _, r in run_inline(node, [("labels", lab) for lab in labs])]
+    with open(tmp_path / "l.jsonl", "w") as f:
+        for r in [lab for lab in labs if lab.final] + outs:
+            f.write(json.dumps({"topic": "x", **to_jsonable(r)}) + "\n")
+    s = load_session([str(tmp_path / "l.jsonl")])
+    got = [(i.index, i.start_frame, i.end_frame, i.label) for i in s.level("behaviour_unit")]
+    fin = [b for b in outs if b.final]
+    assert got == [(b.occurrence, b.start_frame, b.end_frame, b.name) for b in fin]          # finals only
+    res = export_session(s, tmp_path / "o", ["json", "csv", "eaf"])
+    doc = json.loads(next(p for p in res.files if p.suffix == ".json").read_text())
+    assert [r["label"] for r in doc["levels"]["behaviour_unit"]] == ["combo", "march_pick", "combo"]
+    csv = next(p for p in res.files if p.suffix == ".csv").read_text().splitlines()
+    assert sum(line.startswith("behaviour_unit,") for line in csv) == 3
+    eaf = ET.parse(next(p for p in res.files if p.suffix == ".eaf")).getroot()
+    tier = next(t for t in eaf.iter("TIER") if t.get("TIER_ID") == "behaviour units")
+    assert [a.text for a in tier.iter("ANNOTATION_VALUE")] == ["combo", "march_pick", "combo"]
+    spans = [(i.start_s, i.end_s, i.label) for i in s.level("action_unit")]
+    with_b = timeline_png(labels=spans, behaviours=[(i.start_s, i.end_s, i.label) for i in s.level("behaviour_unit")])
+    import cv2
+    h = [cv2.imdecode(np.frombuffer(p, np.uint8), cv2.IMREAD_COLOR).shape[0] for p in (timeline_png(labels=spans), with_b)]
+    assert h[1] > h[0]                                   # one more row

@@ -75,7 +75,7 @@ def plan_formats(s: Session, formats: list[str] | None) -> tuple[list[str], list
 
 
 def timeline_of(s: Session, title: str = "") -> bytes:
-    """The session's timeline PNG (truth, labels, per-limb primitives)."""
+    """The session's timeline PNG (behaviours, truth, labels, per-limb primitives)."""
     from streamer.report.timeline import timeline_png
     from streamer.skeleton import LIMB_NAMES
     prims = s.level("primitive")
@@ -84,7 +84,8 @@ def timeline_of(s: Session, title: str = "") -> bytes:
         labels=[(i.start_s, i.end_s, i.label) for i in s.level("action_unit")],
         primitives={l: [(i.start_s, i.end_s, int(i.label)) for i in prims if i.tier == l] for l in LIMB_NAMES}
         if prims else None,
-        duration=s.n_frames / s.fps if s.n_frames else None, title=title)
+        duration=s.n_frames / s.fps if s.n_frames else None, title=title,
+        behaviours=[(i.start_s, i.end_s, i.label) for i in s.level("behaviour_unit")])
 
 
 def export_session(s: Session, outdir: str | Path, formats: list[str] | None = None, stem: str | None = None,

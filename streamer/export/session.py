@@ -1,8 +1,8 @@
 """What an export reads: a session's joints and its annotations, from any source.
 
 Sources: an MCAP recording (joints from a ``Joints3D`` topic such as ``pose/joints``, else a
-``TruthJoints`` topic such as ``truth/joints``; ``LimbSegment``, ``ActionLabel`` and
-``TruthUnit`` records if present), a ``streamer label`` output (``.jsonl`` or ``.mcap``) or a
+``TruthJoints`` topic such as ``truth/joints``; ``LimbSegment``, ``ActionLabel``,
+``BehaviourLabel`` and ``TruthUnit`` records if present), a ``streamer label`` output (``.jsonl`` or ``.mcap``) or a
 clip file (``.npz``, DESIGN §5). Several sources merge: joints come from the first that has
 them, each annotation level from the last that has it (a recording plus its offline labels).
 
@@ -92,6 +92,10 @@ class _Raw:
     labels: list[dict] = field(default_factory=list)
     segments: list[dict] = field(default_factory=list)
     truth: list[dict] = field(default_factory=list)
+    behaviours: list[dict] = field(default_factory=list)    # final BehaviourLabels
+
+    def intervals(self) -> list[dict]:
+        return self.labels + self.segments + self.truth + self.behaviours
 
 
 class RecordCollector:
@@ -111,9 +115,9 @@ class RecordCollector:
                  "valid": getattr(r, "valid", None)}
             self.by_topic.setdefault(topic, []).append(d)
             self.kind[topic] = t
-        elif t == "ActionLabel":
+        elif t in ("ActionLabel", "BehaviourLabel"):          # final labels only
             if r.final:
-                self.raw.labels.append(r.to_dict())
+                (self.raw.labels if t == "ActionLabel" else self.raw.behaviours).append(r.to_dict())
         elif t == "LimbSegment":
             self.raw.segments.append(r.to_dict())
         elif t == "TruthUnit":
@@ -160,9 +164,9 @@ def _from_jsonl(path: str) -> _Raw:
         except (ValueError, AttributeError):
             raise SchemaError(f"{path} line {n}: not a JSON record",
                               "pass the output of `streamer label --out FILE.jsonl`") from None
-        if t == "ActionLabel":
+        if t in ("ActionLabel", "BehaviourLabel"):
             if d.get("final"):
-                raw.labels.append(d)
+                (raw.labels if t == "ActionLabel" else raw.behaviours).append(d)
         elif t == "LimbSegment":
             raw.segments.append(d)
         elif t == "TruthUnit":
@@ -210,7 +214,7 @@ def _joints_array(rows: list[dict]) -> tuple[np.ndarray, float, int, int]:
 
 def _interval_fps(raw: _Raw) -> float | None:
     rates = [1e9 * (d["end_frame"] - d["start_frame"]) / (d["end_ns"] - d["start_ns"])
-             for d in raw.labels + raw.segments + raw.truth
+             for d in raw.intervals()
              if d["end_ns"] > d["start_ns"] and d["end_frame"] > d["start_frame"]]
     return float(np.median(rates)) if rates else None
 
@@ -240,6 +244,10 @@ def _intervals(raw: _Raw, t0_ns: int, fps: float) -> dict[str, list[Interval]]:
         out.setdefault("primitive", []).append(Interval(
             "primitive", limb, idx, fr(d["start_ns"]), fr(d["end_ns"]), sec(d["start_ns"]),
             sec(d["end_ns"]), str(int(d["primitive"]))))
+    for d in sorted(raw.behaviours, key=lambda d: d["start_ns"]):     # score = the final's probability
+        out.setdefault("behaviour_unit", []).append(Interval("behaviour_unit", "behaviour_unit", int(d["occurrence"]),
+            fr(d["start_ns"]), fr(d["end_ns"]), sec(d["start_ns"]), sec(d["end_ns"]), str(d["name"]),
+            {str(d["name"]): float(d["probability"])}))
     for k, d in enumerate(sorted(raw.truth, key=lambda d: d["start_frame"])):
         out.setdefault("truth_unit", []).append(Interval(
             "truth_unit", "truth_unit", k, fr(d["start_ns"]), fr(d["end_ns"]), sec(d["start_ns"]),
@@ -278,10 +286,10 @@ def _merge(raws: list[_Raw | Session], source: str) -> Session:
         session = Session(base.source, fps, j, t0, base.joints_topic)
     else:
         session = Session(source, 30.0)
-        first = next((r for r in raws if isinstance(r, _Raw) and (r.labels or r.segments or r.truth)), None)
+        first = next((r for r in raws if isinstance(r, _Raw) and r.intervals()), None)
         if first is not None:
             session.fps = _interval_fps(first) or 30.0
-            d = min(first.labels + first.segments + first.truth, key=lambda d: d["start_ns"])
+            d = min(first.intervals(), key=lambda d: d["start_ns"])
             session.t0_ns = int(d["start_ns"] - round(d["start_frame"] * 1e9 / session.fps))
     levels: dict[str, list[Interval]] = {}
     for r in raws:

@@ -1,6 +1,7 @@
-"""Timeline picture of a session: true units, final labels and the four limbs' primitives.
+"""Timeline picture of a session: behaviours, true units, final labels and the four limbs' primitives.
 
-Rows, top to bottom: ``truth`` (when known), ``labels`` (final action units, hatched where they
+Rows, top to bottom: ``behaviours`` (final behaviour units, when there are any), ``truth``
+(when known), ``labels`` (final action units, hatched where they
 disagree with the truth unit they overlap most), then one row per limb with its primitive
 numbers laid on the time axis — the seed's figure 5. Dotted lines mark the label (action
 unit) boundaries across the primitive rows. Input is plain intervals in seconds; output PNG
@@ -48,12 +49,14 @@ def _boxes(ax, y: float, spans: Sequence[Span], colour, fig_w_px: float, t_span:
 
 def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
                  primitives: dict[str, Sequence[tuple[float, float, int]]] | None = None,
-                 duration: float | None = None, title: str = "", dpi: int = 110) -> bytes:
+                 duration: float | None = None, title: str = "", dpi: int = 110,
+                 behaviours: Sequence[Span] = ()) -> bytes:
     """Draw the timeline; → PNG bytes.
 
     Parameters
     ----------
     truth, labels : (start s, end s, class) intervals.
+    behaviours : (start s, end s, behaviour name) intervals, named in their boxes.
     primitives : limb name (:data:`streamer.skeleton.LIMB_NAMES`) → (start s, end s, primitive
         number) intervals; limbs without data are drawn empty, None = no primitive rows.
     duration : the time axis length, s (default: the last interval end).
@@ -62,14 +65,14 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
-    rows: list[str] = []
+    rows: list[str] = ["behaviours"] if behaviours else []
     if truth:
         rows.append("truth")
     if labels or not truth:
         rows.append("labels")
     limbs = list(LIMB_NAMES) if primitives is not None else []
     rows += [l.replace("_", " ") for l in limbs]
-    ends = [e for s, e, _ in list(truth) + list(labels)]
+    ends = [e for s, e, _ in list(truth) + list(labels) + list(behaviours)]
     ends += [e for v in (primitives or {}).values() for _, e, _ in v]
     t_end = float(duration or max(ends, default=1.0)) or 1.0
     classes = [c for _, _, c in list(truth) + list(labels)]
@@ -83,6 +86,11 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
     ax = fig.add_axes((0.085, (axis_h + legend_h) / height, 0.9, row_h * len(rows) / height))
     fig_w_px = width * dpi * 0.9
     y = {name: len(rows) - 1 - i for i, name in enumerate(rows)}
+    if behaviours:
+        from matplotlib import colormaps
+        names = sorted({b for _, _, b in behaviours})
+        _boxes(ax, y["behaviours"], behaviours, lambda b, k: colormaps["Pastel2"](names.index(b) % 8), fig_w_px, t_end,
+               dpi, fontsize=7)
     if truth:
         _boxes(ax, y["truth"], truth, lambda c, k: colours.get(c, "0.7"), fig_w_px, t_end, dpi)
     if "labels" in y:

@@ -9,8 +9,9 @@ from collections import Counter
 import numpy as np
 import pytest
 
+from streamer.behaviours.cover import code_bits, universal_bits
 from streamer.behaviours.hmm import BehaviourHMM, TrackerParams, backward, forward_step
-from streamer.behaviours.mine import MineParams, Pattern, _dl, gain_bits, mine, non_overlapping
+from streamer.behaviours.mine import MineParams, Pattern, gain_bits, mine, non_overlapping
 from streamer.behaviours.score import f1_counts, pattern_scores, true_order_patterns
 from streamer.behaviours.sets import Behaviour, dumps_behaviours, load_behaviours, parse_behaviours
 from streamer.behaviours.timeline import Timeline, Unit, clean
@@ -113,14 +114,18 @@ def test_support_counts_non_overlapping_occurrences():
 def test_description_length_is_n_times_entropy():
     c = Counter(a=5, b=3, c=2)
     p = np.array([5, 3, 2]) / 10
-    assert _dl(c) == pytest.approx(-10 * np.sum(p * np.log2(p)))
+    assert code_bits(c) == pytest.approx(-10 * np.sum(p * np.log2(p)))
     # replacing the 3 occurrences of (a, b) by one symbol: hand-computed gain
     pat = Pattern(("a", "b"), [], [(0, (0, 1))] * 3)
     after = Counter(a=2, b=0, c=2, new=3)
     n = 7
-    expect = _dl(c) - (n * math.log2(n) - sum(v * math.log2(v) for v in after.values() if v)) \
-        - 3 * math.log2(4) - math.log2(10)
+    spell = universal_bits(2) - math.log2(5 / 10) - math.log2(3 / 10)      # length, then a and b
+    expect = code_bits(c) - (n * math.log2(n) - sum(v * math.log2(v) for v in after.values() if v)) \
+        - spell - universal_bits(4)
     assert gain_bits(c, pat) == pytest.approx(expect)
+    # Rissanen's universal code: log2 c0 + log2 n + log2 log2 n + … (positive terms)
+    assert universal_bits(1) == pytest.approx(math.log2(2.865064))
+    assert universal_bits(16) == pytest.approx(math.log2(2.865064) + 4 + 2 + 1)
 
 
 def test_gaps_and_skips_constrain_occurrences():

@@ -290,3 +290,12 @@ def test_exports_carry_the_behaviour_level(bfile, tmp_path):
     import cv2
     h = [cv2.imdecode(np.frombuffer(p, np.uint8), cv2.IMREAD_COLOR).shape[0] for p in (timeline_png(labels=spans), with_b)]
     assert h[1] > h[0]                                   # one more row
+
+
+def test_random_units_never_spell_a_plant():
+    for seed in range(20):
+        script, occ = planted_script(np.random.default_rng(seed), 40, DEFAULT_PLANTS, 0.35)
+        planted = {(a, b) for n, a, b in occ if n in DEFAULT_PLANTS}
+        for seq in DEFAULT_PLANTS.values():
+            found = {(i, i + len(seq) - 1) for i in range(len(script)) if tuple(script[i:i + len(seq)]) == seq}
+            assert found <= planted, (seed, seq)

@@ -8,7 +8,9 @@ structural pairs bend+bend_up and squat+squat_up (the generator always follows b
 
 **Mining** (``--mine-sessions`` sessions from ``--mine-seed``): every session is segmented and
 recognised offline with the model (the recogniser's own final labels, not the truth) and mined
-(:func:`streamer.behaviours.mine.mine`, ``--support`` etc.). Printed: the selected behaviours,
+(:func:`streamer.behaviours.mine.mine`, ``--support`` etc.; runs of one label fused into one
+unit, ``merge_repeats``, because the recogniser often labels one long march as two or three
+march units — the plants therefore repeat no unit). Printed: the selected behaviours,
 precision and recall of their unit sequences against the true ones, and the *unplanted* ones —
 selected behaviours that are no true behaviour, all of which have support ≥ the threshold by
 construction. For reference the same on the true units, and how many of the frequent sequences
@@ -24,7 +26,7 @@ true-positive final label = its arrival − the arrival of the final ActionLabel
 
 Last line: ``mining_precision: P mining_recall: R unplanted: U live_f1_50: F latency_p50_s: L``.
 
-    python tools/eval_behaviours.py                 # mining 10 x 40 units, live 2 x 40 units (~4 min)
+    python tools/eval_behaviours.py                 # mining 20 x 40 units, live 2 x 40 units (~5 min)
     python tools/eval_behaviours.py --quick         # mining 6 x 30, live 1 x 25
 """
 from __future__ import annotations
@@ -191,7 +193,7 @@ def live_session(base: Path, seed: int, clip, occ, model_path: Path, bfile: Path
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--mine-sessions", type=int, default=10)
+    ap.add_argument("--mine-sessions", type=int, default=20)
     ap.add_argument("--mine-seed", type=int, default=501)
     ap.add_argument("--live-sessions", type=int, default=2)
     ap.add_argument("--live-seed", type=int, default=601)
@@ -203,7 +205,8 @@ def main(argv=None) -> int:
     ap.add_argument("--max-gap", type=float, default=2.0)
     ap.add_argument("--max-skip", type=int, default=0)
     ap.add_argument("--min-duration", type=float, default=0.0)
-    ap.add_argument("--merge-repeats", action="store_true")
+    ap.add_argument("--no-merge-repeats", dest="merge_repeats", action="store_false",
+                    help="mine the recognised labels as they are (default: runs of one label fused, see above)")
     ap.add_argument("--plant", action="append", default=[], help="planted behaviours (default: the default plants)")
     ap.add_argument("--speed", type=float, default=1.0, help="live replay speed (1 = real time)")
     ap.add_argument("--model", help="model file (default: configs/model-default.npz)")

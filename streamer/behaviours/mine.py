@@ -4,36 +4,33 @@ how much they compress the timelines (minimum description length, as grammar ind
 **Occurrences.** A sequence (s_1 … s_L) occurs in a timeline at unit positions p_1 < … < p_L
 when unit p_m has label s_m, at most ``max_skip`` other units lie between p_m and p_{m+1}, and
 the still time from unit p_m's end to unit p_{m+1}'s start (the skipped units' own time not
-counted) is at most ``max_gap_s``. Its
-**support** is the largest number of occurrences whose spans [p_1, p_L] do not overlap (greedy
+counted) is at most ``max_gap_s``. Its **support** is the largest number of occurrences whose spans [p_1, p_L] do not overlap (greedy
 by earliest end, which is optimal for intervals); extending a sequence never raises it, so the
 enumeration (depth first, PrefixSpan-style, from each occurrence's last unit) prunes at once.
 
-**Description length.** The timelines are coded symbol by symbol with an optimal code for
-their symbol frequencies: L(D) = N log2 N − Σ_s n_s log2 n_s bits (N symbols, n_s of symbol
-s). Replacing the k chosen occurrences of a sequence of L symbols by one new symbol each gives
-N' = N − k(L − 1) symbols; the model pays (L + 1) log2(V + 1) bits to spell the sequence (V =
-symbols in use) and log2 N for its usage count (a code table sends it, as in Krimp/SQS), and
-with ``max_skip`` > 0 each step of each occurrence pays log2(max_skip + 1) bits to say which unit
-comes next. The **gain** is L(D) − L(D') − those costs: a sequence that recurs more often than
-its units' frequencies predict gains, a chance pairing does not.
+**Standalone gain** (:func:`gain_bits`, the ``[[pattern]]`` ranking): the timelines are coded
+symbol by symbol with an optimal code for their symbol frequencies, L(D) = N log2 N − Σ_s n_s
+log2 n_s bits. Replacing the k chosen occurrences of a sequence of L symbols by one new symbol
+each gives N' = N − k(L − 1) symbols; the model pays for the sequence and its usage count as
+:mod:`streamer.behaviours.cover` counts them (SQS's code table), and with ``max_skip`` > 0 each
+step of each occurrence pays log2(max_skip + 1) bits to say which unit comes next. The gain is
+L(D) − L(D') − those costs: a sequence that recurs more often than its units' frequencies
+predict gains, a chance pairing does not.
 
-**Selection** (:func:`mine`): repeatedly take the frequent sequence of highest gain, rewrite
-its occurrences as one unit labelled with its name (spanning its first to last unit), and mine
-the rewritten timelines again — so a later behaviour may contain an earlier one (march,
-pick_up), like Re-Pair/Sequitur rules — until no sequence gains or reaches the support. A
-sequence built on a frequent part pays only for what it adds: "march + pick_up" must recur
-often enough *given* pick_up, which needs more data than either alone (greedy, not optimal).
+**Selection** (:mod:`streamer.behaviours.cover`): the behaviours are the set of frequent
+sequences that describes the timelines in the fewest bits, longer ones covering first, so a
+behaviour inside another (bend bend_up in march bend bend_up) keeps what the longer one leaves;
+the file then writes the longer one with a reference (``["march", "bend+bend_up"]``).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from streamer.behaviours.cover import code_bits, cover, select, sequence_bits, spell, universal_bits
 from streamer.behaviours.sets import Behaviour, BehaviourSet
 from streamer.behaviours.timeline import Timeline, Unit, clean
 from streamer.errors import ConfigError
@@ -112,11 +109,8 @@ def non_overlapping(occ: list[Occurrence]) -> list[Occurrence]:
     return out
 
 
-def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, flat_len: dict[str, int] | None = None,
-             max_patterns: int = 100_000) -> list[Pattern]:
-    """Every sequence of ≥ 2 symbols (and ``min_length``..``max_length`` action units, a
-    behaviour symbol counting its units via ``flat_len``) with support ≥ ``min_count``."""
-    flat_len = flat_len or {}
+def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, max_patterns: int = 100_000) -> list[Pattern]:
+    """Every sequence of ``min_length``..``max_length`` units with support ≥ ``min_count``."""
     first: dict[str, list[Occurrence]] = {}
     for i, units in enumerate(tls):
         for k, u in enumerate(units):
@@ -125,8 +119,7 @@ def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, flat_len: dic
     stack = [((lab,), occ) for lab, occ in sorted(first.items()) if len(non_overlapping(occ)) >= min_count]
     while stack and len(out) < max_patterns:
         seq, occ = stack.pop()
-        n_units = sum(flat_len.get(s, 1) for s in seq)
-        if len(seq) >= 2 and n_units >= p.min_length:
+        if len(seq) >= p.min_length:
             out.append(Pattern(seq, occ, non_overlapping(occ)))
         ext: dict[str, list[Occurrence]] = {}
         for i, ps in occ:
@@ -138,15 +131,9 @@ def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, flat_len: dic
                 ext.setdefault(units[q].label, []).append((i, ps + (q,)))
                 busy += units[q].end_s - units[q].start_s
         for lab, o in sorted(ext.items()):
-            if n_units + flat_len.get(lab, 1) <= p.max_length and len(non_overlapping(o)) >= min_count:
+            if len(seq) < p.max_length and len(non_overlapping(o)) >= min_count:
                 stack.append((seq + (lab,), o))
     return out
-
-
-def _dl(counts: Counter) -> float:
-    """Bits to code a multiset of symbols with its own optimal code: N log2 N − Σ n log2 n."""
-    n = sum(counts.values())
-    return (n * math.log2(n) if n else 0.0) - sum(c * math.log2(c) for c in counts.values() if c > 0)
 
 
 def gain_bits(counts: Counter, pat: Pattern, max_skip: int = 0) -> float:
@@ -156,31 +143,9 @@ def gain_bits(counts: Counter, pat: Pattern, max_skip: int = 0) -> float:
     for s in pat.sequence:
         after[s] -= k
     after["\0new"] = k
-    n = sum(counts.values())
-    # the rule: its symbols and an end mark, and its usage count (as a code table sends it)
-    model = (L + 1) * math.log2(len(counts) + 1) + math.log2(max(n, 2))
-    # where the skipped units are: one of max_skip + 1 offsets per step of every occurrence
-    where = k * (L - 1) * math.log2(max_skip + 1)
-    return _dl(counts) - _dl(after) - model - where
-
-
-def _rewrite(tls: list[list[Unit]], chosen: list[Occurrence], name: str) -> list[list[Unit]]:
-    out = [list(u) for u in tls]
-    for i in sorted({i for i, _ in chosen}):
-        units = tls[i]
-        mine = {ps[0]: ps for j, ps in chosen if j == i}
-        drop = {q for ps in mine.values() for q in ps}
-        new: list[Unit] = []
-        for k, u in enumerate(units):
-            if k in mine:
-                ps = mine[k]
-                a, b = units[ps[0]], units[ps[-1]]
-                new.append(Unit(name, a.start_s, b.end_s, a.start_frame, b.end_frame))
-            elif k not in drop:
-                new.append(u)
-        new.sort(key=lambda u: (u.start_s, u.end_s))
-        out[i] = new
-    return out
+    model = sequence_bits(pat.sequence, counts) + universal_bits(k + 1)
+    where = k * (L - 1) * math.log2(max_skip + 1)        # which unit comes next, when skips are allowed
+    return code_bits(counts) - code_bits(after) - model - where
 
 
 def _quantiles(x: list[float]) -> list[float]:
@@ -216,42 +181,24 @@ def mine(timelines: list[Timeline], p: MineParams, max_patterns: int = 200) -> B
     patterns.sort(key=lambda q: (-q.gain_bits, q.sequence))
     rows = [{"sequence": list(q.sequence), **{k: v for k, v in _stats(q, tls, timelines).items() if k != "occurrences"}}
             for q in patterns[:max_patterns]]
+    table, uses, contrib = select(tls, patterns, min_count, p.max_behaviours, p.max_skip)
+    taken = cover(tls, table)[1]
+    background = Counter(u.label for i, units in enumerate(tls) for q, u in enumerate(units) if q not in taken[i])
+    steps = sum(background.values()) + sum(len(u) for u in uses)     # background steps: a unit, or a start
+    seqs = [q.sequence for q in table]
     behaviours: list[Behaviour] = []
-    flat_len: dict[str, int] = {}
-    cur = tls
-    while len(behaviours) < p.max_behaviours:
-        cands = _candidates(cur, p, min_count, flat_len)
-        if not cands or cands[0].gain_bits <= 0:
-            break
-        best = cands[0]
-        name = _name(best.sequence)
-        st = _stats(best, cur, timelines)
-        behaviours.append(Behaviour(name, best.sequence, (float(p.max_gap_s),) * (len(best.sequence) - 1), 0.0,
-                                    {**st, "rank": len(behaviours) + 1}))
-        flat_len[name] = sum(flat_len.get(s, 1) for s in best.sequence)
-        cur = _rewrite(cur, best.chosen, name)
-    # live priors from the final cover: top-level starts per background step, leftover classes
-    top = Counter(u.label for units in cur for u in units)
-    background = {c: top.get(c, 0) for c in classes}
-    steps = sum(background.values()) + sum(top.get(b.name, 0) for b in behaviours)
-    behaviours = [dataclasses.replace(b, rate=min(max(top.get(b.name, 0), 1) / max(steps, 1), 0.5)) for b in behaviours]
+    for rank, (q, u, g) in enumerate(zip(table, uses, contrib), 1):
+        st = _stats(Pattern(q.sequence, q.occurrences, u, g), tls, timelines)
+        seq = spell(q.sequence, seqs)
+        behaviours.append(Behaviour(_name(q.sequence), seq, (float(p.max_gap_s),) * (len(seq) - 1),
+                                    min(max(len(u), 1) / max(steps, 1), 0.5), {**st, "rank": rank}))
     mining = {"timelines": len(tls), "units": n_units, "classes_seen": classes, "support": min_count,
               "max_gap_s": p.max_gap_s, "max_skip": p.max_skip, "min_length": p.min_length, "max_length": p.max_length,
               "min_confidence": p.min_confidence, "min_duration_s": p.min_duration_s, "merge_repeats": p.merge_repeats,
               "seconds": round(sum(u[-1].end_s - u[0].start_s for u in tls if u), 2)}
-    return BehaviourSet(behaviours, None, mining, rows, background=background)
-
-
-def _candidates(cur: list[list[Unit]], p: MineParams, min_count: int, flat_len: dict[str, int]) -> list[Pattern]:
-    """The frequent sequences of the current timelines not yet chosen, best gain first."""
-    cands = [q for q in frequent(cur, p, min_count, flat_len) if _name(q.sequence) not in flat_len]
-    cnt = Counter(u.label for units in cur for u in units)
-    for q in cands:
-        q.gain_bits = gain_bits(cnt, q, p.max_skip)
-    return sorted(cands, key=lambda q: (-q.gain_bits, -len(q.sequence), q.sequence))
+    return BehaviourSet(behaviours, None, mining, rows, background={c: background.get(c, 0) for c in classes})
 
 
 def _name(seq: tuple[str, ...]) -> str:
-    """A behaviour's name: its symbols joined by '+' (a referenced behaviour's name is its own
-    units joined so, so the name spells out every action unit)."""
+    """A behaviour's name: its action units joined by '+'."""
     return "+".join(seq)

@@ -43,7 +43,8 @@ def parse_plants(specs: list[str]) -> dict[str, tuple[str, ...]]:
 def planted_script(rng: np.random.Generator, n_units: int, plants: dict[str, tuple[str, ...]],
                    plant_prob: float = 0.35) -> tuple[list[str], list[Occurrence]]:
     """A valid script of about ``n_units`` units: at each step, with ``plant_prob`` a planted
-    sequence (uniform among ``plants``), else one random unit (bend/squat with their *_up), and
+    sequence (uniform among ``plants``), else one random unit (bend/squat with their *_up) that
+    does not complete a plant's sequence by chance (so the truth is what the data show), and
     never a plant right after a plant. Returns the script and every true behaviour occurrence
     (planted and structural) as (name, first unit, last unit) indices into the script's units."""
     if not 0 <= plant_prob < 1:
@@ -63,11 +64,14 @@ def planted_script(rng: np.random.Generator, n_units: int, plants: dict[str, tup
             script += plants[name]
             after_plant = True
             continue
-        a = str(STARTERS[int(rng.integers(len(STARTERS)))])
-        if a in _FOLLOW:
+        for _ in range(50):                 # random units never spell a plant by chance
+            a = str(STARTERS[int(rng.integers(len(STARTERS)))])
+            unit = [a, _FOLLOW[a]] if a in _FOLLOW else [a]
+            tail = script + unit
+            if not any(len(seq) <= len(tail) and tuple(tail[-len(seq):]) == seq for seq in plants.values()):
+                break
+        if len(unit) == 2:
             occ.append((f"{a}+{_FOLLOW[a]}", len(script), len(script) + 1))
-            script += [a, _FOLLOW[a]]
-        else:
-            script.append(a)
+        script += unit
         after_plant = False
     return script, occ

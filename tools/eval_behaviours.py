@@ -10,7 +10,11 @@ structural pairs bend+bend_up and squat+squat_up (the generator always follows b
 recognised offline with the model (the recogniser's own final labels, not the truth) and mined
 (:func:`streamer.behaviours.mine.mine`, ``--support`` etc.; runs of one label fused into one
 unit, ``merge_repeats``, because the recogniser often labels one long march as two or three
-march units — the plants therefore repeat no unit). Printed: the selected behaviours,
+march units — the plants therefore repeat no unit; units whose posterior of their own label is
+below 0.99 are left out, ``min_confidence``: the recogniser often labels the start of a punch
+as a short uppercut, a recurring "uppercut+punch" of its output, and such fragments are less
+sure — on validation sessions (seeds 701-2001) the filter kept 98 % of the right labels and 19 %
+of the wrong ones, and took "uppercut+punch" from support 52 out of the frequent sequences). Printed: the selected behaviours,
 precision and recall of their unit sequences against the true ones, and the *unplanted* ones —
 selected behaviours that are no true behaviour, all of which have support ≥ the threshold by
 construction. For reference the same on the true units, and how many of the frequent sequences
@@ -205,6 +209,8 @@ def main(argv=None) -> int:
     ap.add_argument("--max-gap", type=float, default=2.0)
     ap.add_argument("--max-skip", type=int, default=0)
     ap.add_argument("--min-duration", type=float, default=0.0)
+    ap.add_argument("--min-confidence", type=float, default=0.99,
+                    help="ignore recognised units less sure of their label (default 0.99, see above)")
     ap.add_argument("--no-merge-repeats", dest="merge_repeats", action="store_false",
                     help="mine the recognised labels as they are (default: runs of one label fused, see above)")
     ap.add_argument("--plant", action="append", default=[], help="planted behaviours (default: the default plants)")
@@ -235,7 +241,7 @@ def main(argv=None) -> int:
     print(f"mining sessions: {a.mine_sessions} x {a.units} units (seeds {a.mine_seed}..), {n_true} true "
           f"occurrences; {agree[0]} true units, {agree[1]} recognised final labels", flush=True)
     mp = MineParams(min_support=a.support, max_gap_s=a.max_gap, max_skip=a.max_skip, min_duration_s=a.min_duration,
-                    merge_repeats=a.merge_repeats)
+                    min_confidence=a.min_confidence, merge_repeats=a.merge_repeats)
     mining_report("truth (reference)", mine(truth_tl, mp), true)
     bs = mine(rec_tl, mp)
     prec, rec, unplanted = mining_report("recognised (the check)", bs, true)

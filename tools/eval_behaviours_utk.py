@@ -16,6 +16,11 @@ most ``--max-skip`` + 1 apart in the order (``--max-skip 0``: the 24 contiguous 
 fold: unit accuracy of the labels, the mined patterns, precision and recall, and the same mining
 on the true units for reference; the command that mines the test fold.
 
+Defaults (chosen on the validation fold, as for the synthetic check): runs of one label fused
+(walk, waveHands and clapHands come per cycle), units with a posterior < 0.99 of their own label
+left out, up to 60 s of still time between units (the true units need it: subjects walk back
+and wait between the actions), support half of the recordings.
+
 Last line: ``utk_precision: P utk_recall: R`` (test fold).
 
     python tools/eval_behaviours_utk.py --dir /tmp/utk-beh          # ~4 min (2 trainings), reuses WORK
@@ -88,11 +93,12 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=str(DATA), help="UTKinect joints folder (joints_sNN_eMM.txt, actionLabel.txt)")
     ap.add_argument("--dir", required=True, help="work folder (clips, models, labels; reused when present)")
     ap.add_argument("--support", type=float, default=0.5, help="mining support (default: half of the recordings)")
-    ap.add_argument("--max-gap", type=float, default=10.0, help="still time allowed between units, s")
+    ap.add_argument("--max-gap", type=float, default=60.0,
+                    help="still time allowed between units, s (default 60: the true order needs ~50 s on validation)")
     ap.add_argument("--max-skip", type=int, default=0)
     ap.add_argument("--min-duration", type=float, default=0.0)
-    ap.add_argument("--min-confidence", type=float, default=0.0)
-    ap.add_argument("--merge-repeats", action="store_true")
+    ap.add_argument("--min-confidence", type=float, default=0.99)
+    ap.add_argument("--no-merge-repeats", dest="merge_repeats", action="store_false")
     a = ap.parse_args(argv)
     if not Path(a.data).is_dir():
         print(f"error: UTKinect data not found at {a.data}", file=sys.stderr)

@@ -299,3 +299,10 @@ def test_random_units_never_spell_a_plant():
         for seq in DEFAULT_PLANTS.values():
             found = {(i, i + len(seq) - 1) for i in range(len(script)) if tuple(script[i:i + len(seq)]) == seq}
             assert found <= planted, (seed, seq)
+
+
+def test_the_shipped_seed_behaviours_fit_the_default_model():
+    from streamer.behaviours.sets import load_behaviours
+    from streamer.recognise.model import load_model
+    bs = load_behaviours(REPO / "configs" / "behaviours-seed.toml", load_model(MODEL).classes)
+    assert {b.name for b in bs.behaviours} == {"pick_up", "squat_and_rise", "combination", "marching"}

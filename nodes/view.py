@@ -1,7 +1,7 @@
 """``view``: a live web page of the skeleton, the labels, the timeline, latency and node states.
 
-Subscribes to joints, labels, segments and (optionally) camera frames — every input is
-optional — and to the heartbeats of the nodes named in ``nodes``; serves the page on
+Subscribes to joints, labels, behaviours, segments and (optionally) camera frames — every input
+is optional — and to the heartbeats of the nodes named in ``nodes``; serves the page on
 ``http://127.0.0.1:8765/`` (printed when it is up, and written to ``<run dir>/<id>.url``).
 Open it in any browser; it needs nothing from the internet. See ``docs/view.md``::
 
@@ -14,6 +14,7 @@ Open it in any browser; it needs nothing from the internet. See ``docs/view.md``
     [nodes.inputs]
     joints = "pose/joints"
     labels = "recognise/labels"
+    behaviours = "behaviours/behaviours"             # optional: a behaviours node's output
     segments = "segment/segments"
     frames = "camera/frames"                         # optional: pictures at frames_hz
 
@@ -27,13 +28,14 @@ import time
 from pathlib import Path
 
 from streamer.errors import ConfigError
-from streamer.messages import ActionLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
+from streamer.messages import ActionLabel, BehaviourLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
 from streamer.runtime.node import Input, Node, Param
 from streamer.view.server import ViewServer
 from streamer.view.state import ViewState
 from streamer.view.web import bind, load_token, page_url, tls_context
 
 DATA_INPUTS = {"joints": Input(Joints3D, "latest", optional=True), "labels": Input(ActionLabel, "all", optional=True),
+               "behaviours": Input(BehaviourLabel, "all", optional=True),
                "segments": Input(LimbSegment, "all", optional=True), "frames": Input(FrameSet, "latest", optional=True)}
 
 
@@ -84,8 +86,8 @@ class View(Node):
         now, st = time.time_ns(), self.state
         if name == "joints":
             self.server.publish_events(st.update_joints(record, now))
-        elif name == "labels":
-            self.server.publish_events(st.update_label(record, now))
+        elif name in ("labels", "behaviours"):
+            self.server.publish_events((st.update_label if name == "labels" else st.update_behaviour)(record, now))
         elif name == "segments":   # the timeline only: the state (skeleton, label) is unchanged
             self.server.publish_events(st.update_segment(record, now))
             return ()

@@ -1,12 +1,13 @@
 """What the live view shows, built from records: the newest *state* and the *timeline events*.
 
-:class:`ViewState` turns records (Joints3D, ActionLabel, LimbSegment, FrameSet, Heartbeat) into
-JSON-ready dicts for the page (no sockets here; :mod:`streamer.view.server` ships them):
+:class:`ViewState` turns records (Joints3D, ActionLabel, BehaviourLabel, LimbSegment, FrameSet,
+Heartbeat) into JSON-ready dicts for the page (no sockets here; :mod:`streamer.view.server` ships them):
 
 * the **state** — one dict holding the newest of everything (skeleton pictures, current label
   and posterior, latency, node states). Only the newest state matters: a page that is behind
   skips to it (keep-latest), so it is rebuilt, not queued;
-* **events** — timeline entries that must not be skipped: final labels (``k = "label"``) and
+* **events** — timeline entries that must not be skipped: final labels (``k = "label"``), final
+  behaviour units (``k = "beh"``) and
   limb segments with their primitive (``k = "seg"``; a provisional segment is replaced by later
   records of the same limb and index). ``{"k": "reset"}`` starts a new timeline (time went back:
   a replay loop or a restarted upstream).
@@ -27,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from streamer.messages import ActionLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
+from streamer.messages import ActionLabel, BehaviourLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
 from streamer.skeleton import BONES, JOINT_NAMES, LIMB_INDEX, LIMB_NAMES
 from streamer.view.scene import Scene
 
@@ -71,6 +72,7 @@ class ViewState:
         self.newest_ns: int | None = None
         self.skeleton: dict[str, Any] | None = None
         self.label: dict[str, Any] | None = None
+        self.behaviour: dict[str, Any] | None = None
         self.replay_offset_ns: int | None = None
         self.frame_index = -1
         self._next_image_ns = 0
@@ -125,6 +127,17 @@ class ViewState:
                        "t1": self._t(rec.end_ns), "label": rec.label, "p": p, "lag_s": lag})
         return ev
 
+    def update_behaviour(self, rec: BehaviourLabel, recv_ns: int) -> list[dict[str, Any]]:
+        """The behaviour under way (state) and, when final, a timeline event."""
+        ev = self._clock(rec.stamp_ns)
+        self.behaviour = {"name": rec.name, "final": bool(rec.final), "p": _num(rec.probability, 3),
+                          "matched": int(rec.matched), "length": int(rec.length), "units": list(rec.units),
+                          "t0": self._t(rec.start_ns), "t1": self._t(rec.end_ns)}
+        if rec.final:
+            ev.append({"k": "beh", "i": int(rec.occurrence), "t0": self._t(rec.start_ns), "t1": self._t(rec.end_ns),
+                       "name": rec.name, "p": _num(rec.probability, 3)})
+        return ev
+
     def update_segment(self, rec: LimbSegment, recv_ns: int) -> list[dict[str, Any]]:
         if rec.limb not in LIMB_INDEX:
             return []
@@ -172,7 +185,7 @@ class ViewState:
             age = None if seen is None else (now_ns - seen) / 1e9
             nodes[nid] = dict(info, age_s=None if age is None else round(age, 1),
                               silent=age is not None and age > STALE_S)
-        return {"t": "state", "skeleton": self.skeleton, "label": self.label, "nodes": nodes,
+        return {"t": "state", "skeleton": self.skeleton, "label": self.label, "behaviour": self.behaviour, "nodes": nodes,
                 "replay": self.replay_offset_ns is not None}
 
 

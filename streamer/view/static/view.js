@@ -15,7 +15,7 @@
 
   const S = {                      // everything the page knows; exposed for tests and the curious
     skeleton: null, latest: null, drawnSeq: 0, drawn: 0, received: 0, skipped: 0,
-    labels: [], segs: new Map(), finals: [], transform: {}, lastDrawn: null,
+    labels: [], behs: [], segs: new Map(), finals: [], behFinals: [], transform: {}, lastDrawn: null,
     drawLog: { stamp: new Array(DRAW_LOG), drawn: new Float64Array(DRAW_LOG), arrived: new Float64Array(DRAW_LOG),
                recv: new Float64Array(DRAW_LOG), n: 0 },
     viewLat: new Float64Array(31), viewLatN: 0, rate: { t0: performance.now(), n: 0 }, ended: false,
@@ -55,7 +55,7 @@
       } else if (m.t === "events") {
         applyEvents(m.events); schedule();
       } else if (m.t === "hello") {
-        S.skeleton = m.skeleton; S.labels = []; S.segs.clear();
+        S.skeleton = m.skeleton; S.labels = []; S.behs = []; S.segs.clear();
         applyEvents(m.events);
         if (m.ended) onEnd();
         schedule();
@@ -74,11 +74,15 @@
 
   function applyEvents(evs) {
     for (const e of evs) {
-      if (e.k === "reset") { S.labels = []; S.segs.clear(); continue; }
+      if (e.k === "reset") { S.labels = []; S.behs = []; S.segs.clear(); continue; }
       if (e.k === "label") {
         S.labels.push(e);
         S.finals.push({ i: e.i, label: e.label, t0: e.t0, t1: e.t1, p: e.p });
         if (S.finals.length > FINAL_LOG) S.finals.splice(0, S.finals.length - FINAL_LOG);
+      } else if (e.k === "beh") {
+        S.behs.push(e);
+        S.behFinals.push({ i: e.i, name: e.name, t0: e.t0, t1: e.t1, p: e.p });
+        if (S.behFinals.length > FINAL_LOG) S.behFinals.splice(0, S.behFinals.length - FINAL_LOG);
       } else if (e.k === "seg") {
         S.segs.set(e.limb + ":" + e.i, e);
       }
@@ -97,6 +101,7 @@
                       ok: st.skeleton.ok, seq: st.seq };
     }
     drawLabel(st.label);
+    drawBehaviour(st.behaviour);
     drawNodes(st.nodes);
     drawTimeline();
     $("mode").textContent = "replayed session"; $("mode").hidden = !st.replay;
@@ -174,6 +179,13 @@
     });
   }
 
+  function drawBehaviour(b) {
+    const el = $("behaviour");
+    if (!b) { el.textContent = ""; return; }
+    el.textContent = `behaviour: ${b.name} · ${b.final ? "done" : `${b.matched}/${b.length} units`} · p ${b.p === null ? "–" : b.p.toFixed(2)}`;
+    el.className = b.final ? "final" : "dim";
+  }
+
   function drawLatency(sk) {
     $("lat_pipe").textContent = sk.lat_ms === null ? "n/a (replayed stamps)" : sk.lat_ms.toFixed(1) + " ms";
     const n = Math.min(S.viewLatN, S.viewLat.length), a = Array.from(S.viewLat.slice(0, n)).sort((x, y) => x - y);
@@ -207,7 +219,10 @@
     const t0 = now - TIMELINE_S, left = 90, w = c.width - left - 8, rowH = 24;
     const x = (t) => left + (t - t0) / TIMELINE_S * w;
     g.clearRect(0, 0, c.width, c.height);
-    const rows = ["actions"].concat(S.skeleton ? S.skeleton.limbs : []);
+    const top = S.behs.length || (st && st.behaviour) ? 1 : 0;          // a behaviours row once there are any
+    const rows = (top ? ["behaviours"] : []).concat(["actions"], S.skeleton ? S.skeleton.limbs : []);
+    const need = 30 + rows.length * rowH;
+    if (c.height !== need) c.height = need;
     g.font = "12px system-ui, sans-serif"; g.textBaseline = "middle";
     rows.forEach((r, i) => { g.fillStyle = "#94a3b8"; g.fillText(r.replace("_", " "), 6, 10 + i * rowH + rowH / 2); });
     const bar = (row, a, b, color, text, alpha) => {
@@ -221,14 +236,16 @@
       }
     };
     S.labels = S.labels.filter((e) => e.t1 >= t0 - TIMELINE_S);      // bounded: only what can be shown
+    S.behs = S.behs.filter((e) => e.t1 >= t0 - TIMELINE_S);
+    for (const e of S.behs) bar(0, e.t0, e.t1, colorOf(e.name), e.name, 0.85);
     const classes = st && st.label ? st.label.classes : [];
     for (const e of S.labels) {
       const ci = classes.indexOf(e.label);
-      bar(0, e.t0, e.t1, ci >= 0 ? CLASS_COLORS[ci % CLASS_COLORS.length] : colorOf(e.label), e.label, 1);
+      bar(top, e.t0, e.t1, ci >= 0 ? CLASS_COLORS[ci % CLASS_COLORS.length] : colorOf(e.label), e.label, 1);
     }
     for (const [k, e] of S.segs) {
       if (e.t1 < t0 - TIMELINE_S) { S.segs.delete(k); continue; }
-      bar(1 + e.limb, e.t0, e.t1, e.prim < 0 ? "#475569" : PALETTE[e.prim % PALETTE.length], String(e.prim), e.prov ? 0.45 : 1);
+      bar(top + 1 + e.limb, e.t0, e.t1, e.prim < 0 ? "#475569" : PALETTE[e.prim % PALETTE.length], String(e.prim), e.prov ? 0.45 : 1);
     }
     g.strokeStyle = "#334155"; g.fillStyle = "#64748b";
     for (let t = Math.ceil(t0); t <= now; t += 1) {

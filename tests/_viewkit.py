@@ -94,6 +94,16 @@ segments = "pose/segments"
 
 
 CHROMIUM = os.environ.get("STREAMER_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+def browser_missing() -> str | None:
+    """Why a browser test cannot run here (None: Playwright and Chromium are installed)."""
+    import importlib.util
+    if importlib.util.find_spec("playwright") is None:
+        return "playwright is not installed (pip install playwright)"
+    if not Path(CHROMIUM).is_file():
+        return f"no Chromium at {CHROMIUM} (apt-get install -y chromium)"
+    return None
+
+
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 

@@ -3,13 +3,11 @@ behaviour units on a timeline row of their own — checked on the page payloads 
 browser (headless Chromium via Playwright; skipped without them, as tests/test_view_browser.py)."""
 from __future__ import annotations
 
-import importlib.util
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from _viewkit import CHROMIUM, CHROMIUM_ARGS
+from _viewkit import CHROMIUM, CHROMIUM_ARGS, browser_missing
 
 from nodes.view import View
 from streamer.messages import ActionLabel, BehaviourLabel
@@ -55,15 +53,7 @@ def _wait(page, expr: str, timeout_s: float = 15.0):
     raise AssertionError(f"page never satisfied {expr!r}")
 
 
-def _skip_reason() -> str | None:
-    if importlib.util.find_spec("playwright") is None:
-        return "playwright is not installed (pip install playwright)"
-    if not Path(CHROMIUM).is_file():
-        return f"no Chromium at {CHROMIUM} (apt-get install -y chromium)"
-    return None
-
-
-@pytest.mark.skipif(_skip_reason() is not None, reason=str(_skip_reason()))
+@pytest.mark.skipif(browser_missing() is not None, reason=str(browser_missing()))
 def test_the_page_shows_behaviours(tmp_path):
     from playwright.sync_api import sync_playwright
     node = View("view", {"port": 0}, NodeContext.for_tests("view", tmp_path))

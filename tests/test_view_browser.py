@@ -13,15 +13,13 @@ Without Chromium or Playwright every test skips with the reason.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from _viewkit import CHROMIUM, Live
+from _viewkit import Live, browser_missing
 
 pytestmark = pytest.mark.slow
 KEEP_UP_S = 60.0
@@ -29,18 +27,10 @@ FPS = 30.0
 COLORS = {"torso": (226, 232, 240), "left": (96, 165, 250), "right": (251, 146, 60)}
 
 
-def _skip_reason() -> str | None:
-    if importlib.util.find_spec("playwright") is None:
-        return "playwright is not installed (pip install playwright)"
-    if not Path(CHROMIUM).is_file():
-        return f"no Chromium at {CHROMIUM} (apt-get install -y chromium)"
-    return None
-
-
-if _skip_reason():
+if browser_missing():
     if os.environ.get("STREAMER_REQUIRE_BROWSER"):    # CI installs the browser: its absence is a failure
-        pytest.fail(f"STREAMER_REQUIRE_BROWSER is set but {_skip_reason()}", pytrace=False)
-    pytest.skip(_skip_reason(), allow_module_level=True)
+        pytest.fail(f"STREAMER_REQUIRE_BROWSER is set but {browser_missing()}", pytrace=False)
+    pytest.skip(browser_missing(), allow_module_level=True)
 
 
 @pytest.fixture(scope="module")

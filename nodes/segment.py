@@ -45,7 +45,7 @@ class SegmentNode(Node):
         given = {k: self.p[k] for k in _SEG_PARAMS if self.p.get(k) is not None}
         self.params_used = SegmentParams.from_dict({**seg_defaults, **given})
         self.fps = float(self.p["fps"] or fps)
-        self.seg = BodySegmenter(self.fps, self.params_used, primitives)
+        self.seg = BodySegmenter(self.fps, self.params_used, primitives, stats=self.ctx.stats)
         self._warm()
         self._last_frame = None
 

@@ -18,6 +18,13 @@ JOINT_NAMES: tuple[str, ...] = (
 N_JOINTS = len(JOINT_NAMES)
 JOINT_INDEX: dict[str, int] = {n: i for i, n in enumerate(JOINT_NAMES)}
 
+#: joint indices as module constants, for numba kernels (they freeze module globals: names cost nothing)
+PELVIS, CHEST, NECK, HEAD = (JOINT_INDEX[n] for n in ("pelvis", "chest", "neck", "head"))
+L_SHOULDER, L_ELBOW, L_HAND = (JOINT_INDEX[n] for n in ("l_shoulder", "l_elbow", "l_hand"))
+R_SHOULDER, R_ELBOW, R_HAND = (JOINT_INDEX[n] for n in ("r_shoulder", "r_elbow", "r_hand"))
+L_HIP, L_KNEE, L_FOOT = (JOINT_INDEX[n] for n in ("l_hip", "l_knee", "l_foot"))
+R_HIP, R_KNEE, R_FOOT = (JOINT_INDEX[n] for n in ("r_hip", "r_knee", "r_foot"))
+
 #: parent of each joint (-1 for the root), in JOINT_NAMES order
 PARENTS: tuple[int, ...] = (-1, 0, 1, 2, 1, 4, 5, 1, 7, 8, 0, 10, 11, 0, 13, 14)
 

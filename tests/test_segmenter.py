@@ -236,6 +236,9 @@ def test_segment_node_inline_matches_library_and_masks_invalid():
     assert [o for o, _ in out] == ["segments"] * len(ref)
     assert all(a.equals(b) for (_, a), b in zip(out, ref))
     assert node.stats["segments"] == len(ref)
+    # the segmenter's own counters (summed over the limbs) reach the node's stats, which heartbeats carry
+    assert bs.stats["missing_frames"] > 0 and bs.stats["plane_cuts"] > 0
+    assert all(node.stats[k] == v for k, v in bs.stats.items())
 
 
 def test_numba_ar_kernels_match_numpy_reference():
@@ -299,8 +302,9 @@ def test_long_run_is_stable_and_primitives_are_assigned():
     assert all(np.isfinite(s.features).all() and np.isfinite(s.plane).all() for s in segs)
     assert all(s.primitive == 3 for s in segs) and len(stub.calls) == len(segs)
     assert stub.calls[0] == ("left_arm", (4,), (4,))
-    assert np.isfinite(ls._P).all() and np.allclose(ls._P, ls._P.T)
-    assert np.trace(ls._P) <= ls.params.trace_max * (1 + 1e-9)
+    P = ls.state.P
+    assert np.isfinite(P).all() and np.allclose(P, P.T)
+    assert np.trace(P) <= ls.params.trace_max * (1 + 1e-9)
 
 
 def test_segment_stamps_are_the_closing_frames_capture_time():

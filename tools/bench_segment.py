@@ -61,13 +61,13 @@ def main() -> int:
     nseg += len(bs.flush())
     full = (time.process_time() - t0) / len(J) * 1e6
 
-    from streamer.segment.step import limb_step_packed
+    from streamer.segment.step import limb_step
     k = BodySegmenter(fps, SegmentParams())
     args = [(ls, ls.limb) for ls in k.limbs]
     t0 = time.process_time()
     for j in J:
         for ls, lb in args:
-            limb_step_packed(j, lb.root, lb.hinge, lb.end, ls._ib, ls._fb, ls._hist)
+            limb_step(j, lb.root, lb.hinge, lb.end, ls.state.ib, ls.state.fb, ls.state.hist)
     kern = (time.process_time() - t0) / len(J) * 1e6
 
     print(f"frames {len(J)}  segments {nseg}")

@@ -25,9 +25,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from streamer.segment.kinematics import limb_frame_point
 from streamer.segment.planes import greedy_planes, merge_planes, scatter_of
 from streamer.segment.segmenter import BodySegmenter, SegmentParams
-from streamer.segment.step import limb_frame_point
 from streamer.skeleton import LIMB_NAMES, LIMBS
 
 

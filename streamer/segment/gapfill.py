@@ -86,23 +86,3 @@ class AnchoredFill:
         out = j.copy()
         out[t] = j[c] + R.T @ self.offset
         return out
-
-
-_PELVIS, _NECK, _L_HIP, _R_HIP = 0, 2, 10, 13
-
-
-def leg_spine_placeholder(j: np.ndarray) -> np.ndarray:
-    """A leg's limb frame uses only the hips and world up, but the kernel also requires the
-    spine joints (pelvis, neck) to be finite. The pelvis wears no marker in the compact layout
-    and is often unknown (~14 % of frames in rendered sessions): put finite stand-ins there
-    (hip midpoint, 0.5 m above it) so a missing spine does not blank both legs."""
-    bad = not (np.isfinite(j[_PELVIS]).all() and np.isfinite(j[_NECK]).all())
-    if not bad:
-        return j
-    mid = 0.5 * (j[_L_HIP] + j[_R_HIP])
-    out = j.copy()
-    if not np.isfinite(out[_PELVIS]).all():
-        out[_PELVIS] = mid
-    if not np.isfinite(out[_NECK]).all():
-        out[_NECK] = mid + np.array([0.0, 0.0, 0.5])
-    return out

@@ -58,8 +58,7 @@ class Pose(Node):
             raise ConfigError(f"pose: bad ik param value: {e}") from None
         self.cams = {c.name: i for i, c in enumerate(cams)}
         self.sizes = [c.size for c in cams]
-        self.est = PoseEstimator(cams, p["marker_ids"], ik, ArucoJointDetector(p["dictionary"]))
-        self.est.stats = self.stats
+        self.est = PoseEstimator(cams, p["marker_ids"], ik, ArucoJointDetector(p["dictionary"]), stats=self.ctx.stats)
         warm_up()
 
     def _decode(self, fs: FrameSet, i: int) -> np.ndarray | None:

@@ -6,7 +6,9 @@ from _posekit import make_cams, motion, observe
 from streamer.messages import FLAG_ONE_VIEW, FLAG_PREDICTED, FLAG_TRIANGULATED
 from streamer.pose.bones import ANCHOR_ALPHA, AnchorRatios, BoneLengths, constraint_pairs, hinge_angles
 from streamer.pose.estimator import PoseEstimator
-from streamer.pose.ik import IKParams, init_one_view, solve_limb
+from streamer.pose.ik import IKParams
+from streamer.pose.limbik import solve_limb
+from streamer.pose.oneview import init_one_view
 from streamer.pose.triangulate import triangulate_pixels, undistort_views, view_rays
 from streamer.skeleton import BONES
 from streamer.skeleton import JOINT_INDEX as JI

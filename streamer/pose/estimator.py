@@ -15,11 +15,12 @@ import numpy as np
 
 from streamer.errors import ConfigError
 from streamer.geometry.camera import Camera
-from streamer.messages import Joints3D
+from streamer.messages import FLAG_MISSING, FLAG_ONE_VIEW, FLAG_PREDICTED, FLAG_TRIANGULATED, Joints3D
 from streamer.pose.bones import ANCHORS, AnchorRatios, BoneLengths, constraint_pairs
-from streamer.pose.ik import IKParams, correct, init_one_view, limb_arrays, mobility
+from streamer.pose.ik import IKParams, correct, limb_arrays, mobility
 from streamer.pose.ikfill import BODY, THORAX, RigidFitParams, body_frame, fit_rigid, pelvis_body, thorax_body
 from streamer.pose.markers import ArucoJointDetector, JointDetector, joints_from_detections, marker_lookup
+from streamer.pose.oneview import init_one_view
 from streamer.pose.triangulate import camera_arrays, triangulate, undistort_views, view_rays
 from streamer.skeleton import DEFAULT_MARKER_IDS, N_JOINTS
 
@@ -33,10 +34,14 @@ class PoseEstimator:
     marker_ids : marker id of each joint (JOINT_NAMES order).
     params : IK tunables.
     detector : a :class:`~streamer.pose.markers.JointDetector` (default ArUco DICT_4X4_50).
+    stats : the counter to increment (a node passes its ``ctx.stats``, which heartbeats carry):
+        ``unknown_marker``, ``duplicate_marker``, ``outlier_joint``, ``flag_0`` … ``flag_3``
+        (joints per FLAG_* state, summed over frames); a fresh Counter if None.
     """
 
     def __init__(self, cams: Sequence[Camera], marker_ids: Sequence[int] = DEFAULT_MARKER_IDS,
-                 params: IKParams | None = None, detector: JointDetector | None = None):
+                 params: IKParams | None = None, detector: JointDetector | None = None, *,
+                 stats: Counter | None = None):
         if len(cams) < 2:
             raise ConfigError(f"the pose stage needs ≥ 2 calibrated cameras, got {len(cams)}",
                               "add the second camera to the calibration file")
@@ -51,7 +56,7 @@ class PoseEstimator:
         self.pelvis = pelvis_body(RigidFitParams(), self.params.velocity_decay)
         self.thorax = thorax_body(None, self.params.velocity_decay)
         self.no_pelvis_anchor = self.anchors.anchors[:, 0] != BODY[0]
-        self.stats: Counter = Counter()
+        self.stats = stats if stats is not None else Counter()
         self.bones = BoneLengths(self.pairs, self.params.n_length_frames, self.params.min_length_samples,
                                  self.params.length_max_frames, self.params.proportion_prior)
         self.reset()
@@ -98,26 +103,26 @@ class PoseEstimator:
     def correct(self, X, reproj, n_views, xn, stamp_ns: int, frame_index: int) -> Joints3D:
         """IK step on triangulated points X (J, 3) with their reprojection RMS and view counts."""
         p = self.params
-        kind = np.where(n_views >= 2, 0, np.where(n_views == 1, 1, 2)).astype(np.int64)
-        outlier = (kind == 0) & ~(reproj <= p.max_reproj_px)
+        kind = np.where(n_views >= 2, FLAG_TRIANGULATED, np.where(n_views == 1, FLAG_ONE_VIEW, FLAG_PREDICTED)).astype(np.int64)
+        outlier = (kind == FLAG_TRIANGULATED) & ~(reproj <= p.max_reproj_px)
         if outlier.any():
             self.stats["outlier_joint"] += int(outlier.sum())
-            kind[outlier] = 2
+            kind[outlier] = FLAG_PREDICTED
         pred = self.last + self.vel
-        kind[(kind == 2) & ((self.unseen >= p.max_predict) | ~np.isfinite(pred).all(axis=1))] = 3
-        lengths = self.bones.update(X, kind == 0).copy()
+        kind[(kind == FLAG_PREDICTED) & ((self.unseen >= p.max_predict) | ~np.isfinite(pred).all(axis=1))] = FLAG_MISSING
+        lengths = self.bones.update(X, kind == FLAG_TRIANGULATED).copy()
         # a weak length (from corrected, never-measured joints) never pulls two measured joints
         a, b = self.pairs[:, 0], self.pairs[:, 1]
-        lengths[self.bones.weak_only & (a >= 0) & (kind[np.maximum(a, 0)] == 0) & (kind[b] == 0)] = np.nan
-        alpha = self.anchors.update(X, kind == 0).copy()
+        lengths[self.bones.weak_only & (a >= 0) & (kind[np.maximum(a, 0)] == FLAG_TRIANGULATED) & (kind[b] == FLAG_TRIANGULATED)] = np.nan
+        alpha = self.anchors.update(X, kind == FLAG_TRIANGULATED).copy()
         origins, dirs = view_rays(self.cams, xn)
         ray_o = np.full((N_JOINTS, 3), np.nan)
         ray_d = np.full((N_JOINTS, 3), np.nan)
-        for j in np.flatnonzero(kind == 1):
+        for j in np.flatnonzero(kind == FLAG_ONE_VIEW):
             v = int(np.flatnonzero(np.isfinite(xn[:, j, 0]))[0])
             ray_o[j], ray_d[j] = origins[v], dirs[v, j]
-        P = np.where((kind == 0)[:, None], X, np.nan)
-        P[kind == 2] = pred[kind == 2]
+        P = np.where((kind == FLAG_TRIANGULATED)[:, None], X, np.nan)
+        P[kind == FLAG_PREDICTED] = pred[kind == FLAG_PREDICTED]
         init_one_view(P, kind, ray_o, ray_d, lengths, self.pairs, pred, p.one_view_bone_sd, p.one_view_pred_sd)
         mob = mobility(kind, reproj, p)
         anchors, alpha = self.anchors.anchors, alpha
@@ -125,17 +130,17 @@ class PoseEstimator:
         ev = kind.copy()
         turn, move = 0.0, None
         if p.thorax_fit:
-            self.thorax.learn(X, kind == 0)
+            self.thorax.learn(X, kind == FLAG_TRIANGULATED)
             strong_t = self._fit_body(self.thorax, P, kind, ev, ray_o, ray_d, lengths, mob)
             if strong_t >= p.fit_min_constraints:
                 turn = p.pelvis_follow_turn * self._thorax_turn(P)
                 if self.thorax.R is not None:
                     move = P[THORAX[0]] - self.thorax.t       # the chest's displacement
-                ev[THORAX] = np.minimum(ev[THORAX], 1)    # a fitted chest is as good as a one-view one
+                ev[THORAX] = np.minimum(ev[THORAX], FLAG_ONE_VIEW)    # a fitted chest is as good as a one-view one
         if p.pelvis_fit:
             strong = self._fit_body(self.pelvis, P, kind, ev, ray_o, ray_d, lengths, mob, turn, move)
-            if p.thorax_fit and strong >= p.fit_min_constraints and (kind[THORAX] >= 2).any():
-                ev[BODY[0]] = 0     # second thorax pass: the chest also held at the lower spine from the pelvis
+            if p.thorax_fit and strong >= p.fit_min_constraints and (kind[THORAX] >= FLAG_PREDICTED).any():
+                ev[BODY[0]] = FLAG_TRIANGULATED   # second thorax pass: the chest also held at the lower spine from the pelvis
                 ev[THORAX] = kind[THORAX]
                 strong_t = self._fit_body(self.thorax, P, kind, ev, ray_o, ray_d, lengths, mob)
         if strong >= 0:
@@ -143,9 +148,9 @@ class PoseEstimator:
             self._knee_targets(P, kind, pred)
         correct(P, kind, ray_o, ray_d, lengths, self.pairs, pred, self.limbs, self.cones, anchors, alpha,
                 np.radians(p.hinge_max_deg), p.iterations, mob, p.one_view_bone_sd, p.one_view_pred_sd, True)
-        kind[~np.isfinite(P).all(axis=1)] = 3
-        P[kind == 3] = np.nan
-        self.bones.update_weak(P, kind <= 2)
+        kind[~np.isfinite(P).all(axis=1)] = FLAG_MISSING
+        P[kind == FLAG_MISSING] = np.nan
+        self.bones.update_weak(P, kind <= FLAG_PREDICTED)
         self._advance(P, kind)
         if p.pelvis_fit:
             self.pelvis.update(P, strong >= p.fit_min_constraints)
@@ -153,15 +158,15 @@ class PoseEstimator:
             self.thorax.update(P, strong_t >= p.fit_min_constraints)
         self.stats.update({f"flag_{k}": int((kind == k).sum()) for k in range(4)})
         return Joints3D(stamp_ns=int(stamp_ns), frame_index=int(frame_index), joints=P.astype(np.float32),
-                        valid=kind != 3, flags=kind.astype(np.uint8),
-                        reproj_px=np.where(kind == 0, reproj, np.nan).astype(np.float32))
+                        valid=kind != FLAG_MISSING, flags=kind.astype(np.uint8),
+                        reproj_px=np.where(kind == FLAG_TRIANGULATED, reproj, np.nan).astype(np.float32))
 
     def _knee_targets(self, P, kind, pred) -> None:
         """A missing knee with no prediction left goes in front of its hip–foot line (knees point
         forward: −y of the pelvis body), not on an arbitrary point of its circle (in place on pred)."""
         f = None
         for r, h, e in self.limbs[2:]:
-            if kind[h] == 3 and not np.isfinite(pred[h]).all() and kind[r] <= 2 and kind[e] <= 2:
+            if kind[h] == FLAG_MISSING and not np.isfinite(pred[h]).all() and kind[r] <= FLAG_PREDICTED and kind[e] <= FLAG_PREDICTED:
                 f = f or body_frame(P, BODY, True) or (self.pelvis.R, None)
                 if f[0] is not None:
                     pred[h] = 0.5 * (P[r] + P[e]) - 0.2 * f[0][:, 1]
@@ -184,12 +189,13 @@ class PoseEstimator:
             return -1
         ok = strong >= self.params.fit_min_constraints
         for i, j in reversed(list(enumerate(body.joints))):      # the pelvis (first) after its hips
-            if kind[j] == 1:
+            if kind[j] == FLAG_ONE_VIEW:
                 if self.params.fit_one_view:
                     o, d = ray_o[j], ray_d[j]
                     P[j] = o + ((X[i] - o) @ d) * d
-            elif kind[j] == 2 or (kind[j] == 3 and (ok or (body.is_pelvis and (kind[BODY] <= 2).any()))):
-                P[j], kind[j] = X[i], 2
+            elif kind[j] == FLAG_PREDICTED or (
+                    kind[j] == FLAG_MISSING and (ok or (body.is_pelvis and (kind[BODY] <= FLAG_PREDICTED).any()))):
+                P[j], kind[j] = X[i], FLAG_PREDICTED
                 mob[j] = self.params.fitted_mobility
         return strong
 
@@ -200,14 +206,14 @@ class PoseEstimator:
         and predicted joints decay it (v ← decay · v): a one-view depth grazing its bone sphere
         moves fast along the ray, and extrapolating that motion carries it onto the wrong cut.
         """
-        tri = kind == 0
+        tri = kind == FLAG_TRIANGULATED
         had = np.isfinite(self.last).all(axis=1)
         step = np.where((tri & had)[:, None], P - self.last, 0.0)
         self.vel = np.where(tri[:, None], np.where(had[:, None], 0.5 * self.vel + 0.5 * step, 0.0),
                             self.params.velocity_decay * self.vel)
-        self.unseen = np.where(kind <= 1, 0, self.unseen + 1)
-        self.last = np.where((kind != 3)[:, None], P, self.last)
-        gone = (kind == 3) & (self.unseen >= self.params.max_predict)
+        self.unseen = np.where(kind <= FLAG_ONE_VIEW, 0, self.unseen + 1)
+        self.last = np.where((kind != FLAG_MISSING)[:, None], P, self.last)
+        gone = (kind == FLAG_MISSING) & (self.unseen >= self.params.max_predict)
         self.last[gone] = np.nan
 
 

@@ -7,6 +7,7 @@ import csv
 import re
 import tomllib
 
+import _kit as kit
 import cv2
 import numpy as np
 import pytest
@@ -18,14 +19,11 @@ from streamer.cli import main
 from streamer.errors import ConfigError
 from streamer.geometry.camera import Camera, load_calibration
 from streamer.synth.charuco import DEFAULT_BOARD, camera_board_poses, random_board_poses, render_charuco_views
-from streamer.synth.rig import look_at as rig_look_at
 
 
-def look_at(name: str, centre, target, f: float = 600.0, size=(640, 480), dist=(-0.12, 0.05, 0.001, -0.0005, 0.0)):
-    centre = np.asarray(centre, float)
-    R = rig_look_at(centre, target)
-    K = np.array([[f, 0, (size[0] - 1) / 2 + 3], [0, f * 1.002, (size[1] - 1) / 2 - 2], [0, 0, 1]])
-    return Camera(name, size, K, np.array(dist), R, -R @ centre)
+def look_at(name: str, centre, target):
+    """A camera of the rig: 600 px focal, fy 0.2 % longer, principal point off centre, distorted."""
+    return kit.look_at(name, centre, target, dist=(-0.12, 0.05, 0.001, -0.0005, 0.0), pp_offset=(3, -2), aspect=1.002)
 
 
 def rig() -> list[Camera]:

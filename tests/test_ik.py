@@ -1,7 +1,7 @@
 """IK correction: limb kernel geometry, bone lengths, one-view fill, and accuracy on a small session."""
 import numpy as np
 import pytest
-from _posekit import make_cams, motion, observe
+from _kit import make_cams, motion, observe
 
 from streamer.messages import FLAG_ONE_VIEW, FLAG_PREDICTED, FLAG_TRIANGULATED
 from streamer.pose.bones import ANCHOR_ALPHA, AnchorRatios, BoneLengths, constraint_pairs, hinge_angles

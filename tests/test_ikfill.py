@@ -1,6 +1,6 @@
 """Rigid pelvis / thorax fit (streamer.pose.ikfill): the kernel against a known pose, and hidden hips tracked."""
 import numpy as np
-from _posekit import make_cams, motion, observe
+from _kit import make_cams, motion, observe
 
 from streamer.messages import FLAG_PREDICTED
 from streamer.pose.estimator import PoseEstimator

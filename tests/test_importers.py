@@ -5,13 +5,14 @@ import re
 
 import numpy as np
 import pytest
+from _kit import bone_lengths
 
 from streamer.errors import SchemaError
 from streamer.io.asfamc import forward_kinematics, read_amc, read_asf
 from streamer.io.clips import load_clip, save_clip
 from streamer.io.importers import MSR_ACTIONS, load_asf_amc, load_msr_action3d, load_utkinect, read_utkinect_labels
-from streamer.skeleton import BONES, torso_frame
 from streamer.skeleton import JOINT_INDEX as J
+from streamer.skeleton import torso_frame
 
 ASF = """:version 1.10
 :units
@@ -108,9 +109,6 @@ def test_asf_errors(tmp_path):
         load_msr_action3d(tmp_path / "nope.txt")
 
 
-def _bone_lengths(j):
-    return np.stack([np.linalg.norm(j[:, c] - j[:, p], axis=-1) for p, c in BONES], axis=1)
-
 
 def test_msr_action3d(shared_data, tmp_path):
     root = shared_data / "msr-action3d" / "real_world_coordinates"
@@ -156,7 +154,7 @@ def test_utkinect(shared_data):
     s, e = c.segments[0]
     assert np.ptp(j[s:e][ok[s:e], J["pelvis"], :2], axis=0).max() > 1.0
     # Kinect bone lengths vary but stay human
-    bl = np.nanmedian(_bone_lengths(j[ok]), axis=0)
+    bl = np.nanmedian(bone_lengths(j[ok]), axis=0)
     assert np.all((bl > 0.05) & (bl < 0.6))
     assert np.median(j[ok, J["head"], 2]) > 1.2
 
@@ -166,7 +164,7 @@ def test_hdm05(shared_data):
     c = load_asf_amc(root / "train" / "10" / "HDM_bd_squat1Reps_001_120.amc")
     assert c.label == "squat1Reps" and c.subject == "bd" and c.fps == 30.0
     j = c.joints.astype(float)
-    bl = _bone_lengths(j)
+    bl = bone_lengths(j)
     assert bl.std(axis=0).max() < 2e-3                               # rigid bones (float32 rounding)
     assert 1.4 < j[0, J["head"], 2] < 2.0 and abs(j[0, J["l_foot"], 2] - 0.1) < 0.08
     assert j[0, J["pelvis"], 2] - j[:, J["pelvis"], 2].min() > 0.25    # the squat drops the hips

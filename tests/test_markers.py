@@ -2,7 +2,7 @@
 import cv2
 import numpy as np
 import pytest
-from _posekit import render_markers
+from _kit import render_markers
 
 from streamer.errors import ConfigError
 from streamer.pose.markers import (

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from _posekit import REST, make_cams, render_markers
+from _kit import REST, make_cams, render_markers
 
 from nodes.pose import Pose
 from streamer.errors import ConfigError

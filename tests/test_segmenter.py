@@ -5,6 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
+from streamer.geometry.rotation import axis_rotation
 from streamer.messages import LimbSegment
 from streamer.segment.features import ar_features, fit_ar2
 from streamer.segment.segmenter import BodySegmenter, LimbSegmenter, SegmentParams, segment_clip
@@ -15,15 +16,6 @@ BASE = np.array([[0, 0, 1.0], [0, 0, 1.3], [0, 0, 1.5], [0, 0, 1.7], [0.2, 0, 1.
                  [0.2, 0, 1.15], [0.2, 0, 0.9], [-0.2, 0, 1.45], [-0.2, 0, 1.15],
                  [-0.2, 0, 0.9], [0.1, 0, 1.0], [0.1, 0, 0.55], [0.1, 0, 0.1],
                  [-0.1, 0, 1.0], [-0.1, 0, 0.55], [-0.1, 0, 0.1]])
-
-
-def _rot(axis, a):
-    c, s = np.cos(a), np.sin(a)
-    i, j = [(1, 2), (2, 0), (0, 1)][axis]
-    r = np.eye(3)
-    r[i, i] = r[j, j] = c
-    r[i, j], r[j, i] = -s, s
-    return r
 
 
 def _arm_clip(keys, rng=None, noise=0.0):
@@ -50,9 +42,9 @@ def _arm_clip(keys, rng=None, noise=0.0):
     J = np.repeat(BASE[None], len(seg), axis=0).astype(float)
     lb = LIMBS[0]
     for i, (flex, abd, hinge) in enumerate(seg):
-        R = _rot(0, np.radians(flex)) @ _rot(1, np.radians(abd))
+        R = axis_rotation(0, np.radians(flex)) @ axis_rotation(1, np.radians(abd))
         up = R @ np.array([0, 0, -0.3])
-        lo = R @ _rot(0, np.radians(hinge)) @ np.array([0, 0, -0.25])
+        lo = R @ axis_rotation(0, np.radians(hinge)) @ np.array([0, 0, -0.25])
         J[i, lb.hinge] = J[i, lb.root] + up
         J[i, lb.end] = J[i, lb.hinge] + lo
     if noise:
@@ -126,7 +118,7 @@ def test_segment_planes_in_limb_frame():
         np.testing.assert_allclose(s.plane[:3], [1, 0, 0], atol=0.05)
         assert abs(s.plane[3]) < 0.02
     for s in abd:  # the arm is flexed by 80° about x, then abducts about its rotated y
-        n = _rot(0, np.radians(80)) @ np.array([0, 1.0, 0])
+        n = axis_rotation(0, np.radians(80)) @ np.array([0, 1.0, 0])
         assert abs(abs(s.plane[:3] @ n) - 1) < 0.02
 
 

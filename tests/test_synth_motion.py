@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _kit import bone_lengths
 
 from streamer.errors import ConfigError
 from streamer.io.clips import load_clip, save_clip
@@ -18,10 +19,6 @@ from streamer.synth.motion import (
     random_variation,
 )
 from streamer.synth.performer import GROUP_OFFSET
-
-
-def _bone_lengths(j: np.ndarray) -> np.ndarray:
-    return np.stack([np.linalg.norm(j[:, c] - j[:, p], axis=-1) for p, c in BONES], axis=1)
 
 
 def _hinge_deg(j: np.ndarray) -> np.ndarray:
@@ -104,7 +101,7 @@ def test_fk_sign_conventions(perf):
 
 def test_bone_lengths_constant_and_equal_to_performer(perf, motions):
     for a, m in motions.items():
-        bl = _bone_lengths(m.joints)
+        bl = bone_lengths(m.joints)
         assert m.joints.shape == (m.n_frames, 16, 3) and m.joints.dtype == np.float64, a
         assert np.all(bl.std(axis=0) < 1e-9), a
         np.testing.assert_allclose(bl.mean(axis=0), perf.bone_lengths, atol=1e-9, err_msg=a)
@@ -200,7 +197,7 @@ def test_session_continuous(perf, fps):
     # and at every unit junction the motion is slow (min-jerk ends; a pose jump would be metres/s)
     junction = np.unique(np.clip(np.concatenate([starts, ends - 1]), 0, len(step) - 1))
     assert step[junction].max() * fps < 1.5
-    bl = _bone_lengths(m.joints)
+    bl = bone_lengths(m.joints)
     assert np.all(bl.std(axis=0) < 1e-9)
     # a limb's primitives last at least ~0.07 s (no near-duplicate boundaries)
     for f in m.primitive_bounds.values():
@@ -236,7 +233,7 @@ def test_turning_between_units(perf):
         yaw.append(np.degrees(np.arctan2(R[0, 1], R[0, 0])))       # direction of the performer's left
     yaw = np.array(yaw)
     assert np.ptp(yaw) > 8.0 and np.all(np.abs(yaw - 10.0) < 30.0 + 15.0)  # turns; trunk yaw adds a bit
-    assert np.all(_bone_lengths(m.joints).std(axis=0) < 1e-9)
+    assert np.all(bone_lengths(m.joints).std(axis=0) < 1e-9)
     step = np.linalg.norm(np.diff(m.joints, axis=0), axis=-1)
     assert step.max() * m.fps < 10.0
     feet = m.joints[:, [JOINT_INDEX["l_foot"], JOINT_INDEX["r_foot"]], 2]

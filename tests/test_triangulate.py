@@ -2,7 +2,7 @@
 import cv2
 import numpy as np
 import pytest
-from _posekit import make_cams, motion, observe
+from _kit import make_cams, motion, observe
 
 from streamer.pose.triangulate import (
     camera_arrays,

@@ -70,16 +70,14 @@ from streamer.calib.rig import board_pose
 from streamer.calib.solve import usable
 from streamer.geometry.camera import Camera
 from streamer.synth.charuco import DEFAULT_BOARD, camera_board_poses, random_board_poses, render_charuco_views
+from streamer.synth.rig import look_at as rig_look_at
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 
 def look_at(name, centre, target, f=600.0, size=(640, 480), dist=(-0.12, 0.05, 0.001, -0.0005, 0.0)):
-    centre, target = np.asarray(centre, float), np.asarray(target, float)
-    z = (target - centre) / np.linalg.norm(target - centre)
-    x = np.cross(z, [0, 0, 1.0])
-    x /= np.linalg.norm(x)
-    R = np.stack([x, np.cross(z, x), z])
+    centre = np.asarray(centre, float)
+    R = rig_look_at(centre, target)
     K = np.array([[f, 0, (size[0] - 1) / 2 + 3], [0, f * 1.002, (size[1] - 1) / 2 - 2], [0, 0, 1]])
     return Camera(name, size, K, np.array(dist), R, -R @ centre)
 

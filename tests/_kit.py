@@ -1,4 +1,6 @@
-"""Test helpers for the pose stage: a two-camera rig and a moving stick figure of our own.
+"""The tests' shared kit: cameras looking at a point, rotations, bone lengths, and for the pose
+stage a two-camera rig, a moving stick figure of our own, its 2D observations and rendered
+ArUco markers.
 
 Kept independent of streamer.synth so the triangulation/IK tests do not depend on it.
 """
@@ -7,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from streamer.geometry.camera import Camera
+from streamer.skeleton import BONES, N_JOINTS
 from streamer.skeleton import JOINT_INDEX as JI
-from streamer.skeleton import N_JOINTS
 
 REST = np.zeros((N_JOINTS, 3))
 for _n, _p in {"pelvis": (0, 0, 1.0), "chest": (0, 0, 1.25), "neck": (0, 0, 1.5), "head": (0, 0, 1.66),
@@ -19,7 +21,10 @@ for _n, _p in {"pelvis": (0, 0, 1.0), "chest": (0, 0, 1.25), "neck": (0, 0, 1.5)
     REST[JI[_n]] = _p
 
 
-def look_at(centre, target, name, f=600.0, size=(640, 480), dist=(-0.05, 0.02, 0.0, 0.0, 0.0)) -> Camera:
+def look_at(name, centre, target, f=600.0, size=(640, 480), dist=(-0.05, 0.02, 0.0, 0.0, 0.0),
+            pp_offset=(0.0, 0.0), aspect=1.0) -> Camera:
+    """A camera at ``centre`` (m) looking at ``target`` (x right, y down, image up = world z);
+    focal ``f`` px (fy = aspect·f), principal point at the image centre + ``pp_offset`` px."""
     c = np.asarray(centre, float)
     z = np.asarray(target, float) - c
     z /= np.linalg.norm(z)
@@ -27,21 +32,27 @@ def look_at(centre, target, name, f=600.0, size=(640, 480), dist=(-0.05, 0.02, 0
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     R = np.stack([x, y, z])
-    K = np.array([[f, 0, size[0] / 2 - 0.5], [0, f, size[1] / 2 - 0.5], [0, 0, 1]])
+    K = np.array([[f, 0, (size[0] - 1) / 2 + pp_offset[0]], [0, f * aspect, (size[1] - 1) / 2 + pp_offset[1]], [0, 0, 1]])
     return Camera(name=name, size=size, K=K, dist=np.array(dist), R=R, t=-R @ c)
 
 
 def make_cams(n: int = 2, distance: float = 3.0, spread_deg: float = 70.0, height: float = 1.2) -> list[Camera]:
     """``n`` cameras on an arc ``distance`` m from the performer, facing it (performer faces −y)."""
     angs = np.radians(np.linspace(-spread_deg / 2, spread_deg / 2, n))
-    return [look_at((distance * np.sin(a), -distance * np.cos(a), height), (0, 0, 0.95), f"cam{i}")
+    return [look_at(f"cam{i}", (distance * np.sin(a), -distance * np.cos(a), height), (0, 0, 0.95))
             for i, a in enumerate(angs)]
 
 
-def _rot(axis, ang):
+def rot(axis, angle) -> np.ndarray:
+    """Rotation (3, 3) by ``angle`` rad about the vector ``axis`` (Rodrigues)."""
     axis = np.asarray(axis, float) / np.linalg.norm(axis)
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def bone_lengths(j: np.ndarray) -> np.ndarray:
+    """(T, 16, 3) joints → (T, 15) lengths of the skeleton's bones (``streamer.skeleton.BONES``)."""
+    return np.stack([np.linalg.norm(j[:, c] - j[:, p], axis=-1) for p, c in BONES], axis=1)
 
 
 def motion(rng: np.random.Generator, T: int = 60, fps: float = 30.0, scale: float = 1.0) -> np.ndarray:
@@ -63,7 +74,7 @@ def motion(rng: np.random.Generator, T: int = 60, fps: float = 30.0, scale: floa
              ("l_hip", "l_knee", "l_foot", +1), ("r_hip", "r_knee", "r_foot", +1)]
     for k in range(T):
         J = rest.copy()
-        Rl = _rot([1, 0, 0], lean[k])
+        Rl = rot([1, 0, 0], lean[k])
         for n in ("chest", "neck", "head", "l_shoulder", "r_shoulder"):
             J[JI[n]] = J[JI["pelvis"]] + Rl @ (J[JI[n]] - J[JI["pelvis"]])
         for i, (a, b, c, bend) in enumerate(limbs):
@@ -71,16 +82,16 @@ def motion(rng: np.random.Generator, T: int = 60, fps: float = 30.0, scale: floa
             pitch = w(4 + i, 1.0 if arm else 0.6)[k] + (0.4 if arm else 0.1)
             roll = w(8 + i, 0.5 if arm else 0.15)[k] * (1 if i % 2 == 0 else -1) + (0.3 if arm else 0.0) * (1 if i == 0 else -1)
             flex = (0.5 + 0.5 * np.sin(2 * np.pi * fr[12 + i] * t[k] + ph[12 + i])) * (2.2 if arm else 1.6) + 0.05
-            Rlimb = (Rl if arm else np.eye(3)) @ _rot([1, 0, 0], -pitch) @ _rot([0, 1, 0], roll)
+            Rlimb = (Rl if arm else np.eye(3)) @ rot([1, 0, 0], -pitch) @ rot([0, 1, 0], roll)
             l1 = np.linalg.norm(rest[JI[b]] - rest[JI[a]])
             l2 = np.linalg.norm(rest[JI[c]] - rest[JI[b]])
             up = Rlimb @ np.array([0, 0, -1.0])
             J[JI[b]] = J[JI[a]] + l1 * up
             # hinge axis = the limb's own x axis: elbows bend forward (−y), knees backward (+y)
             axis = Rlimb @ np.array([1.0, 0, 0])
-            lo = _rot(axis, flex * (1 if arm else -1)) @ up
+            lo = rot(axis, flex * (1 if arm else -1)) @ up
             J[JI[c]] = J[JI[b]] + l2 * lo
-        Ry = _rot([0, 0, 1], yaw[k])
+        Ry = rot([0, 0, 1], yaw[k])
         out[k] = (J - rest[JI["pelvis"]]) @ Ry.T + rest[JI["pelvis"]] + drift[k]
     return out
 

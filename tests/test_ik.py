@@ -1,4 +1,6 @@
 """IK correction: limb kernel geometry, bone lengths, one-view fill, and accuracy on a small session."""
+from collections import Counter
+
 import numpy as np
 import pytest
 from _kit import make_cams, motion, observe
@@ -148,8 +150,8 @@ def test_one_view_joint_is_placed_on_its_ray_at_bone_length():
     assert kind2[j] == 3
 
 
-def _run(cams, X, uv, params=None):
-    pe = PoseEstimator(cams, params=params)
+def _run(cams, X, uv, params=None, stats=None):
+    pe = PoseEstimator(cams, params=params, stats=stats)
     return pe, [pe.update(uv[k], stamp_ns=k, frame_index=k) for k in range(len(X))]
 
 
@@ -183,10 +185,12 @@ def test_ik_beats_raw_dlt_and_keeps_bones_and_hinges(session):
 def test_dropouts_are_filled_and_flagged(session):
     cams, X, rng = session
     uv = observe(cams, X, rng, sigma=0.4, dropout=0.2)
-    _pe, out = _run(cams, X, uv)
+    stats = Counter()                                       # a node passes its ctx.stats (the heartbeat's)
+    pe, out = _run(cams, X, uv, stats=stats)
     J = np.stack([o.joints for o in out]).astype(float)
     valid = np.stack([o.valid for o in out])
     flags = np.stack([o.flags for o in out])
+    assert pe.stats is stats and all(stats[f"flag_{k}"] == (flags == k).sum() for k in range(4))
     seen = np.isfinite(uv[..., 0]).sum(1)                   # (T, J) views per joint
     assert np.all(seen[flags == FLAG_ONE_VIEW] == 1) and np.all(flags[seen == 2] == FLAG_TRIANGULATED)
     # one-view joints are filled except when nothing fixes their depth (first frames only)

@@ -69,6 +69,7 @@ class RefLimbStep:
             self.b, self.a = butter(2, params.cutoff_hz, fs=fps)
         else:
             self.b, self.a = np.array([1.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+        self.sg = savgol_coeffs(2 * params.speed_half_window + 1, 1, deriv=1, use="dot")
         self.a_mean = min(1.0, 1.0 / (params.demean_s * fps))
         self.a_smean = min(1.0, 1.0 / (params.smean_s * fps))
         self.n = 0
@@ -116,8 +117,7 @@ class RefLimbStep:
         if self.p.cues & 4 == 0 or self.n < 2 * h:
             return 0
         U = np.array(self.units[self.n - 2 * h:self.n + 1])            # (2h + 1, 6)
-        c = savgol_coeffs(2 * h + 1, 1, deriv=1, use="dot")             # central 1st derivative
-        du = c @ U
+        du = self.sg @ U                                                # central 1st derivative
         v = (np.linalg.norm(du[:3]) + np.linalg.norm(du[3:])) * self.fps
         t = self.n - h
         self.v[t] = v

@@ -14,3 +14,11 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is absent")
     return SHARED_DATA
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that takes the ``shared_data`` fixture carries the ``shared_data`` marker, so
+    ``-m "not shared_data"`` / ``-m shared_data`` select by it."""
+    for item in items:
+        if "shared_data" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.shared_data)

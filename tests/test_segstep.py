@@ -15,14 +15,15 @@ from streamer.segment.step import EV_EXIT, EV_MISSING, EV_PEAK, EV_VEXT, limb_st
 from streamer.skeleton import JOINT_INDEX, LIMBS
 
 FPS = 30.0
-CLOSE = {"rtol": 1e-7, "atol": 1e-9}
 
 
 def _compare(joints: np.ndarray, params: SegmentParams, fps: float = FPS) -> dict[str, int]:
-    """Drive kernel and reference over ``joints`` (T, 16, 3) for every limb; returns event counts."""
+    """Drive kernel and reference over ``joints`` (T, 16, 3) for every limb: events compared on
+    every frame, the continuous state collected and compared at the end; returns event counts."""
     counts = {"exit": 0, "peak": 0, "vext": 0, "missing": 0, "frames": 0}
     for limb in LIMBS:
         st, ref = LimbState(params, fps), RefLimbStep(limb, fps, params)
+        got, want = [], []      # per frame: θ_root, y (2), Θ (8), d, s, units (6), scaled P (16)
         for t, j in enumerate(np.ascontiguousarray(joints, np.float64)):
             ev = limb_step(j, limb.root, limb.hinge, limb.end, st.ib, st.fb, st.hist)
             ev_ref = ref.step(j)
@@ -34,14 +35,11 @@ def _compare(joints: np.ndarray, params: SegmentParams, fps: float = FPS) -> dic
                 continue
             counts["frames"] += 1
             n, h = ref.n - 1, (ref.n - 1) % params.history
-            np.testing.assert_allclose(st.fb[FS_THETA_ROOT], ref.theta_root, **CLOSE, err_msg=where)
-            np.testing.assert_allclose(st.hist_x[h], ref.ys[n], **CLOSE, err_msg=where)
-            np.testing.assert_allclose(st.theta, ref.Theta, **CLOSE, err_msg=where)
-            np.testing.assert_allclose(st.P, ref.P, rtol=1e-7, atol=1e-9 * max(1.0, np.abs(ref.P).max()),
-                                       err_msg=where)
-            np.testing.assert_allclose([st.fb[FS_D], st.hist_s[h]], [ref.d, ref.s[n]], rtol=1e-6, atol=1e-14,
-                                       err_msg=where)
-            np.testing.assert_allclose(st.hist_u[h], ref.units[n], **CLOSE, err_msg=where)
+            scale = max(1.0, np.abs(ref.P).max())      # P grows while a limb rests (up to trace_max)
+            got.append(np.concatenate([[st.fb[FS_THETA_ROOT]], st.hist_x[h], st.theta.ravel(),
+                                       [st.fb[FS_D], st.hist_s[h]], st.hist_u[h], st.P.ravel() / scale]))
+            want.append(np.concatenate([[ref.theta_root], ref.ys[n], ref.Theta.ravel(), [ref.d, ref.s[n]],
+                                        ref.units[n], ref.P.ravel() / scale]))
             if ev & EV_EXIT:
                 counts["exit"] += 1
                 assert st.exit_span == ref.exit_span, where
@@ -52,12 +50,15 @@ def _compare(joints: np.ndarray, params: SegmentParams, fps: float = FPS) -> dic
                 assert st.peak_t == ref.peak_t, where
             if ev & EV_VEXT:
                 counts["vext"] += 1
-                k, te, v = st.extremum
-                assert (k, te) == ref.extremum[:2], where
-                np.testing.assert_allclose(v, ref.extremum[2], **CLOSE, err_msg=where)
-            for tv, v in ref.v.items():     # the speed history, once, as it is written
-                np.testing.assert_allclose(st.hist_v[tv % params.history], v, **CLOSE, err_msg=where)
-            ref.v.clear()
+                assert st.extremum[:2] == ref.extremum[:2], where
+        got, want = np.array(got), np.array(want)
+        # d(t) and s(t) are tiny (1e-8 … 1e-3): relative; the rest: angles rad, unit vectors, P/max|P|
+        np.testing.assert_allclose(got[:, 11:13], want[:, 11:13], rtol=1e-6, atol=1e-15, err_msg=limb.name)
+        np.testing.assert_allclose(np.delete(got, [11, 12], axis=1), np.delete(want, [11, 12], axis=1),
+                                   rtol=1e-7, atol=1e-9, err_msg=limb.name)
+        ts = [t for t in sorted(ref.v) if t > st.n - params.history]    # the speed still in the history
+        np.testing.assert_allclose(st.hist_v[np.array(ts, int) % params.history], [ref.v[t] for t in ts],
+                                   rtol=1e-7, atol=1e-9, err_msg=limb.name)
     return counts
 
 

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import streamer
 
 CALLEE = "from numba import njit\n\n\n@njit(cache=True)\ndef f():\n    return {}\n"
@@ -61,6 +63,7 @@ def _edit_callee(pkg: Path, value: int) -> None:
     os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 2_000_000_000))   # a later timestamp, as an edit has
 
 
+@pytest.mark.slow
 def test_an_edit_to_a_callee_module_recompiles_the_caller(tmp_path):
     """Two real runs: compile and cache, edit the callee module only, run again."""
     pkg = _toy(tmp_path)
@@ -74,6 +77,7 @@ def test_an_edit_to_a_callee_module_recompiles_the_caller(tmp_path):
     assert _run(tmp_path, env, keyed=True) == "12"        # the caller saw its callee's edit
 
 
+@pytest.mark.slow
 def test_plain_numba_cache_is_stale_after_a_callee_edit(tmp_path):
     """The numba behaviour the keyed directory works around (if this fails, numba learned to
     track callees and the keying is merely harmless)."""

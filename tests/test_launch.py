@@ -19,6 +19,8 @@ from streamer.io.recording import read_all
 from streamer.runtime.launch import Launcher, backoff
 from streamer.runtime.plan import validate
 
+pytestmark = pytest.mark.slow   # real processes (-m "not slow" skips them)
+
 STREAMER = [sys.executable, "-m", "streamer.cli"]
 
 CHAIN = """

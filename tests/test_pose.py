@@ -240,6 +240,7 @@ def test_golden_in_process(golden_dir):
     _compare(got, np.load(GOLDEN))
 
 
+@pytest.mark.slow
 def test_golden_over_processes(golden_dir, tmp_path):
     """camera (replayer of the recording) → pose → recorder as three OS processes over ZeroMQ."""
     (tmp_path / "in.mcap").symlink_to(golden_dir / "in.mcap")

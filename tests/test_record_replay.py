@@ -192,6 +192,7 @@ def run_streamer(tmp_path, cfg, timeout=18):
                           capture_output=True, text=True, timeout=timeout, cwd=tmp_path)
 
 
+@pytest.mark.slow
 def test_as_fast_as_possible_over_processes_loses_nothing(tmp_path):
     from nodes.ticker import make_record
     n = 3000
@@ -207,6 +208,7 @@ def test_as_fast_as_possible_over_processes_loses_nothing(tmp_path):
     assert all(m.record.stamp_ns == 10**9 + i * 1000 for i, m in enumerate(msgs))  # stamps unchanged
 
 
+@pytest.mark.slow
 def test_truncated_recording_over_processes_one_line(tmp_path):
     from nodes.ticker import make_record
     ends = []

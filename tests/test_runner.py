@@ -16,6 +16,7 @@ from nodes import KINDS
 
 SINK = [sys.executable, str(REPO / "tests" / "check_sink.py")]
 FAST = {"done_linger_s": 0.3, "ready_timeout_s": 8.0}
+pytestmark = pytest.mark.slow   # real processes (-m "not slow" skips them)
 
 
 @pytest.fixture

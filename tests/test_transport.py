@@ -103,6 +103,7 @@ def test_security_settings_validation(tmp_path):
     assert cs.client_secret == zmq.auth.load_certificate(keys["client_secret"])[1]
 
 
+@pytest.mark.slow
 def test_curve_only_authorised_clients_receive(tmp_path):
     keys = _keys(tmp_path / "keys")
     run_dir = short_run_dir()
@@ -153,6 +154,7 @@ ECHO_MAIN = ("import argparse, sys; from streamer.commands import echo; p = argp
              "echo.add_arguments(p); sys.exit(echo.run(p.parse_args()))")
 
 
+@pytest.mark.slow
 def test_echo_prints_json_lines(tmp_path):
     run_dir = short_run_dir()
     cfg = write_pipeline(run_dir / "p.toml", "echo", [

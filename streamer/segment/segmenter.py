@@ -191,17 +191,26 @@ class LimbSegmenter:
 
 
 class BodySegmenter:
-    """The four limbs' :class:`LimbSegmenter` on one skeleton stream; ``stats`` (one counter
-    for all four, e.g. the node's ``ctx.stats``) as in :class:`LimbSegmenter`."""
+    """The four limbs' :class:`LimbSegmenter` on one skeleton stream.
+
+    ``stats``: the counter all four limbs increment (a node passes its ``ctx.stats``; counters
+    as in :class:`LimbSegmenter`, summed over the limbs); None: each limb counts into a Counter
+    of its own (``limbs[i].stats``, per-limb numbers for evaluations).
+    """
 
     def __init__(self, fps: float, params: SegmentParams | dict | None = None,
                  primitives: PrimitiveAssigner | None = None, *, stats: Counter | None = None):
         if isinstance(params, dict):
             params = SegmentParams.from_dict(params)
-        self.stats = stats if stats is not None else Counter()
-        self.limbs = [LimbSegmenter(lb, fps, params, primitives, stats=self.stats) for lb in LIMBS]
+        self._stats = stats
+        self.limbs = [LimbSegmenter(lb, fps, params, primitives, stats=stats) for lb in LIMBS]
         self._filler = GapFiller(16, self.limbs[0].params.max_gap)
         self._chest = AnchoredFill(CHEST, NECK, L_SHOULDER, R_SHOULDER)  # chest from neck + shoulder yaw
+
+    @property
+    def stats(self) -> Counter:
+        """The shared counter, or (``stats=None``) the sum of the limbs' own counters."""
+        return self._stats if self._stats is not None else sum((ls.stats for ls in self.limbs), Counter())
 
     def update(self, frame_index: int, stamp_ns: int, joints: np.ndarray) -> list[LimbSegment]:
         """Feed one skeleton frame (16, 3) metres (NaN = missing); returns closed segments."""

@@ -229,8 +229,10 @@ def warm_up() -> None:
     ray = np.tile([0.0, 0.0, 1.0], (J, 1))
     limbs, cones = limb_arrays(IKParams())
     pairs = constraint_pairs()
-    correct(P, kind, np.zeros((J, 3)), ray, np.full(len(pairs), 0.3), pairs, P.copy(), limbs, cones,
-            np.array(ANCHORS, np.int64).reshape(-1, 6), np.full(len(ANCHORS), 0.1), 2.8, 2, np.ones(J), 0.005, 0.03)
+    for placed in (False, True):   # PoseEstimator.correct passes placed=True: its own specialisation
+        correct(P, kind, np.zeros((J, 3)), ray, np.full(len(pairs), 0.3), pairs, P.copy(), limbs, cones,
+                np.array(ANCHORS, np.int64).reshape(-1, 6), np.full(len(ANCHORS), 0.1), 2.8, 2, np.ones(J), 0.005,
+                0.03, placed)
     init_one_view(P, kind, np.zeros((J, 3)), ray, np.full(len(pairs), 0.3), pairs, P.copy(), 0.005, 0.03)
     n, z3 = 3, np.zeros((3, 3))
     fit_rigid(np.eye(3), np.eye(3), np.zeros(3), np.zeros(3), z3, np.ones(n), z3, ray[:n], np.zeros(n), z3,

@@ -13,8 +13,6 @@ delivered nothing), ``unknown_camera`` (name not in the calibration), ``unknown_
 """
 from __future__ import annotations
 
-import dataclasses
-
 import cv2
 import numpy as np
 
@@ -48,14 +46,7 @@ class Pose(Node):
             raise ConfigError("pose: give exactly one of 'calibration' and 'calibration_from_recording'")
         cams = load_calibration(p["calibration"]) if p["calibration"] else \
             recording_calibration(p["calibration_from_recording"])
-        default = IKParams()
-        bad = sorted(set(p["ik"]) - {f.name for f in dataclasses.fields(IKParams)})
-        if bad:
-            raise ConfigError(f"pose: unknown ik param {bad[0]!r}", f"valid: {', '.join(default.__dict__)}")
-        try:
-            ik = IKParams(**{k: type(getattr(default, k))(v) for k, v in p["ik"].items()})  # bool/int/float
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"pose: bad ik param value: {e}") from None
+        ik = IKParams.from_dict(p["ik"])
         self.cams = {c.name: i for i, c in enumerate(cams)}
         self.sizes = [c.size for c in cams]
         self.est = PoseEstimator(cams, p["marker_ids"], ik, ArucoJointDetector(p["dictionary"]), stats=self.ctx.stats)

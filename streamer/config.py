@@ -104,3 +104,44 @@ def load_pipeline(path: str | Path) -> Pipeline:
             extra={k: v for k, v in nr.items() if k not in _NODE_KEYS}))
     name = settings.get("name", path.stem)
     return Pipeline(name=str(name), path=path.resolve(), text=text, nodes=nodes, settings=settings, raw=raw)
+
+
+def dataclass_from_dict(cls, d: Any, what: str, ranges: dict[str, tuple[float, float]] | None = None):
+    """An instance of the frozen settings dataclass ``cls`` from a config/model table ``d``.
+
+    Every key must be a field (unknown ones are named with the valid list); a value must have
+    the field's declared type (``bool`` only for bool fields, an integer is a valid float) and,
+    for numbers, lie in ``ranges[name]`` (default 0 … 1e9, finite). Raises ConfigError naming
+    ``what`` (e.g. ``"ik param"``), the key and the remedy.
+    """
+    import dataclasses
+    import math
+
+    if not isinstance(d, dict):
+        raise ConfigError(f"{what}s: expected a table of name = value, got {type(d).__name__}",
+                          "write e.g. { name = value }")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    bad = sorted(set(map(str, d)) - set(fields))
+    if bad:
+        raise ConfigError(f"unknown {what} {bad[0]!r}", f"valid: {', '.join(sorted(fields))}")
+    out = {}
+    for k, v in d.items():
+        want = type(fields[k].default)
+        if want is bool:
+            ok = isinstance(v, bool)
+        elif want is int:
+            ok = isinstance(v, int) and not isinstance(v, bool)
+        elif want is float:
+            ok = isinstance(v, int | float) and not isinstance(v, bool)
+            v = float(v) if ok else v
+        else:
+            ok = isinstance(v, want)
+        if not ok:
+            raise ConfigError(f"{what} {k} = {v!r} has type {type(v).__name__}, expected {want.__name__}",
+                              f"e.g. {k} = {fields[k].default!r}")
+        if want in (int, float):
+            lo, hi = (ranges or {}).get(k, (0, 1e9))
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(f"{what} {k} = {v!r} is out of range", f"use a value in {lo:g} … {hi:g}")
+        out[k] = v
+    return cls(**out)

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from streamer.config import dataclass_from_dict
 from streamer.messages import FLAG_MISSING, FLAG_ONE_VIEW, FLAG_PREDICTED, FLAG_TRIANGULATED
 from streamer.pose.limbik import on_circle, set_length, solve_limb, torso_down
 from streamer.pose.oneview import init_one_view
@@ -79,6 +80,15 @@ class IKParams:
     fit_one_view: bool = True         # one-view joints of a fitted body go to their ray's point nearest the fit
     pelvis_follow_turn: float = 0.5   # predicted pelvis turns (about z) this share of the thorax's turn
     pelvis_follow_move: float = 0.5   # … and moves this share of the chest's displacement (the rest: own velocity)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> IKParams:
+        """From a config table (the pose node's ``ik``): unknown keys, wrong types and values out
+        of range → ConfigError naming them."""
+        return dataclass_from_dict(cls, d, "ik param", {
+            "hinge_max_deg": (0, 180), "arm_cone_deg": (0, 180), "leg_cone_deg": (0, 180),
+            "pelvis_follow_turn": (0, 1), "pelvis_follow_move": (0, 1), "velocity_decay": (0, 1),
+            "n_length_frames": (1, 1e6), "min_length_samples": (1, 1e6), "iterations": (0, 10_000)})
 
 
 @njit(cache=True)

@@ -2,8 +2,9 @@
 :mod:`streamer.recognise.decoders`)."""
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
+from streamer.config import dataclass_from_dict
 from streamer.errors import ConfigError
 
 DECODERS = ("connected", "units")
@@ -48,13 +49,10 @@ class DecoderParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> DecoderParams:
-        """From a model file's or a config's table; unknown keys → ConfigError naming them."""
-        names = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - names)
-        if bad:
-            raise ConfigError(f"unknown decoder param {bad[0]!r}", f"valid: {', '.join(sorted(names))}")
-        return cls(**{k: (int(v) if isinstance(v, float) and float(v).is_integer() and k not in ("switch_penalty",)
-                          else v) for k, v in d.items()})
+        """From a model file's or a config's table; unknown keys, wrong types and values out of
+        range → ConfigError naming them."""
+        return dataclass_from_dict(cls, d, "decoder param", {"switch_penalty": (-1e6, 1e6), "lag": (0, 10_000),
+                                                             "rest_obs": (0, 10_000), "min_obs": (0, 10_000)})
 
     def to_dict(self) -> dict:
         return asdict(self)

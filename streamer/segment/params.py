@@ -6,6 +6,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from streamer.config import dataclass_from_dict
 from streamer.errors import ConfigError
 
 
@@ -138,12 +139,10 @@ class SegmentParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> SegmentParams:
-        names = {f.name: f.type for f in fields(cls)}
-        bad = set(d) - set(names)
-        if bad:
-            raise ConfigError(f"unknown segmentation param {sorted(bad)[0]!r}",
-                              f"valid: {', '.join(sorted(names))}")
-        return cls(**d)
+        """From a config's or a model file's table; unknown keys, wrong types and values out of
+        range → ConfigError naming them."""
+        return dataclass_from_dict(cls, d, "segmentation param",
+                                   {f.name: (-1e3, 1e3) for f in fields(cls) if f.name.endswith("_offset")})
 
 
 def butter2(cutoff_hz: float, fps: float) -> np.ndarray:

@@ -2,12 +2,17 @@
 
 Prints one line per final label (and, with ``provisional = true``, a line whenever the
 provisional class of the growing unit changes). With ``score = true`` it also takes the
-session's ``TruthUnit`` records (``truth/units`` of a synthetic recording, published at each
-unit's end), marks each final label with the true unit it overlaps most among those already
-ended (``ok`` / ``WRONG, true X``), and at the end of the stream prints one summary line:
-``units: N correct: C accuracy: A insertions: I finals: F provisional: P latency_p50_s: L``,
-where L is the median final-label latency: the wall time from the true unit's end being
-replayed (its TruthUnit arriving here) to the arrival of the final label matched to it::
+session's ``TruthUnit`` records (``truth/units`` of a synthetic recording or the ``clips``
+node's ``units``, published at each unit's end) and scores one-to-one
+(:mod:`streamer.recognise.evaluation`: each true unit is credited to at most one label, by
+maximum overlap). Each final label is marked against the true units ended so far: ``ok`` /
+``WRONG, true X`` (the unit it is matched to), ``extra, true X already labelled`` (it is matched
+to no unit: a split or a merge's leftover), nothing while no ended unit overlaps it. A label
+arriving later can take over a unit (the summary is authoritative). At the end of the stream
+it prints one summary line: ``units: N correct: C accuracy: A f1_50: F insertions: I merged: M
+finals: F provisional: P latency_p50_s: L``, where L is the median final-label latency: the
+wall time from the true unit's end being replayed (its TruthUnit arriving here) to the arrival
+of the final label matched to it::
 
     [[nodes]]
     id = "monitor"
@@ -16,7 +21,7 @@ replayed (its TruthUnit arriving here) to the arrival of the final label matched
     score = true
     [nodes.inputs]
     labels = "recognise/labels"
-    truth = "camera/truth_units"      # the replayer's output for the recorded truth/units
+    truth = "camera/units"            # the replayer's output for the recorded truth/units
 """
 from __future__ import annotations
 
@@ -26,7 +31,7 @@ import time
 import numpy as np
 
 from streamer.messages import ActionLabel, TruthUnit
-from streamer.recognise.evaluation import match_units
+from streamer.recognise.evaluation import assign, match_units
 from streamer.runtime.node import Input, Node, Param
 
 
@@ -75,31 +80,33 @@ class Monitor(Node):
         return ()
 
     def _verdict(self, lab) -> str:
-        """'ok' / 'WRONG, true X' against the ended true unit overlapping ``lab`` most ('' if none)."""
-        ov = [(min(e, lab.end_frame) - max(s, lab.start_frame), c) for s, e, c, _t in self.truth]
-        best = max(ov, key=lambda x: x[0], default=(0, ""))
-        if not self.p["score"] or best[0] <= 0:
+        """The new final label ``lab`` (the last of ``self.finals``) against the ended true units."""
+        if not self.p["score"] or not self.truth:
             return ""
-        return "  ok" if best[1] == lab.label else f"  WRONG, true {best[1]}"
+        truth = [t[:3] for t in self.truth]
+        m = assign(truth, [f[:3] for f in self.finals]).tolist()
+        k = len(self.finals) - 1
+        if k in m:
+            c = truth[m.index(k)][2]
+            return "  ok" if c == lab.label else f"  WRONG, true {c}"
+        ov = [(min(e, lab.end_frame) - max(s, lab.start_frame), c) for s, e, c in truth]
+        best = max(ov, key=lambda x: x[0])
+        return f"  extra, true {best[1]} already labelled" if best[0] > 0 else ""
 
     def summary(self) -> dict[str, float]:
-        """Unit accuracy and final-label latency against the truth units seen so far."""
-        sc = match_units([t[:3] for t in self.truth], [f[:3] for f in self.finals])
-        lat = []
-        for s, e, _c, t_truth in self.truth:
-            ov = [(min(e, fe) - max(s, fs), t_lab) for fs, fe, _l, t_lab in self.finals]
-            best = max(ov, key=lambda x: x[0], default=(0, 0.0))   # first best, as match_units
-            if best[0] > 0:
-                lat.append(best[1] - t_truth)
-        return {"units": sc.n, "correct": sc.correct, "accuracy": sc.accuracy, "insertions": sc.insertions,
-                "finals": len(self.finals), "provisional": self.n_prov,
-                "latency_p50_s": float(np.median(lat)) if lat else float("nan")}
+        """One-to-one scores and final-label latency against the truth units seen so far."""
+        sc = match_units([t[:3] for t in self.truth], [f[:3] for f in self.finals],
+                         label_times=[f[3] for f in self.finals], truth_times=[t[3] for t in self.truth])
+        return {"units": sc.n, "correct": sc.correct, "accuracy": sc.accuracy, "f1_50": sc.f1_score(0.5),
+                "insertions": sc.insertions, "merged": sc.merged, "finals": len(self.finals),
+                "provisional": self.n_prov, "latency_p50_s": sc.latency_quantile(0.5)}
 
     def flush(self):
         if self.p["score"]:
             s = self.summary()
             self._say(f"units: {s['units']} correct: {s['correct']} accuracy: {s['accuracy']:.3f} "
-                      f"insertions: {s['insertions']} finals: {s['finals']} provisional: {s['provisional']} "
+                      f"f1_50: {s['f1_50']:.3f} insertions: {s['insertions']} merged: {s['merged']} "
+                      f"finals: {s['finals']} provisional: {s['provisional']} "
                       f"latency_p50_s: {s['latency_p50_s']:.3f}" + ("" if s["units"] else
                                                                       "  (no true unit ended before the stop)"))
         return ()

@@ -113,4 +113,23 @@ def test_monitor_marks_labels_and_scores_like_match_units(capsys):
     sc = match_units(truth, finals)
     s = mon.summary()
     assert (s["units"], s["correct"], s["insertions"], s["finals"], s["provisional"]) == (3, sc.correct, 1, 4, 4)
-    assert out[-1].startswith(f"units: 3 correct: {sc.correct} accuracy: {sc.accuracy:.3f} insertions: 1 ")
+    assert out[-1].startswith(f"units: 3 correct: {sc.correct} accuracy: {sc.accuracy:.3f} "
+                              f"f1_50: {sc.f1_score(0.5):.3f} insertions: 1 merged: 0 ")
+
+
+def test_monitor_credits_one_label_once(capsys):
+    """Two back-to-back kicks decoded as one kick: one correct, one error (was 2/2 and 1.000)."""
+    from nodes.monitor import Monitor
+    from streamer.runtime.node import NodeContext, run_inline
+    feed = [("truth", TruthUnit(stamp_ns=0, start_frame=0, end_frame=30, start_ns=0, end_ns=0, label="kick")),
+            ("truth", TruthUnit(stamp_ns=0, start_frame=30, end_frame=60, start_ns=0, end_ns=0, label="kick")),
+            ("labels", _label(0, 0, 60, "kick", True)),
+            ("truth", TruthUnit(stamp_ns=0, start_frame=60, end_frame=90, start_ns=0, end_ns=0, label="bend")),
+            ("labels", _label(1, 60, 80, "bend", True)), ("labels", _label(2, 80, 90, "bend", True))]
+    mon = Monitor("monitor", {"score": True}, NodeContext.for_tests("monitor"))
+    run_inline(mon, feed)
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].endswith("ok") and out[1].endswith("ok") and out[2].endswith("extra, true bend already labelled")
+    s = mon.summary()
+    assert (s["units"], s["correct"], s["insertions"], s["merged"]) == (3, 2, 1, 1)
+    assert out[-1].startswith("units: 3 correct: 2 accuracy: 0.667 ")

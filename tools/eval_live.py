@@ -142,16 +142,6 @@ def run_offline(rec: Path, cfg: Path) -> list[dict]:
         return [json.loads(line) for line in Path(f.name).read_text().splitlines()]
 
 
-def best_match(truth, labels) -> list[int]:
-    """Index of the label overlapping each true unit most (-1: none), as in ``match_units``."""
-    out = []
-    for s, e, _ in truth:
-        ov = [min(e, le) - max(s, ls) for ls, le, *_ in labels]
-        k = int(np.argmax(ov)) if ov else -1
-        out.append(k if k >= 0 and ov[k] > 0 else -1)
-    return out
-
-
 def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
     """The per-session numbers described in the module docstring."""
     fin = live.finals()
@@ -166,7 +156,7 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
     units_with_prov = len({r.unit_index for _, r in prov} & set(final_at))
     # latency: matched final's arrival − TruthUnit publish (replayer, header sent_ns)
     sent = {(r.start_frame, r.end_frame): h["sent_ns"] for _, h, r in live.got.get("camera/units", [])}
-    matched = [(s, e, k) for (s, e, _), k in zip(truth, best_match(truth, flab)) if k >= 0 and (s, e) in sent]
+    matched = [(s, e, k) for (s, e, _), k in zip(truth, sc.matched) if k >= 0 and (s, e) in sent]
     lat = [(fin[k][0] - sent[(s, e)]) / 1e9 for s, e, k in matched]
     # stage lag: arrival − (t0 + stamp/speed); t0 from the TruthUnit records (stamp = unit's last frame)
     t0 = [h["sent_ns"] - r.stamp_ns / speed for _, h, r in live.got.get("camera/units", [])]

@@ -106,3 +106,14 @@ def warm_numba(fps: float = 30.0) -> None:
             seg.update(t, t, j)
         seg.flush()
         p.update()
+
+
+def add_split(p: argparse.ArgumentParser) -> None:
+    """``--subjects`` / ``--exclude-subjects`` / ``--split`` / ``--fold`` (see :mod:`streamer.io.splits`)."""
+    g = p.add_argument_group("subject split (see streamer/io/splits.py)")
+    g.add_argument("--subjects", metavar="LIST", help="only clips of these subjects: 1,3,5 or s01,s03, or odd / even")
+    g.add_argument("--exclude-subjects", metavar="LIST", help="leave out clips of these subjects (same forms)")
+    g.add_argument("--split", metavar="FILE", help="a split file (TOML, e.g. configs/splits/msr-as1.toml): "
+                                                    "train uses its [train] part, evaluate its [test] part")
+    g.add_argument("--fold", type=int, metavar="K", help="validation: with --split, hold out the K-th training "
+                                                          "subject (train on the others, evaluate on it)")

@@ -1,19 +1,32 @@
-"""``streamer evaluate``: run the online segment → recognise logic over labelled clips and score it."""
+"""``streamer evaluate``: run the online segment → recognise logic over labelled clips and score it.
+
+Scoring (:mod:`streamer.recognise.evaluation`): true units and final labels matched one-to-one
+by maximum overlap; a single-action clip is one unit (its label = the label covering most of
+it); continuous clips also get segmental F1 at IoU 0.1 / 0.25 / 0.5, frame accuracy,
+insertions per true unit and final-label latency (stream time: the frame whose segment decided
+the label minus the unit's last frame). Last line: ``accuracy: X f1_50: Y`` (Y = NaN without
+continuous clips).
+"""
 from __future__ import annotations
 
 import argparse
 import json
+import logging
+import math
+from collections import Counter
 from pathlib import Path
 
 from streamer.commands import _plots
-from streamer.commands._common import Progress, warm_numba
+from streamer.commands._common import Progress, add_split, warm_numba
 from streamer.io.atomic import ensure_dir
-from streamer.io.clips import expand_clip_paths, load_clip
-from streamer.recognise.evaluation import UnitScore, format_confusion, match_units
+from streamer.io.clips import expand_clip_paths
+from streamer.io.splits import select_clips, split_from_args
+from streamer.recognise.evaluation import UnitScore, format_confusion, format_summary, match_units
 from streamer.recognise.model import load_model
 from streamer.recognise.params import DECODERS
 
-HELP = "score a model on labelled clips: per-class results, confusion matrix, last line 'accuracy: X'"
+HELP = "score a model on labelled clips: per-class results, confusion matrix, last line 'accuracy: X f1_50: Y'"
+log = logging.getLogger("streamer.evaluate")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,32 +35,42 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="OUT", help="also write the results as JSON")
     p.add_argument("--decoder", choices=DECODERS, default=None, help="override the model's decoder")
     p.add_argument("--plots", metavar="DIR", help="write confusion.png and a timeline PNG per continuous clip here")
+    add_split(p)
+
+
+def score_clip(model, clip, decoder: str | None = None):
+    """Segment and recognise one clip at the model's frame rate → (SegmentedClip, its score,
+    final labels (start, end, class))."""
+    from streamer.recognise.training import recognise_labels, segment
+    sc = segment(clip, model.fps)     # resampled to the model's fps; NaNs handled by the segmenter
+    labs = recognise_labels(model, sc.segments, decoder=decoder)
+    intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
+    if not sc.continuous:             # single action: the label covering most of the clip
+        return sc, match_units(sc.truth, intervals, segmental=False), intervals
+    return sc, match_units(sc.truth, intervals, label_times=[l.stamp_ns / 1e9 for l in labs],
+                           truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth]), intervals
+
+
+def _num(x: float) -> float | None:
+    return None if isinstance(x, float) and math.isnan(x) else x
 
 
 def run(args: argparse.Namespace) -> int:
-    from streamer.recognise.training import recognise, segment
     model = load_model(args.model)
-    paths = expand_clip_paths(args.clips)
+    sel = select_clips(expand_clip_paths(args.clips), split_from_args(args, "test"))
     plots = ensure_dir(args.plots) if args.plots else None
     stems: set[str] = set()
     total = UnitScore()
     per_clip = []
     warm_numba(model.fps)
-    bar = Progress("evaluating", len(paths), "clips")
-    for p in paths:
-        clip = load_clip(p)
-        sc = segment(clip, model.fps)     # resampled to the model's fps; NaNs handled by the segmenter
-        labels = recognise(model, sc.segments, decoder=args.decoder)
-        if sc.continuous:
-            s = match_units(sc.truth, labels)
-        else:
-            # single action: the clip's label is the final label covering most of the clip
-            s = match_units(sc.truth, labels)
-            s.insertions = 0
+    bar = Progress("evaluating", len(sel.clips), "clips")
+    for clip in sel.clips:
+        sc, s, labels = score_clip(model, clip, args.decoder)
         total.extend(s)
-        per_clip.append({"clip": p, "units": s.n, "correct": s.correct, "insertions": s.insertions,
-                         "truth": s.truth, "pred": s.pred})
+        per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions,
+                         "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})
         if plots is not None and sc.continuous:
+            p = clip.path
             stem, k = Path(p).stem, 1
             while stem in stems:                       # same-named clips from different folders
                 stem, k = f"{Path(p).stem}-{k}", k + 1
@@ -56,7 +79,11 @@ def run(args: argparse.Namespace) -> int:
                                  title=f"{Path(p).name}: {s.correct}/{s.n} units correct")
         bar.update(note=f"{total.accuracy:.3f} of {total.n} units")
     bar.close()
-    classes = list(model.classes) + sorted(set(total.truth) - set(model.classes))
+    unknown = Counter(t for t in total.truth if t not in model.classes)
+    if unknown:
+        log.warning("%d test units have labels the model was not trained on (scored as errors): %s",
+                    sum(unknown.values()), ", ".join(f"{c} ({n})" for c, n in sorted(unknown.items())))
+    classes = list(model.classes) + sorted(unknown)
     print(f"{'class':12s} {'units':>6s} {'correct':>8s} {'accuracy':>9s}")
     per_class = {}
     for c in classes:
@@ -66,16 +93,17 @@ def run(args: argparse.Namespace) -> int:
         if n:
             print(f"{c:12s} {n:6d} {k:8d} {k / n:9.3f}")
     conf = total.confusion(classes)
-    print("\nconfusion (rows: true, columns: predicted; 'none' = no overlapping label)")
+    print("\nconfusion (rows: true, columns: predicted; 'none' = no label of its own)")
     print(format_confusion(conf, classes))
-    print(f"\nunits: {total.n}  correct: {total.correct}  insertions: {total.insertions}")
+    print()
+    print("\n".join(format_summary(total)))
     if plots is not None:
         _plots.confusion(plots / "confusion.png", conf, classes,
-                         title=f"{len(paths)} clips, {total.n} units: accuracy {total.accuracy:.3f}")
+                         title=f"{len(sel.clips)} clips, {total.n} units: accuracy {total.accuracy:.3f}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"accuracy": total.accuracy, "units": total.n, "correct": total.correct,
-                       "insertions": total.insertions, "classes": classes, "per_class": per_class,
-                       "confusion": conf.tolist(), "clips": per_clip}, f, indent=1)
-    print(f"accuracy: {total.accuracy:.4f}")
+            json.dump({**{k: _num(v) for k, v in total.summary().items()}, "classes": classes,
+                       "per_class": per_class, "confusion": conf.tolist(), "clips": per_clip,
+                       "skipped": sel.skipped}, f, indent=1)
+    print(f"accuracy: {total.accuracy:.4f} f1_50: {total.f1_score(0.5):.4f}")
     return 0

@@ -13,9 +13,10 @@ import argparse
 import sys
 import time
 
-from streamer.commands._common import Progress, warm_numba
+from streamer.commands._common import Progress, add_split, warm_numba
 from streamer.errors import ConfigError, SchemaError
-from streamer.io.clips import expand_clip_paths, load_clip
+from streamer.io.clips import expand_clip_paths
+from streamer.io.splits import select_clips, split_from_args
 from streamer.recognise.hmm_train import TOPOLOGIES, TrainParams
 from streamer.recognise.model import save_model
 from streamer.recognise.params import DECODERS, DecoderParams
@@ -52,6 +53,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plane-fraction", type=float, default=None,
                    help="share of each limb's primitives given to plane clusters (default: per feature set)")
     p.add_argument("--seed", type=int, default=0)
+    add_split(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,7 +63,10 @@ def run(args: argparse.Namespace) -> int:
                           "use --states ≥ 1, --iters ≥ 0, --lambda ≥ 1")
     paths = expand_clip_paths(args.clips)
     t0 = time.time()
-    clips = [load_clip(p) for p in paths]
+    sel = select_clips(paths, split_from_args(args, "train"))
+    clips = sel.clips
+    if sel.not_selected:
+        print(f"training on {len(clips)} clips of the split ({sel.not_selected} others left out)", file=sys.stderr)
     fps = float(args.fps or clips[0].fps)
     warm_numba(fps)
     seg = []

@@ -96,6 +96,26 @@ def load_clip(path: str | Path) -> Clip:
     return clip
 
 
+#: a clip needs joints in at least this many frames to be trained on or scored
+MIN_FRAMES = 2
+
+
+def clip_problem(clip: Clip) -> str | None:
+    """Why a clip cannot be used for training or scoring (None = usable): no joint data at
+    all (all NaN), all coordinates zero (a recorder's "not tracked"), or fewer than
+    :data:`MIN_FRAMES` frames with any joint."""
+    j = np.asarray(clip.joints)
+    fin = np.isfinite(j)
+    if not fin.any():
+        return "no joint data (all NaN)"
+    if not np.any(j[fin]):
+        return "all joint coordinates are zero"
+    frames = int(fin.all(axis=-1).any(axis=-1).sum())
+    if frames < MIN_FRAMES:
+        return f"{frames} frame{'s' if frames != 1 else ''} with joints (need >= {MIN_FRAMES})"
+    return None
+
+
 def expand_paths(paths: list[str], pattern: str, missing: Callable[[str], Exception]) -> set[str]:
     """Files named by ``paths``: directories (searched recursively for ``pattern``), globs and
     files; a path that does not exist raises ``missing(path)``."""

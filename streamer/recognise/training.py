@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from streamer.io.clips import Clip
-from streamer.messages import LimbSegment
+from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.hmm_train import TrainParams, fit
 from streamer.recognise.model import Model
 from streamer.recognise.params import DecoderParams
@@ -132,10 +132,11 @@ def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitPar
                  decoder=decoder or DecoderParams())
 
 
-def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = None,
-              primitives=None, **kw) -> list[tuple[int, int, str]]:
-    """Final labels (start, end, class) of a segment stream replayed in order (``decoder`` and
-    ``kw``: :class:`~streamer.recognise.params.DecoderParams` overrides)."""
+def recognise_labels(model: Model, segments: list[LimbSegment], decoder: str | None = None,
+                     primitives=None, **kw) -> list[ActionLabel]:
+    """Final ActionLabels of a segment stream replayed in order (``decoder`` and ``kw``:
+    :class:`~streamer.recognise.params.DecoderParams` overrides; ``stamp_ns`` of a label: the
+    stamp of the segment whose arrival decided it)."""
     rec = Recognizer(model, provisional=False, decoder=decoder, **kw)
     if primitives is not None:
         rec.model = dataclasses.replace(model, primitives=primitives)
@@ -143,7 +144,14 @@ def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = N
     for s in segments:
         out += rec.update(s)
     out += rec.flush()
-    return [(l.start_frame, l.end_frame, l.label) for l in out if l.final]
+    return [l for l in out if l.final]
+
+
+def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = None,
+              primitives=None, **kw) -> list[tuple[int, int, str]]:
+    """Final labels (start, end, class) of a segment stream replayed in order (as :func:`recognise_labels`)."""
+    return [(l.start_frame, l.end_frame, l.label)
+            for l in recognise_labels(model, segments, decoder=decoder, primitives=primitives, **kw)]
 
 
 def concat_segments(parts: list[tuple[list[LimbSegment], int]], fps: float) -> list[LimbSegment]:

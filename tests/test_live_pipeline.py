@@ -63,8 +63,9 @@ def test_final_labels_are_ordered_and_cover_the_session(session):
     ev, truth, live, _offline, a, _n_frames = session
     assert a["ordered"]
     assert a["coverage"] >= 0.9, a
-    sc = ev.match_units(truth, [(r.start_frame, r.end_frame, r.label) for _, r in live.finals()])
-    assert all(p for p in sc.pred), sc.pred            # every true unit overlaps some final label
+    from streamer.recognise.evaluation import overlaps
+    ov = overlaps(truth, [(r.start_frame, r.end_frame, r.label) for _, r in live.finals()])
+    assert (ov.sum(axis=1) > 0).all(), ov               # every true unit overlaps some final label
     # chance is 1/8 per unit; a broken pipeline (constant or random labels) rarely gets 2 of 4
     assert a["accuracy"] >= 1 / N_CLASSES + 0.1, a
     assert len(a["latency_s"]) == N_UNITS and all(math.isfinite(x) for x in a["latency_s"])

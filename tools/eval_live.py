@@ -7,8 +7,10 @@ replayer as ``camera`` → pose → segment → recognise → monitor), runs it 
 process records what arrives, then labels the same recording offline (``streamer label``) and
 compares. Measured per session:
 
-- **live accuracy**: each true unit is matched to the live *final* label overlapping it most
-  (:func:`streamer.recognise.evaluation.match_units`); correct when the classes agree.
+- **live accuracy**: true units and live *final* labels matched one-to-one by maximum overlap
+  (:func:`streamer.recognise.evaluation.match_units`: a label is credited to one unit at most,
+  a merge leaves the other unit unlabelled, a split's extra label is an insertion); correct when
+  the classes agree. Also segmental F1@0.5 (the action-segmentation convention).
 - **provisional labels**: how many arrived, and whether every one arrived before the final
   label of its unit (same ``unit_index``) and covered less than it (the unit was growing).
 - **final-label latency** of a true unit = arrival time (wall clock, this subscriber) of its
@@ -27,12 +29,21 @@ compares. Measured per session:
   its accuracy, whether its final labels equal the live ones (start, end, class), and the share
   of true units whose matched class agrees live vs offline.
 
-Last line: ``live_accuracy: A provisional_labels: P final_latency_p50_s: L offline_accuracy: O``
-(pooled over sessions: correct/units, total count, median over all matched units).
+Last line: ``live_accuracy: A live_f1_50: F provisional_labels: P final_latency_p50_s: L
+offline_accuracy: O`` (pooled over sessions: correct/units, F1@0.5 of the pooled counts, total
+count, median over all matched units).
+
+**Clip files** (``--clips``, e.g. UTKinect recordings imported by ``streamer import-clips``):
+instead of rendered sessions, the ``clips`` node streams the files end to end at the model's
+rate (``--speed``: 1 = real time) through segment → recognise → monitor, and the live finals
+are scored one-to-one against the clips' units (:mod:`live_clips`); the offline reference is
+the same timeline recognised in-process. Select test subjects with ``--exclude-subjects`` /
+``--subjects`` (as ``streamer evaluate``).
 
     python tools/eval_live.py                      # 3 sessions x 20 units (~35 s each), ~5 min
     python tools/eval_live.py --quick              # 1 session x 8 units, ~1 min
     python tools/eval_live.py --speed 0.5 --sessions 1
+    python tools/eval_live.py --clips utk/ --subjects even --model utk-odd.npz --speed 4
 """
 from __future__ import annotations
 
@@ -185,7 +196,7 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
     osc = match_units(truth, off)
     pose = live.last_stats("pose")
     m = SUMMARY_RE.search(live.out)
-    return {"units": sc.n, "correct": sc.correct, "insertions": sc.insertions, "finals": len(flab),
+    return {"score": sc, "units": sc.n, "correct": sc.correct, "insertions": sc.insertions, "finals": len(flab),
             "accuracy": sc.accuracy, "ordered": all(a[1] <= b[0] and a[0] < a[1] for a, b in itertools.pairwise(flab))
             and [r.unit_index for _, r in fin] == sorted({r.unit_index for _, r in fin}),
             "coverage": _coverage(truth, flab), "provisional": len(prov), "prov_before_final": prov_ok,
@@ -234,7 +245,8 @@ def report_line(i: int, seed: int, a: dict) -> str:
     split = (f" = label end − truth end {lag.get('label_end_minus_truth_end_s', float('nan')):+.2f} s + decision "
              f"delay after the label's last frame {lag.get('decision_delay_s', float('nan')):.2f} s (medians)")
     return (f"session {i} seed {seed}: {a['units']} units, live acc {a['accuracy']:.3f} ({a['correct']}/"
-            f"{a['units']}, {a['finals']} finals, {a['insertions']} insertions, ordered {a['ordered']}, "
+            f"{a['units']}, F1@0.5 {a['score'].f1_score(0.5):.3f}, {a['finals']} finals, {a['insertions']} "
+            f"insertions, {a['score'].merged} merged, ordered {a['ordered']}, "
             f"coverage {a['coverage']:.2f}) | provisional {a['provisional']} ({a['prov_before_final']} before "
             f"their final; {a['units_with_prov']}/{a['finals']} units had some) | final latency p50 "
             f"{np.median(lat) if lat.size else float('nan'):.2f} s p90 "
@@ -258,7 +270,13 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="1 session x 8 units")
     ap.add_argument("--model", help="model file (default: configs/model-default.npz)")
     ap.add_argument("--dir", help="keep recordings and configs here (default: a temp dir, removed)")
+    ap.add_argument("--clips", nargs="+", metavar="PATH", help="stream these clip files instead (see above)")
+    ap.add_argument("--subjects", help="with --clips: only these subjects (1,3 / s01 / odd / even)")
+    ap.add_argument("--exclude-subjects", help="with --clips: leave these subjects out")
+    ap.add_argument("--gap-s", type=float, default=1.0, help="with --clips: seconds of no performer between clips")
     a = ap.parse_args(argv)
+    if a.clips:
+        return main_clips(a)
     if a.quick:
         a.sessions, a.units = 1, 8
     model = Path(a.model) if a.model else default_model()
@@ -293,13 +311,25 @@ def main(argv=None) -> int:
           f"{sum(r['offline_correct'] for r in allr)}; live == offline in {sum(r['same_as_offline'] for r in allr)}"
           f"/{len(allr)} sessions, matched class agrees on {sum(r['agree'] for r in allr)}/{n} units; "
           f"pose dropped {drops[0]} of {drops[0] + drops[1]} frames")
-    print(f"live_accuracy: {sum(r['correct'] for r in allr) / max(n, 1):.3f} "
+    pooled = match_units([], [])
+    for r in allr:
+        pooled.extend(r["score"])
+    print(f"live_accuracy: {sum(r['correct'] for r in allr) / max(n, 1):.3f} live_f1_50: {pooled.f1_score(0.5):.3f} "
           f"provisional_labels: {sum(r['provisional'] for r in allr)} "
           f"final_latency_p50_s: {np.median(lat) if lat else float('nan'):.3f} "
           f"offline_accuracy: {sum(r['offline_correct'] for r in allr) / max(n, 1):.3f}")
     if tmp is not None:
         tmp.cleanup()
     return 0 if all(r["rc"] == 0 for r in allr) else 1
+
+
+def main_clips(a) -> int:
+    """``--clips``: the clip files through the live processes, scored one-to-one (tools/live_clips.py)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("live_clips", Path(__file__).resolve().parent / "live_clips.py")
+    live_clips = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(live_clips)
+    return live_clips.main(a, run_live, SUMMARY_RE)
 
 
 if __name__ == "__main__":

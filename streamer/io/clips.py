@@ -96,6 +96,30 @@ def load_clip(path: str | Path) -> Clip:
     return clip
 
 
+def resample(joints: np.ndarray, fps: float, target: float) -> np.ndarray:
+    """Linear resampling of (T, J, 3) joints to ``target`` fps (NaN where a neighbour is NaN)."""
+    if abs(fps - target) < 1e-9:
+        return np.asarray(joints, np.float64)
+    j = np.asarray(joints, np.float64)
+    T = j.shape[0]
+    n = max(1, int(np.floor((T - 1) * target / fps)) + 1)
+    x = np.arange(n) * fps / target
+    i0 = np.clip(np.floor(x).astype(int), 0, T - 1)
+    i1 = np.clip(i0 + 1, 0, T - 1)
+    w = (x - i0)[:, None, None]
+    return (1 - w) * j[i0] + w * j[i1]
+
+
+def clip_units(clip: Clip, fps: float, n_frames: int) -> list[tuple[int, int, str]]:
+    """The clip's true units (start, end, label) in frames at ``fps`` (the clip resampled to
+    ``n_frames``): its ``segments``, or one unit spanning a single-action clip."""
+    if not clip.is_continuous:
+        return [(0, int(n_frames), str(clip.label))]
+    scale = fps / clip.fps
+    return [(int(round(s * scale)), max(int(round(e * scale)), int(round(s * scale)) + 1), lab)
+            for (s, e), lab in zip(clip.segments, clip.segment_labels)]
+
+
 #: a clip needs joints in at least this many frames to be trained on or scored
 MIN_FRAMES = 2
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from streamer.io.clips import Clip
+from streamer.io.clips import Clip, clip_units, resample
 from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.hmm_train import TrainParams, fit
 from streamer.recognise.model import Model
@@ -38,20 +38,6 @@ class SegmentedClip:
     path: str = ""
 
 
-def resample(joints: np.ndarray, fps: float, target: float) -> np.ndarray:
-    """Linear resampling of (T, J, 3) joints to ``target`` fps (NaN where a neighbour is NaN)."""
-    if abs(fps - target) < 1e-9:
-        return np.asarray(joints, np.float64)
-    j = np.asarray(joints, np.float64)
-    T = j.shape[0]
-    n = max(1, int(np.floor((T - 1) * target / fps)) + 1)
-    x = np.arange(n) * fps / target
-    i0 = np.clip(np.floor(x).astype(int), 0, T - 1)
-    i1 = np.clip(i0 + 1, 0, T - 1)
-    w = (x - i0)[:, None, None]
-    return (1 - w) * j[i0] + w * j[i1]
-
-
 def segment(clip: Clip, fps: float, seg_params=None, noise_m: float = 0.0,
             rng: np.random.Generator | None = None) -> SegmentedClip:
     """Segment one clip at ``fps`` (optionally with Gaussian joint noise σ = noise_m metres)."""
@@ -59,12 +45,7 @@ def segment(clip: Clip, fps: float, seg_params=None, noise_m: float = 0.0,
     j = resample(clip.joints, clip.fps, fps)
     if noise_m > 0:
         j = j + (rng or np.random.default_rng()).normal(0.0, noise_m, j.shape)
-    scale = fps / clip.fps
-    if clip.is_continuous:
-        truth = [(int(round(s * scale)), max(int(round(e * scale)), int(round(s * scale)) + 1), lab)
-                 for (s, e), lab in zip(clip.segments, clip.segment_labels)]
-    else:
-        truth = [(0, len(j), str(clip.label))]
+    truth = clip_units(clip, fps, len(j))
     return SegmentedClip(segment_clip(j, fps, seg_params), truth, len(j), fps, clip.is_continuous, clip.path)
 
 

@@ -60,7 +60,7 @@ def test_labels_reach_a_consumer_provisional_first_then_final(session):
 
 
 def test_final_labels_are_ordered_and_cover_the_session(session):
-    ev, truth, live, _offline, a, _n_frames = session
+    _ev, truth, live, _offline, a, _n_frames = session
     assert a["ordered"]
     assert a["coverage"] >= 0.9, a
     from streamer.recognise.evaluation import overlaps

@@ -131,6 +131,7 @@ def run_live(cfg: Path, timeout_s: float = 120, log_path: Path | None = None, de
             last = now if got else last
             if now - last > timeout_s or now - t0 > deadline_s or (not got and proc.poll() is not None):
                 break
+        sub.close()          # leave first: producers of lossless topics linger while a subscriber stays
         live.rc = proc.wait(timeout=60)
     finally:
         sub.close()

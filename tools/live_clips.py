@@ -9,9 +9,8 @@ with the segment node's parameters and replays it through the recogniser, so wit
 from __future__ import annotations
 
 import itertools
+import re
 from pathlib import Path
-
-import numpy as np
 
 from streamer.recognise.evaluation import format_summary, match_units
 
@@ -55,8 +54,13 @@ score = true
 labels = "recognise/labels"
 truth = "clips/units"
 """
-TOPICS = ["recognise/labels", "clips/units", "segment/segments", "clips/heartbeat", "segment/heartbeat",
+#: what the harness subscribes to. Not the clips node's own outputs: a source waits for as many
+#: subscribers of each lossless topic as it has in-pipeline consumers, and an outside subscriber
+#: counted among them would let it start before the segment / monitor node has subscribed (their
+#: first records lost). The truth is known offline; the latency is the monitor's.
+TOPICS = ["recognise/labels", "segment/segments", "clips/heartbeat", "segment/heartbeat",
           "recognise/heartbeat", "monitor/heartbeat"]
+MONITOR_RE = re.compile(r"units: (\d+) correct: (\d+) .* latency_p50_s: (\S+)")
 
 
 def write_clips_config(path: Path, clips: list[str], model: Path, *, speed: float, fps: float,
@@ -80,20 +84,23 @@ def offline(clips: list[str], model, gap_s: float):
     return stream, recognise_labels(model, segment_clip(stream.joints(), stream.fps, params))
 
 
-def analyse_clips(live, stream, off_labels) -> dict:
-    """One-to-one scores of the live finals, their latency (arrival − the TruthUnit's publish
-    time), and the comparison with the offline labels of the same timeline."""
-    truth = [(r.start_frame, r.end_frame, r.label) for _, _, r in live.got.get("clips/units", [])]
+def analyse_clips(live, stream, off_labels, summary_re) -> dict:
+    """One-to-one scores of the live finals, the monitor's summary (its latency: TruthUnit
+    arrival → final label arrival, wall clock), and the comparison with the offline labels of
+    the same timeline (whose latency is in stream time: deciding frame − the unit's last frame)."""
+    truth = stream.truth()
     fin = live.finals()
     flab = [(r.start_frame, r.end_frame, r.label) for _, r in fin]
-    sent = [h["sent_ns"] / 1e9 for _, h, _ in live.got.get("clips/units", [])]
-    sc = match_units(truth, flab, label_times=[t / 1e9 for t, _ in fin], truth_times=sent)
+    sc = match_units(truth, flab)
     off = [(r.start_frame, r.end_frame, r.label) for r in off_labels]
-    osc = match_units(stream.truth(), off,
-                      label_times=[r.stamp_ns / 1e9 for r in off_labels],
-                      truth_times=[(e - 1) / stream.fps for _, e, _ in stream.truth()])
+    osc = match_units(truth, off, label_times=[r.stamp_ns / 1e9 for r in off_labels],
+                      truth_times=[(e - 1) / stream.fps for _, e, _ in truth])
     hb = live.records("clips/heartbeat")
-    return {"score": sc, "offline": osc, "truth_complete": truth == stream.truth(), "same_as_offline": flab == off,
+    m = summary_re.search(live.out)
+    mon = MONITOR_RE.search(m.group(1)) if m else None
+    return {"score": sc, "offline": osc, "monitor": m.group(1) if m else "(no monitor summary)",
+            "monitor_units": int(mon.group(1)) if mon else -1, "monitor_correct": int(mon.group(2)) if mon else -1,
+            "latency_p50_s": float(mon.group(3)) if mon else float("nan"), "same_as_offline": flab == off,
             "ordered": all(a[1] <= b[0] for a, b in itertools.pairwise(flab)), "finals": len(flab),
             "provisional": sum(1 for _, _, r in live.got.get("recognise/labels", []) if not r.final),
             "sent_joints": dict(hb[-1].stats).get("sent_joints", 0) if hb else 0, "n_frames": stream.n_frames,
@@ -102,17 +109,15 @@ def analyse_clips(live, stream, off_labels) -> dict:
 
 def report_clips(a: dict, wall_s: float, speed: float) -> list[str]:
     sc, osc = a["score"], a["offline"]
-    lat = np.array(sc.latency_s)
     out = [f"live (speed {speed:g}, {wall_s:.0f} s wall): {a['sent_joints']}/{a['n_frames']} frames published, "
-           f"{a['finals']} finals ordered {a['ordered']}, {a['provisional']} provisional; truth units complete: "
-           f"{a['truth_complete']}; live == offline: {a['same_as_offline']}"
+           f"{a['finals']} finals ordered {a['ordered']}, {a['provisional']} provisional; live == offline: "
+           f"{a['same_as_offline']}"
            + (f" (first differences live/offline {a['differ']})" if a["differ"] else "") + f"; exit {a['rc']}"]
     out += ["live: " + x for x in format_summary(sc)]
-    if lat.size:
-        out.append(f"live: final-label latency (wall clock, TruthUnit publish → label arrival) median "
-                   f"{np.median(lat):.2f} s, p90 {np.percentile(lat, 90):.2f} s")
+    out.append(f"monitor: {a['monitor']} (latency: wall clock at speed {speed:g}, TruthUnit arrival → final label)")
     out.append(f"offline (same timeline, in-process): accuracy {osc.accuracy:.4f} F1@0.5 {osc.f1_score(0.5):.3f} "
-               f"insertions {osc.insertions}")
+               f"insertions {osc.insertions}; final-label latency in stream time median "
+               f"{osc.latency_quantile(0.5):.3f} s, p90 {osc.latency_quantile(0.9):.3f} s")
     return out
 
 
@@ -143,13 +148,11 @@ def main(a, run_live, summary_re) -> int:
     if live.rc != 0:
         print(live.out[-3000:], flush=True)
     stream, off = offline(clips, model, a.gap_s)
-    r = analyse_clips(live, stream, off)
+    r = analyse_clips(live, stream, off, summary_re)
     print("\n".join(report_clips(r, t_live, a.speed)), flush=True)
-    m = summary_re.search(live.out)
-    print(f"monitor: {m.group(1) if m else '(no monitor summary)'}")
     sc = r["score"]
     print(f"live_accuracy: {sc.accuracy:.3f} live_f1_50: {sc.f1_score(0.5):.3f} provisional_labels: "
-          f"{r['provisional']} final_latency_p50_s: {sc.latency_quantile(0.5):.3f} "
+          f"{r['provisional']} final_latency_p50_s: {r['latency_p50_s']:.3f} "
           f"offline_accuracy: {r['offline'].accuracy:.3f}")
     if tmp is not None:
         tmp.cleanup()

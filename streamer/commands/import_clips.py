@@ -1,8 +1,11 @@
 """``streamer import-clips FORMAT SRC... OUTDIR``: convert public skeleton data to clip files.
 
 FORMAT: ``msr`` (MSR Action3D ``aXX_sYY_eZZ_skeleton3D.txt``), ``utkinect`` (``joints_sNN_eMM.txt``
-with ``actionLabel.txt`` beside them), ``amc`` (HDM05/CMU ASF/AMC; the ASF next to each AMC).
-SRC may be files, directories (searched recursively) or globs.
+with ``actionLabel.txt`` beside them), ``amc`` (HDM05/CMU ASF/AMC; the ASF next to each AMC),
+``bvh`` (Biovision hierarchy, :mod:`streamer.io.bvh`), ``kinect-csv`` (a CSV with one column per
+Kinect joint coordinate and a time column, :mod:`streamer.io.kinect_csv`). SRC may be files,
+directories (searched recursively) or globs. ``--label`` / ``--subject`` set a BVH or CSV clip's
+action (default: the file name; a CSV's ``label`` column makes a continuous clip) and performer.
 """
 from __future__ import annotations
 
@@ -12,8 +15,9 @@ from streamer.commands._common import progress_iter
 from streamer.errors import ConfigError, SchemaError
 from streamer.io.clips import expand_paths
 
-HELP = "convert MSR Action3D / UTKinect / ASF-AMC skeleton files into streamer clips"
-_PATTERNS = {"msr": "a*_s*_e*_skeleton3D.txt", "utkinect": "joints_s*_e*.txt", "amc": "*.amc"}
+HELP = "convert MSR Action3D / UTKinect / ASF-AMC / BVH / Kinect CSV skeleton files into streamer clips"
+_PATTERNS = {"msr": "a*_s*_e*_skeleton3D.txt", "utkinect": "joints_s*_e*.txt", "amc": "*.amc", "bvh": "*.bvh",
+             "kinect-csv": "*.csv"}
 
 
 def add_arguments(p) -> None:
@@ -21,8 +25,12 @@ def add_arguments(p) -> None:
     p.add_argument("src", nargs="+", help="source files, directories or globs")
     p.add_argument("outdir", help="output directory (created)")
     p.add_argument("--fps", type=float, default=None,
-                   help="output rate: UTKinect resampling (default 15) / AMC decimation (default 30)")
+                   help="output rate: UTKinect resampling (default 15), AMC decimation (default 30), BVH "
+                        "decimation (default: native), Kinect CSV resampling (default: its median rate)")
     p.add_argument("--no-level", action="store_true", help="Kinect sets: keep the sensor's pitch")
+    p.add_argument("--label", default="", help="bvh / kinect-csv: the clips' action label (default: file name)")
+    p.add_argument("--subject", default="", help="bvh / kinect-csv: the performer (for subject splits)")
+    p.add_argument("--up", choices=("y", "z"), default="y", help="bvh: the file's up axis (default y)")
 
 
 def _sources(fmt: str, src: list[str]) -> list[Path]:
@@ -38,8 +46,10 @@ def _sources(fmt: str, src: list[str]) -> list[Path]:
 
 
 def run(args) -> int:
+    from streamer.io.bvh import load_bvh
     from streamer.io.clips import save_clip
     from streamer.io.importers import load_asf_amc, load_msr_action3d, load_utkinect
+    from streamer.io.kinect_csv import load_kinect_csv
 
     files = _sources(args.format, args.src)
     out = Path(args.outdir)
@@ -51,8 +61,14 @@ def run(args) -> int:
                 clip = load_msr_action3d(f, level=not args.no_level)
             elif args.format == "utkinect":
                 clip = load_utkinect(f, fps=args.fps or 15.0, level=not args.no_level)
-            else:
+            elif args.format == "amc":
                 clip = load_asf_amc(f, fps=args.fps or 30.0)
+            elif args.format == "bvh":
+                clip = load_bvh(f, up=args.up, label=args.label, fps=args.fps)
+                clip.subject = args.subject
+            else:
+                clip = load_kinect_csv(f, fps=args.fps, label=args.label, subject=args.subject,
+                                       level=not args.no_level)
         except SchemaError as e:
             failed.append(f"{f.name}: {e}")
             continue

@@ -94,6 +94,33 @@ def _finish(j: np.ndarray, floor: str) -> np.ndarray:
     return j
 
 
+def uniform_grid(t_src: np.ndarray, values: np.ndarray, fps: float,
+                 max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``values`` (N, C) at increasing times ``t_src`` (N,) seconds from 0 → (n, C) on the
+    grid k / fps; each column linearly interpolated between its finite samples, NaN where those
+    around a grid point are more than ``max_gap_s`` apart; and (n,) the index of the source row
+    nearest each grid point."""
+    values = np.asarray(values, np.float64)
+    if len(t_src) == 1:
+        return values[:1].copy(), np.zeros(1, np.int64)
+    n = int(np.floor(t_src[-1] * fps + 0.01)) + 1      # (a last row 1 % of a frame early still counts)
+    t = np.arange(n) / fps
+    res = np.full((n, values.shape[1]), np.nan)
+    for c in range(values.shape[1]):
+        ok = np.isfinite(values[:, c])
+        ts = t_src[ok]
+        if len(ts) < 2:
+            continue
+        res[:, c] = np.interp(t, ts, values[ok, c])
+        k = np.clip(np.searchsorted(ts, t, side="right"), 1, len(ts) - 1)
+        far = (ts[k] - ts[k - 1]) > max_gap_s + 1e-9
+        far |= (t < ts[0] - 0.5 / fps) | (t > ts[-1] + 0.5 / fps)     # before the first / after the last sample
+        res[far, c] = np.nan
+    k = np.clip(np.searchsorted(t_src, t, side="right"), 1, len(t_src) - 1)
+    near = np.where(np.abs(t_src[k] - t) < np.abs(t - t_src[k - 1]), k, k - 1)
+    return res, near
+
+
 def _numbers(path: str | Path, what: str) -> np.ndarray:
     """A whitespace-separated text table → (rows, columns) float64; SchemaError names the file."""
     try:
@@ -163,13 +190,9 @@ def load_utkinect(path: str | Path, labels: str | Path | None = None, fps: float
     fr = raw[:, 0]
     keep = np.append(np.diff(fr) > 0, True)          # of repeated frame numbers keep the last
     fr, xyz = fr[keep], raw[keep, 1:].reshape(-1, 20, 3)
-    t_src = (fr - fr[0]) / kinect_fps
-    n = int(np.floor(t_src[-1] * fps)) + 1
-    t = np.arange(n) / fps
-    flat = xyz.reshape(len(fr), -1)
-    res = np.stack([np.interp(t, t_src, flat[:, c]) for c in range(flat.shape[1])], 1).reshape(n, 20, 3)
-    k = np.clip(np.searchsorted(t_src, t, side="right"), 1, len(t_src) - 1)
-    res[(t_src[k] - t_src[k - 1]) > max_gap_s + 1e-9] = np.nan
+    res, _ = uniform_grid((fr - fr[0]) / kinect_fps, xyz.reshape(len(fr), -1), fps, max_gap_s)
+    n = len(res)
+    res = res.reshape(n, 20, 3)
     j, tilt = _select(res @ _KINECT_TO_WORLD.T, _KINECT_MAP), 0.0
     if level:
         j, tilt = level_pitch(j, fps)

@@ -1,0 +1,149 @@
+"""Kinect skeletons exported as CSV → :class:`~streamer.io.clips.Clip` in our 16-joint skeleton.
+
+Layout: a header row, then one row per frame; one column per joint coordinate named
+``<Joint>_X`` / ``<Joint> X`` / ``<Joint>.x`` (any case; Kinect SDK v1 joint names —
+``HipCenter Spine ShoulderCenter Head ShoulderLeft ElbowLeft WristLeft HandLeft ShoulderRight
+ElbowRight WristRight HandRight HipLeft KneeLeft AnkleLeft FootLeft HipRight KneeRight AnkleRight
+FootRight`` — or their SDK v2 names ``SpineBase SpineMid SpineShoulder``), metres in the sensor's
+camera space, and a time column (``time``, ``timestamp`` or ``t``, optionally with a unit:
+``time_s``, ``timestamp (ms)``, …; without a unit seconds, milliseconds, microseconds or
+nanoseconds are told apart by the median frame step). Other columns are ignored, except an
+optional ``label`` / ``action`` column: frame-wise action names (empty = none), whose runs
+become the clip's ``segments``. Empty cells and all-zero joints (Kinect's "not tracked") are
+missing.
+
+Joints map as for MSR/UTKinect (:data:`streamer.io.importers._KINECT_MAP`: wrists → ``*_hand``,
+ankles → ``*_foot``; Kinect's Left/Right are the performer's own); Kinect's y-up camera frame
+(x to the sensor's left, y up, z out of the sensor) becomes our z-up world (−x, z, y), the
+sensor's pitch is undone and the floor put under the ankles like the other Kinect importers.
+Rows are resampled onto a uniform ``fps`` grid (default: the median rate, rounded) across gaps
+up to ``max_gap_s`` (longer gaps → NaN).
+"""
+from __future__ import annotations
+
+import csv
+import re
+from pathlib import Path
+
+import numpy as np
+
+from streamer.errors import SchemaError
+from streamer.io.clips import Clip
+from streamer.io.importers import _KINECT_MAP, _KINECT_TO_WORLD, _finish, _select, level_pitch, uniform_grid
+
+KINECT_V1 = ("HipCenter", "Spine", "ShoulderCenter", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft",
+             "HandLeft", "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft",
+             "AnkleLeft", "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight")
+_ALIASES = {"spinebase": "hipcenter", "spinemid": "spine", "spineshoulder": "shouldercenter",
+            "hipcentre": "hipcenter", "shouldercentre": "shouldercenter"}
+_COORD = re.compile(r"^(?P<joint>.*?[a-z])[\s_.:-]*(?P<axis>[xyz])$", re.I)
+_TIME = re.compile(r"^(time|timestamp|t)[\s_.(\[-]*(?P<unit>s|sec|ms|us|µs|ns)?[)\]]?$", re.I)
+_UNIT = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
+_LABEL_COLUMNS = ("label", "action")
+
+
+def _key(name: str) -> str:
+    k = re.sub(r"[^a-z0-9]", "", name.lower())
+    return _ALIASES.get(k, k)
+
+
+def _columns(header: list[str], path: str) -> tuple[dict[tuple[int, int], int], int | None, float | None, int | None]:
+    """(joint index, axis) → column, time column, its unit (s per unit; None = guess), label column."""
+    want = {_key(n): i for i, n in enumerate(KINECT_V1)}
+    coords: dict[tuple[int, int], int] = {}
+    t_col = t_unit = lab_col = None
+    for c, raw in enumerate(header):
+        name = raw.strip()
+        m = _TIME.match(name)
+        if m and t_col is None:
+            t_col, t_unit = c, _UNIT.get((m.group("unit") or "").lower())
+            continue
+        if name.lower() in _LABEL_COLUMNS and lab_col is None:
+            lab_col = c
+            continue
+        m = _COORD.match(name)
+        if m and _key(m.group("joint")) in want:
+            coords[(want[_key(m.group("joint"))], "xyz".index(m.group("axis").lower()))] = c
+    need = sorted({KINECT_V1[i] for i in _KINECT_MAP.values()})
+    missing = [n for n in need if any((KINECT_V1.index(n), a) not in coords for a in range(3))]
+    if missing:
+        raise SchemaError(f"Kinect CSV {path}: no X/Y/Z columns for {', '.join(missing)}",
+                          "name them like HipCenter_X, HipCenter Y, … (Kinect v1 joint names)")
+    return coords, t_col, t_unit, lab_col
+
+
+def _seconds(t: np.ndarray, unit: float | None, path: str) -> np.ndarray:
+    if unit is None:
+        step = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+        for u, (lo, hi) in ((1.0, (0.004, 0.25)), (1e-3, (4, 250)), (1e-6, (4e3, 2.5e5)), (1e-9, (4e6, 2.5e8))):
+            if lo <= step <= hi:
+                unit = u
+                break
+        else:
+            raise SchemaError(f"Kinect CSV {path}: cannot tell the time unit from a median step of {step:g}",
+                              "name the column time_s, time_ms, time_us or time_ns")
+    return (t - t[0]) * unit
+
+
+def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "", subject: str = "",
+                    max_gap_s: float = 0.3, level: bool = True) -> Clip:
+    """One Kinect skeleton CSV (module docstring). ``label``: the clip's action when the file
+    has no label column (default: the file stem); ``fps``: output rate (default: the median
+    rate of the rows, rounded)."""
+    path = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as e:
+        raise SchemaError(f"Kinect CSV {path}: cannot read ({e})") from None
+    first = text.split("\n", 1)[0]
+    sep = max(",;\t", key=first.count)          # the header's most frequent of , ; tab
+    rows = list(csv.reader(text.splitlines(), delimiter=sep))
+    if len(rows) < 2:
+        raise SchemaError(f"Kinect CSV {path}: needs a header row and at least one frame")
+    coords, t_col, t_unit, lab_col = _columns(rows[0], path)
+    body = [r for r in rows[1:] if any(x.strip() for x in r)]
+    width = max(coords.values()) + 1
+
+    def num(r: list[str], c: int) -> float:
+        try:
+            return float(r[c]) if c < len(r) and r[c].strip() else np.nan
+        except ValueError:
+            raise SchemaError(f"Kinect CSV {path}: {r[c]!r} in column {rows[0][c]!r} is not a number") from None
+
+    short = next((k for k, r in enumerate(body) if len(r) < width), None)
+    if short is not None:
+        raise SchemaError(f"Kinect CSV {path}: row {short + 2} has {len(body[short])} cells, the header {len(rows[0])}")
+    xyz = np.full((len(body), len(KINECT_V1), 3), np.nan)
+    for (j, a), c in coords.items():
+        xyz[:, j, a] = [num(r, c) for r in body]
+    xyz[np.all(xyz == 0.0, axis=-1)] = np.nan
+    if t_col is None:
+        if fps is None:
+            raise SchemaError(f"Kinect CSV {path}: no time column", "add a time column (time_s) or pass --fps")
+        t_src = np.arange(len(body)) / float(fps)
+    else:
+        t_src = _seconds(np.array([num(r, t_col) for r in body]), t_unit, path)
+        if not np.all(np.isfinite(t_src)) or np.any(np.diff(t_src) <= 0):
+            raise SchemaError(f"Kinect CSV {path}: the time column must increase from row to row")
+    if fps is None:
+        fps = float(max(1, round(1.0 / np.median(np.diff(t_src))))) if len(t_src) > 1 else 30.0
+    res, near = uniform_grid(t_src, xyz.reshape(len(body), -1), fps, max_gap_s)
+    j = _select(res.reshape(-1, len(KINECT_V1), 3) @ _KINECT_TO_WORLD.T, _KINECT_MAP)
+    tilt = 0.0
+    if level:
+        j, tilt = level_pitch(j, fps)
+    clip = Clip(joints=_finish(j, "kinect").astype(np.float32), fps=float(fps), subject=subject, path=path,
+                extra={"dataset": "kinect-csv", "tilt_deg": tilt})
+    names = [body[k][lab_col].strip() if lab_col is not None and lab_col < len(body[k]) else "" for k in near]
+    if lab_col is None or not any(names):
+        clip.label = label or Path(path).stem
+        return clip
+    segs, labs, start = [], [], 0
+    for k in range(1, len(names) + 1):
+        if k == len(names) or names[k] != names[start]:
+            if names[start]:
+                segs.append((start, k))
+                labs.append(names[start])
+            start = k
+    clip.segments, clip.segment_labels = np.array(segs, np.int64), tuple(labs)
+    return clip

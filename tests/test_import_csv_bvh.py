@@ -1,0 +1,136 @@
+"""``streamer import-clips kinect-csv`` / ``bvh``: a known pose through the Kinect CSV importer
+(axes, the performer's left/right, units, gaps, labels), its errors, the CLI, and a UTKinect
+recording written as CSV matching the UTKinect importer (shared data, skipped when absent)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from streamer.cli import main
+from streamer.errors import SchemaError
+from streamer.io.clips import load_clip
+from streamer.io.importers import KINECT_ANKLE_M, load_utkinect
+from streamer.io.kinect_csv import KINECT_V1, load_kinect_csv
+from streamer.skeleton import JOINT_INDEX as J
+
+# a performer facing the sensor 2.5 m away, LEFT hand raised above the head, in OUR world frame
+# (z up, performer facing -y, their left = +x), Kinect v1 joints
+WORLD = {"HipCenter": (0, 0, 1.0), "Spine": (0, 0, 1.2), "ShoulderCenter": (0, 0, 1.45), "Head": (0, 0, 1.65),
+         "ShoulderLeft": (0.2, 0, 1.42), "ElbowLeft": (0.25, 0, 1.7), "WristLeft": (0.27, 0, 1.95),
+         "HandLeft": (0.27, 0, 2.02), "ShoulderRight": (-0.2, 0, 1.42), "ElbowRight": (-0.22, 0, 1.15),
+         "WristRight": (-0.23, 0, 0.9), "HandRight": (-0.23, 0, 0.83), "HipLeft": (0.1, 0, 0.95),
+         "KneeLeft": (0.1, 0, 0.52), "AnkleLeft": (0.1, 0, 0.1), "FootLeft": (0.1, -0.1, 0.05),
+         "HipRight": (-0.1, 0, 0.95), "KneeRight": (-0.1, 0, 0.52), "AnkleRight": (-0.1, 0, 0.1),
+         "FootRight": (-0.1, -0.1, 0.05)}
+
+
+def _to_kinect(p):
+    """Our world point → Kinect camera space (x to the sensor's left, y up, z away from the
+    sensor), the sensor 0.8 m above the floor at world y = -2.5 looking along +y."""
+    x, y, z = p
+    return (-x, z - 0.8, y + 2.5)
+
+
+def _write_csv(path, times, style="_", sep=",", label=None, drop=()):
+    cols = [f"{n}{style}{a}" for n in KINECT_V1 for a in "XYZ"]
+    head = ["time_ms", *cols] + (["label"] if label else [])
+    lines = [sep.join(head)]
+    for k, t in enumerate(times):
+        vals = []
+        for n in KINECT_V1:
+            x, y, z = _to_kinect(WORLD[n])
+            vals += ["", "", ""] if (k, n) in drop else [f"{x + 0.001 * k:.4f}", f"{y:.4f}", f"{z:.4f}"]
+        lines.append(sep.join([f"{t:.3f}", *vals] + ([label[k]] if label else [])))
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_known_pose_lands_in_our_world_frame_with_the_performers_sides(tmp_path):
+    times = np.array([0, 33.333, 66.667, 100, 133.333, 166.667, 200])   # ms, 30 fps
+    c = load_kinect_csv(_write_csv(tmp_path / "pose.csv", times), subject="p1")
+    assert c.fps == 30.0 and c.n_frames == 7 and c.label == "pose" and c.subject == "p1"
+    j = c.joints[0].astype(float)
+    assert np.all(np.isfinite(j))
+    assert np.argmax(j[:, 2]) == J["l_hand"]                        # the raised hand is our l_hand
+    assert j[J["l_shoulder"], 0] > j[J["r_shoulder"], 0] and j[J["l_hand"], 0] > j[J["pelvis"], 0]
+    assert j[J["head"], 2] > j[J["neck"], 2] > j[J["chest"], 2] > j[J["pelvis"], 2]  # z up
+    assert min(j[J["l_foot"], 2], j[J["r_foot"], 2]) == pytest.approx(KINECT_ANKLE_M, abs=1e-3)  # Kinect ankles
+    assert j[J["pelvis"], :2] == pytest.approx([0, 0], abs=0.01)     # performer at the origin
+    # the body faces -y: forward = left x up
+    left = j[J["l_shoulder"]] - j[J["r_shoulder"]]
+    assert np.cross(left, [0, 0, 1]) @ [0, -1, 0] > 0.3
+    # relative geometry is the known pose's (up to the shift): hand above shoulder by 0.6 m
+    assert j[J["l_hand"], 2] - j[J["l_shoulder"], 2] == pytest.approx(1.95 - 1.42, abs=1e-3)
+    # Kinect +x (the sensor's left) is the performer's right: the per-frame drift of +1 mm in Kinect x
+    assert c.joints[6, J["head"], 0] - c.joints[0, J["head"], 0] == pytest.approx(-0.006, abs=1e-4)
+
+
+def test_header_styles_separators_gaps_and_labels(tmp_path):
+    t = np.arange(12) * 1 / 30                                        # seconds, unit guessed
+    lab = ["", "", "wave", "wave", "wave", "", "clap", "clap", "clap", "clap", "", ""]
+    p = _write_csv(tmp_path / "a.csv", t * 1000, style=" ", sep=";", label=lab,
+                   drop={(5, "HandLeft"), (5, "WristRight")} | {(k, "WristLeft") for k in range(8, 12)})
+    text = p.read_text().replace("time_ms", "Timestamp")              # no unit: milliseconds by the step
+    p.write_text(text)
+    c = load_kinect_csv(p)
+    assert c.is_continuous and c.segment_labels == ("wave", "clap")
+    assert c.segments.tolist() == [[2, 5], [6, 10]]
+    assert np.isfinite(c.joints[:8, J["l_hand"]]).all()               # our l_hand is WristLeft, not HandLeft
+    assert np.isnan(c.joints[8:, J["l_hand"]]).all()                  # ... missing from row 8 on
+    np.testing.assert_allclose(c.joints[5, J["r_hand"]], c.joints[[4, 6], J["r_hand"]].mean(0), atol=1e-4)  # bridged
+    d = _write_csv(tmp_path / "gap.csv", [0, 33.3, 66.7, 600, 633.3])  # a 0.53 s gap
+    g = load_kinect_csv(d, max_gap_s=0.3)
+    assert g.n_frames == 20 and np.isnan(g.joints[3:17]).all() and np.isfinite(g.joints[[0, 1, 2, 18, 19]]).all()
+
+
+def test_bad_csv_files_raise_one_clear_error(tmp_path):
+    (tmp_path / "cols.csv").write_text("time,HipCenter_X,HipCenter_Y\n0,1,2\n")
+    with pytest.raises(SchemaError, match=r"no X/Y/Z columns for .*AnkleLeft"):
+        load_kinect_csv(tmp_path / "cols.csv")
+    p = _write_csv(tmp_path / "t.csv", [0, 33, 33, 66])
+    with pytest.raises(SchemaError, match="time column must increase"):
+        load_kinect_csv(p)
+    p = _write_csv(tmp_path / "n.csv", [0, 33, 66])
+    lines = p.read_text().splitlines()
+    cells = lines[2].split(",")
+    cells[1] = "abc"
+    lines[2] = ",".join(cells)
+    p.write_text("\n".join(lines))
+    with pytest.raises(SchemaError, match=r"'abc' in column .* is not a number"):
+        load_kinect_csv(p)
+    p.write_text("\n".join(p.read_text().splitlines()[:1]))
+    with pytest.raises(SchemaError, match="at least one frame"):
+        load_kinect_csv(p)
+
+
+def test_cli_imports_kinect_csv_and_bvh(tmp_path, capsys):
+    from test_importers import _bvh_text
+    src = tmp_path / "src"
+    src.mkdir()
+    _write_csv(src / "wave.csv", np.arange(30) * 33.333)
+    (src / "bad.csv").write_text("time,x\n0,1\n")
+    (src / "walk.bvh").write_text(_bvh_text())
+    assert main(["import-clips", "kinect-csv", str(src), str(tmp_path / "out"), "--subject", "s07",
+                 "--label", "wave"]) == 0
+    out = capsys.readouterr().out
+    assert "wrote 1 clips" in out and "1 failed" in out and "bad.csv" in out
+    c = load_clip(tmp_path / "out" / "wave.npz")
+    assert (c.label, c.subject, c.fps, c.n_frames) == ("wave", "s07", 30.0, 30)
+    assert main(["import-clips", "bvh", str(src / "walk.bvh"), str(tmp_path / "b"), "--subject", "bd"]) == 0
+    b = load_clip(tmp_path / "b" / "walk.npz")
+    assert b.label == "walk" and b.subject == "bd" and b.n_frames == 2
+
+
+def test_utkinect_recording_as_csv_equals_the_utkinect_importer(shared_data, tmp_path):
+    src = shared_data / "utkinect-action3d" / "joints" / "joints_s03_e02.txt"
+    raw = np.loadtxt(src)
+    keep = np.append(np.diff(raw[:, 0]) > 0, True)
+    raw = raw[keep]
+    head = ["Time (s)"] + [f"{n}_{a}" for n in KINECT_V1 for a in "XYZ"]
+    rows = [",".join(head)] + [",".join([f"{(r[0] - raw[0, 0]) / 30.0:.6f}"] + [f"{v:.6f}" for v in r[1:]])
+                               for r in raw]
+    (tmp_path / "s03.csv").write_text("\n".join(rows))
+    a = load_utkinect(src)
+    b = load_kinect_csv(tmp_path / "s03.csv", fps=15.0)
+    assert a.n_frames == b.n_frames
+    np.testing.assert_allclose(b.joints, a.joints, atol=2e-5, equal_nan=True)

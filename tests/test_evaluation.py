@@ -2,6 +2,7 @@
 assignment against brute force, segmental F1 against an independent frame-wise implementation
 of the MS-TCN convention, frame accuracy and latency."""
 import itertools
+import json
 
 import numpy as np
 import pytest
@@ -74,6 +75,8 @@ def test_latency_of_matched_units_and_pooling():
     assert (total.n, total.correct, total.segmental_units) == (4, 3, 4)
     assert total.f1[0.5] == [3, 0, 1]
     assert total.latency_quantile(0.5) == pytest.approx(0.35)
+    again = type(total).from_dict(json.loads(json.dumps(total.to_dict())))
+    assert again == total and again.f1_score(0.5) == total.f1_score(0.5)
 
 
 def _brute_force_best_total(ov: np.ndarray) -> int:

@@ -104,6 +104,6 @@ def run(args: argparse.Namespace) -> int:
         with open(args.json, "w") as f:
             json.dump({**{k: _num(v) for k, v in total.summary().items()}, "classes": classes,
                        "per_class": per_class, "confusion": conf.tolist(), "clips": per_clip,
-                       "skipped": sel.skipped}, f, indent=1)
+                       "skipped": sel.skipped, "score": total.to_dict()}, f, indent=1)
     print(f"accuracy: {total.accuracy:.4f} f1_50: {total.f1_score(0.5):.4f}")
     return 0

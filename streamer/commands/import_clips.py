@@ -31,6 +31,8 @@ def add_arguments(p) -> None:
     p.add_argument("--label", default="", help="bvh / kinect-csv: the clips' action label (default: file name)")
     p.add_argument("--subject", default="", help="bvh / kinect-csv: the performer (for subject splits)")
     p.add_argument("--up", choices=("y", "z"), default="y", help="bvh: the file's up axis (default y)")
+    p.add_argument("--labels", metavar="FILE", help="utkinect: the action label file (default: actionLabel.txt "
+                                                     "beside the recordings; e.g. actionLabel_modified.txt)")
 
 
 def _sources(fmt: str, src: list[str]) -> list[Path]:
@@ -52,6 +54,8 @@ def run(args) -> int:
     from streamer.io.kinect_csv import load_kinect_csv
 
     files = _sources(args.format, args.src)
+    if args.labels and not Path(args.labels).is_file():
+        raise ConfigError(f"--labels {args.labels!r} does not exist", "give the UTKinect actionLabel file")
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     n, failed = 0, []
@@ -60,7 +64,7 @@ def run(args) -> int:
             if args.format == "msr":
                 clip = load_msr_action3d(f, level=not args.no_level)
             elif args.format == "utkinect":
-                clip = load_utkinect(f, fps=args.fps or 15.0, level=not args.no_level)
+                clip = load_utkinect(f, labels=args.labels, fps=args.fps or 15.0, level=not args.no_level)
             elif args.format == "amc":
                 clip = load_asf_amc(f, fps=args.fps or 30.0)
             elif args.format == "bvh":

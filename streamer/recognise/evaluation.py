@@ -35,6 +35,7 @@ the time the true unit ended (callers give both clocks: stream time offline, arr
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -200,6 +201,18 @@ class UnitScore:
             if t in idx:
                 m[idx[t], idx.get(p, len(classes))] += 1
         return m
+
+    def to_dict(self) -> dict:
+        """Everything, JSON-able (``streamer evaluate --json`` key ``score``); :meth:`from_dict` inverts it."""
+        d = dataclasses.asdict(self)
+        d["f1"] = {str(t): c for t, c in self.f1.items()}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> UnitScore:
+        d = dict(d)
+        d["f1"] = {float(t): list(c) for t, c in d.get("f1", {}).items()}
+        return cls(**d)
 
     def summary(self) -> dict:
         """The headline numbers as a JSON-able dict."""

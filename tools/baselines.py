@@ -1,0 +1,100 @@
+"""Plain baselines for ``tools/eval_real.py``, measured in the same run as ours: what a careful
+newcomer would try first on skeleton clips. Both classify given units (a clip, or a true unit
+cut out of a continuous recording: they are told the boundaries ours has to find).
+
+Shared normalisation (:func:`normalise`): missing joints filled from their nearest observation
+in time; every frame pelvis-centred; the clip turned about z so its mean across-the-body
+direction (left minus right hip + shoulder) is +x (the performer then faces −y); scaled by the
+clip's median pelvis–neck distance.
+
+* **Logistic regression** (:func:`lr_baseline`): the normalised clip resampled to 20 frames
+  (linear in time), its 15 non-pelvis joints (45 numbers a frame) and their frame-to-frame
+  differences → 1,800 features, standardised, multinomial L2 logistic regression (C = 1,
+  scikit-learn). The issue quotes this at 71.3 % on MSR Action3D AS1–3.
+* **Gaussian HMM** (:func:`hmm_baseline`): per-frame features = the 45 normalised coordinates
+  and their velocity (per second), standardised over the training frames; one hmmlearn
+  ``GaussianHMM`` per class (5 states, diagonal covariances, 25 EM iterations); a unit gets the
+  class of the highest log-likelihood.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from streamer.skeleton import JOINT_INDEX as J
+
+BODY = [i for i in range(16) if i != J["pelvis"]]
+
+
+def fill_missing(j: np.ndarray) -> np.ndarray:
+    """(T, 16, 3) with NaN joints replaced by their nearest observed value in time (0 if never seen)."""
+    j = np.array(j, np.float64)
+    t = np.arange(len(j))
+    for k in range(j.shape[1]):
+        ok = np.isfinite(j[:, k]).all(axis=1)
+        if not ok.any():
+            j[:, k] = 0.0
+        elif not ok.all():
+            idx = np.flatnonzero(ok)
+            near = idx[np.clip(np.searchsorted(idx, t), 0, len(idx) - 1)]
+            prev = idx[np.clip(np.searchsorted(idx, t) - 1, 0, len(idx) - 1)]
+            use = np.where(np.abs(prev - t) <= np.abs(near - t), prev, near)
+            j[~ok, k] = j[use[~ok], k]
+    return j
+
+
+def normalise(j: np.ndarray) -> np.ndarray:
+    """Pelvis-centred, yaw- and size-normalised (T, 16, 3) (module docstring)."""
+    j = fill_missing(j)
+    x = j - j[:, J["pelvis"]][:, None]
+    across = (x[:, J["l_hip"]] - x[:, J["r_hip"]] + x[:, J["l_shoulder"]] - x[:, J["r_shoulder"]]).mean(axis=0)
+    a = np.arctan2(across[1], across[0])
+    c, s = np.cos(-a), np.sin(-a)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    size = np.median(np.linalg.norm(x[:, J["neck"]], axis=1))
+    return x @ R.T / max(float(size), 1e-6)
+
+
+def lr_features(j: np.ndarray, n: int = 20) -> np.ndarray:
+    x = normalise(j)[:, BODY].reshape(len(j), -1)
+    src = np.linspace(0.0, 1.0, len(x)) if len(x) > 1 else np.zeros(1)
+    dst = np.linspace(0.0, 1.0, n)
+    r = np.stack([np.interp(dst, src, x[:, c]) for c in range(x.shape[1])], axis=1)
+    return np.concatenate([r.ravel(), np.diff(r, axis=0, prepend=r[:1]).ravel()])
+
+
+def lr_baseline(train: list[tuple[np.ndarray, str]], test: list[tuple[np.ndarray, str]]) -> list[str]:
+    """Predicted labels of ``test`` units ((T, 16, 3) joints, label) after fitting on ``train``."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import StandardScaler
+    X = np.array([lr_features(j) for j, _ in train])
+    sc = StandardScaler().fit(X)
+    m = LogisticRegression(C=1.0, max_iter=3000).fit(sc.transform(X), [y for _, y in train])
+    return list(m.predict(sc.transform(np.array([lr_features(j) for j, _ in test]))))
+
+
+def frame_features(j: np.ndarray, fps: float) -> np.ndarray:
+    x = normalise(j)[:, BODY].reshape(len(j), -1)
+    return np.concatenate([x, np.diff(x, axis=0, prepend=x[:1]) * fps], axis=1)
+
+
+def hmm_baseline(train: list[tuple[np.ndarray, str]], test: list[tuple[np.ndarray, str]], fps: float,
+                 n_states: int = 5, seed: int = 0) -> list[str]:
+    """Predicted labels of ``test`` units by per-class Gaussian HMMs (module docstring)."""
+    from hmmlearn.hmm import GaussianHMM
+    logging.getLogger("hmmlearn").setLevel(logging.ERROR)   # "not converging" notes at 25 iterations
+    feats = [(frame_features(j, fps), y) for j, y in train]
+    allf = np.concatenate([f for f, _ in feats])
+    mu, sd = allf.mean(axis=0), allf.std(axis=0) + 1e-6
+    models = {}
+    for c in sorted({y for _, y in feats}):
+        seqs = [(f - mu) / sd for f, y in feats if y == c]
+        k = max(1, min(n_states, min(len(s) for s in seqs)))
+        m = GaussianHMM(n_components=k, covariance_type="diag", n_iter=25, random_state=seed, min_covar=1e-2)
+        models[c] = m.fit(np.concatenate(seqs), [len(s) for s in seqs])
+    out = []
+    for j, _ in test:
+        f = (frame_features(j, fps) - mu) / sd
+        out.append(max(models, key=lambda c: models[c].score(f)))
+    return out

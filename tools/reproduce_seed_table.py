@@ -303,9 +303,11 @@ def write_report(args, res, settings, sizes, elapsed, decoders):
               "connected": "Connected class-HMM decoder (`--decoder connected`, default)"}
     if decoders:
         lines += ["## (b) Online: the recogniser must also find the unit boundaries", "",
-                  "Same streams, replayed online through `streamer.recognise.recognizer.Recognizer`; a true "
-                  "unit counts as correct when the label covering most of it is its class "
-                  "(`streamer.recognise.evaluation.match_units`); [ins] = extra labelled units.", ""]
+                  "Same streams, replayed online through `streamer.recognise.recognizer.Recognizer`; true "
+                  "units and final labels are matched one-to-one by maximum overlap and a unit is correct "
+                  "when its label has its class (a label is credited once: a merge leaves a unit unlabelled; "
+                  "`streamer.recognise.evaluation.match_units`, docs/scoring.md); [ins] = labels matched to "
+                  "no unit.", ""]
         for dec in decoders:
             lines += [f"### {titles[dec]}", ""] + _table(res, settings, sizes, dec, True)
     best = max(res[(c, n, "given")][0] for c in settings for n in sizes)

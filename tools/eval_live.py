@@ -64,7 +64,7 @@ import numpy as np
 
 from streamer.commands.demo import default_model, write_config
 from streamer.io.recording import RecordingReader
-from streamer.recognise.evaluation import match_units
+from streamer.recognise.evaluation import format_summary, match_units
 from streamer.runtime.subscribe import Subscription
 
 TOPICS = ["recognise/labels", "camera/units", "pose/joints", "segment/segments", "camera/heartbeat",
@@ -315,6 +315,7 @@ def main(argv=None) -> int:
     pooled = match_units([], [])
     for r in allr:
         pooled.extend(r["score"])
+    print("\n".join("pooled live " + x for x in format_summary(pooled)))
     print(f"live_accuracy: {sum(r['correct'] for r in allr) / max(n, 1):.3f} live_f1_50: {pooled.f1_score(0.5):.3f} "
           f"provisional_labels: {sum(r['provisional'] for r in allr)} "
           f"final_latency_p50_s: {np.median(lat) if lat else float('nan'):.3f} "

@@ -220,8 +220,9 @@ def main(argv=None) -> int:
             rows[name]["live"] = live(results[0]["model"], clips, a.speed, log)
     print()
     print("\n".join(table(rows, a)))
-    ours = np.mean([(r["streamed"] or r["ours"]).accuracy for r in rows.values()])
-    lr, hm = (np.mean([r[k] for r in rows.values()]) for k in ("lr", "hmm"))
+    main_rows = [rows[k] for k in spec["splits"]]          # the protocol's own splits (not --all20)
+    ours = np.mean([(r["streamed"] or r["ours"]).accuracy for r in main_rows])
+    lr, hm = (np.mean([r[k] for r in main_rows]) for k in ("lr", "hmm"))
     print(f"\n{a.dataset}{' validation' if a.validation else ''}: ours {ours:.3f} lr {lr:.3f} hmm {hm:.3f}")
     log.close()
     return 0
@@ -246,9 +247,10 @@ def table(rows: dict, a) -> list[str]:
             cells.append(f"{o.accuracy:.1%} ({o.correct}/{o.n})")
         cells += [f"{r['lr']:.1%}", f"{r['hmm']:.1%}", f"{r['train_s']:.0f} s"]
         out.append("| " + " | ".join(cells) + " |")
-    if len(rows) > 1:
-        m = [np.mean([r[k] if k != "ours" else r["ours"].accuracy for r in rows.values()]) for k in ("ours", "lr", "hmm")]
-        out.append(f"| mean | | {m[0]:.1%} | {m[1]:.1%} | {m[2]:.1%} | |")
+    own = [rows[k] for k in SETS[a.dataset]["splits"]]
+    if len(own) > 1:
+        m = [np.mean([r[k] if k != "ours" else r["ours"].accuracy for r in own]) for k in ("ours", "lr", "hmm")]
+        out.append(f"| mean of {', '.join(SETS[a.dataset]['splits'])} | | {m[0]:.1%} | {m[1]:.1%} | {m[2]:.1%} | |")
     if not a.validation:
         out.append(f"\npublished: {SETS[a.dataset]['published']} (as listed in ../shared/data/README.md and the issue)")
     if any("live" in r for r in rows.values()):

@@ -48,6 +48,35 @@ def available_devices() -> list[Any]:
     return list(import_depthai().Device.getAllAvailableDevices())
 
 
+NO_DEVICE_REMEDY = ("plug in the OAK camera (USB3 cable), check udev rules "
+                    "(/etc/udev/rules.d/80-movidius.rules) and that no other program holds it")
+
+
+def find_device(device_id: str | None = None) -> Any:
+    """The ``DeviceInfo`` of the first available device (or of ``device_id``); CaptureError if none."""
+    devs = available_devices()
+    if not devs:
+        raise CaptureError("no DepthAI device found", NO_DEVICE_REMEDY)
+    if not device_id:
+        return devs[0]
+    match = [d for d in devs if device_id in (d.getDeviceId(), d.name)]
+    if not match:
+        raise CaptureError(f"DepthAI device {device_id!r} not found", f"available: {[d.getDeviceId() for d in devs]}")
+    return match[0]
+
+
+def read_device_calibration(device_id: str | None = None) -> tuple[str, Any]:
+    """(device id, its ``CalibrationHandler``): opens the device briefly (not while a pipeline holds it)."""
+    dai = import_depthai()
+    info = find_device(device_id)
+    try:
+        with dai.Device(info) as dev:
+            return info.getDeviceId(), dev.readCalibration()
+    except RuntimeError as e:
+        raise CaptureError(f"DepthAI device {info.getDeviceId()} does not open or has no calibration: {e}",
+                           "replug it; another process may be using it") from None
+
+
 class DepthAISource:
     """A hardware-synced DepthAI camera set (or its host-side replay).
 
@@ -61,12 +90,18 @@ class DepthAISource:
     replay : {camera name: video file} — host-only replay instead of a device.
     stall_s : live only — no synced set for this long raises CaptureError (a stalled device
         or a socket without a sensor never completes a set).
+    calibration_json : a depthai calibration JSON (``eepromToJsonFile``) used instead of the
+        device's EEPROM by :meth:`calibration` (the only calibration a replay has).
+
+    After the first synced set, ``frame_intrinsics`` maps each camera to the (3, 3) intrinsics
+    and (w, h) size the device attached to its frames (``ImgFrame.getTransformation()``), when it
+    attached plausible ones (a replay attaches an identity).
     """
 
     def __init__(self, cameras: Sequence[str] = ("left", "right"), sockets: Sequence[str] = ("CAM_B", "CAM_C"),
                  size: tuple[int, int] = (640, 400), fps: float = 30.0, device_id: str | None = None,
                  sync_ms: float = 10.0, replay: Mapping[str, str] | None = None, queue_size: int = 4,
-                 stall_s: float = 5.0):
+                 stall_s: float = 5.0, calibration_json: str | None = None):
         self.cameras = tuple(replay.keys()) if replay else tuple(cameras)
         self.sockets = tuple(sockets)
         if not replay and len(self.sockets) != len(self.cameras):
@@ -78,24 +113,33 @@ class DepthAISource:
         self._live = not replay
         self.stall_s = float(stall_s)
         self._last_set = 0.0
+        self._device: Any = None
+        self.device_name = "replay"
+        self.calibration_json = calibration_json
+        self.frame_intrinsics: dict[str, tuple[Any, tuple[int, int]]] | None = None
+
+    def calibration(self) -> Any:
+        """The ``dai.CalibrationHandler`` of the opened device (or ``calibration_json``); None for
+        a replay without one."""
+        if self.calibration_json:
+            from streamer.capture.oak_calibration import load_handler
+            return load_handler(self.calibration_json)
+        if self._device is None:
+            return None
+        try:
+            return self._device.readCalibration()
+        except RuntimeError as e:
+            raise CaptureError(f"DepthAI device {self.device_name} has no readable calibration: {e}",
+                               "calibrate with a board (streamer calibrate --videos …)") from None
 
     def open(self) -> None:
         dai = import_depthai()
         if self._live:
-            devs = available_devices()
-            if not devs:
-                raise CaptureError("no DepthAI device found",
-                                   "plug in the OAK camera (USB3 cable), check udev rules "
-                                   "(/etc/udev/rules.d/80-movidius.rules) and that no other program holds it")
-            info = devs[0]
-            if self.device_id:
-                match = [d for d in devs if self.device_id in (d.getDeviceId(), d.name)]
-                if not match:
-                    raise CaptureError(f"DepthAI device {self.device_id!r} not found",
-                                       f"available: {[d.getDeviceId() for d in devs]}")
-                info = match[0]
+            info = find_device(self.device_id)
             try:
-                p = dai.Pipeline(dai.Device(info))
+                self._device = dai.Device(info)
+                self.device_name = info.getDeviceId()
+                p = dai.Pipeline(self._device)
             except RuntimeError as e:
                 raise CaptureError(f"DepthAI device {info.getDeviceId()} does not open: {e}",
                                    "replug it; another process may be using it") from None
@@ -144,6 +188,8 @@ class DepthAISource:
                     f = msg[name]
                     if isinstance(f, dai.ImgFrame):
                         out.append(Frame(name, td_ns(f.getTimestamp()), f.getCvFrame(), int(f.getSequenceNum())))
+                if self.frame_intrinsics is None:
+                    self.frame_intrinsics = self._intrinsics(msg)
                 self._last_set = time.monotonic()
                 return out
             if not self._p.isRunning():
@@ -155,6 +201,18 @@ class DepthAISource:
             if time.monotonic() >= deadline:
                 return []
             time.sleep(0.002)
+
+    def _intrinsics(self, msg: Any) -> dict[str, tuple[Any, tuple[int, int]]]:
+        out = {}
+        for name in self.cameras:
+            try:
+                t = msg[name].getTransformation()
+                K, size = t.getIntrinsicMatrix(), tuple(int(v) for v in t.getSize())
+            except Exception:  # older firmware/replay frames: nothing to compare with
+                continue
+            if t.isValid() and K[0][0] > 10 and K[1][1] > 10:
+                out[name] = (K, size)
+        return out
 
     def _ended(self) -> None:
         if self._live:
@@ -171,3 +229,9 @@ class DepthAISource:
                 log.debug("depthai pipeline teardown raised", exc_info=True)
             self._p = None
             self._q = None
+        if self._device is not None:
+            try:
+                self._device.close()
+            except Exception:
+                log.debug("closing the depthai device raised", exc_info=True)
+            self._device = None

@@ -6,6 +6,9 @@ Inputs (frames must be time-aligned across cameras):
                              by stamps within --slop-ms, or else one topic with all cameras per message
   --videos a.mp4 b.mp4 …     one video per camera, frame k of each taken together
   --images 'l*.jpg' 'r*.jpg' one glob per camera, the sorted files paired in order
+  --from-depthai [JSON]      no board: an OAK's factory calibration, read from the device (or from
+                             a depthai calibration JSON), converted for --sockets at --size
+                             (:mod:`streamer.capture.oak_calibration`; world = camera 0 held level)
 """
 from __future__ import annotations
 
@@ -37,6 +40,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--recording", help="MCAP recording with FrameSet messages")
     src.add_argument("--videos", nargs="+", help="one video file per camera")
     src.add_argument("--images", nargs="+", help="one quoted glob per camera")
+    src.add_argument("--from-depthai", nargs="?", const="device", metavar="JSON",
+                     help="an OAK's factory calibration: from the attached device, or from a depthai calibration "
+                          "JSON (eepromToJsonFile)")
+    p.add_argument("--sockets", nargs="+", default=["CAM_B", "CAM_C"],
+                   help="--from-depthai: board sockets in camera order (default CAM_B CAM_C, the mono pair)")
+    p.add_argument("--size", default="640x480", help="--from-depthai: WIDTHxHEIGHT the camera node delivers")
+    p.add_argument("--device-id", help="--from-depthai: which device (default: the first found)")
     p.add_argument("--board", choices=("charuco", "chessboard"), default="charuco")
     p.add_argument("--board-file", help="board TOML (ours or caliscope's charuco.toml); flags below override it")
     p.add_argument("--columns", type=int, help="ChArUco: squares across; chessboard: inner corners across")
@@ -129,7 +139,35 @@ def _recording_frames(path: str, slop_ms: float) -> tuple[list[str], Iterator[li
     return names, synced()
 
 
+def from_depthai(args: argparse.Namespace) -> int:
+    """``--from-depthai``: convert an OAK's factory calibration (no board needed)."""
+    from streamer.capture.depthai import read_device_calibration
+    from streamer.capture.oak_calibration import cameras_from_depthai, load_handler
+    try:
+        w, h = (int(x) for x in args.size.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--size {args.size!r} is not WIDTHxHEIGHT", "e.g. --size 640x480") from None
+    if args.from_depthai == "device":
+        device, handler = read_device_calibration(args.device_id)
+    else:
+        device, handler = f"file {args.from_depthai}", load_handler(args.from_depthai)
+    names = args.names or [f"cam_{i}" for i in range(len(args.sockets))]
+    cams = cameras_from_depthai(handler, args.sockets, names, (w, h))
+    meta = {"tool": "streamer calibrate --from-depthai",
+            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+            "source": f"depthai factory calibration ({device})", "sockets": list(args.sockets), "size": [w, h],
+            "world": "camera0-level"}
+    save_calibration(args.out, cams, meta)
+    for c, s in zip(cams, args.sockets):
+        print(f"{c.name} ({s}): f = ({c.K[0, 0]:.1f}, {c.K[1, 1]:.1f}) px at {w}x{h}, "
+              f"centre {np.round(c.center, 4).tolist()} m")
+    print(f"wrote {Path(args.out)} (world: camera 0 = {args.sockets[0]} held level, z up)")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.from_depthai:
+        return from_depthai(args)
     spec = board_spec(args)
     names = args.names
     if args.recording:

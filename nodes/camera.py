@@ -5,26 +5,37 @@
     kind = "camera"
     [nodes.params]
     source = "v4l2"             # recording | video | images | v4l2 | depthai
-    devices = [0, 2]            # v4l2: indices or /dev/videoN paths
+    devices = [0, 2]            # v4l2: indices or /dev/videoN paths (`streamer devices` lists them)
     cameras = ["left", "right"] # names (must match the calibration's camera names)
     slop_ms = 15.0              # pairing tolerance for unsynchronised cameras
     encoding = "jpeg"           # or "gray8" / "png"; quality = 90 for JPEG
 
-``source = "recording"`` reads the per-camera ``<cam>/frames`` streams of ``path`` (as
-``streamer synth`` writes them) and pairs them like live webcams, at ``speed`` × real time
-(0 = as fast as possible). ``video``/``images`` read ``paths`` (one file/glob per camera) in
-lockstep. ``depthai`` sets are hardware-synced (``paths`` = per-camera videos replays them
-host-side without a device). Each FrameSet's ``stamp_ns`` is the first camera's capture time.
-Stats: ``sync_matched``, ``sync_dropped_<cam>`` (unpaired frames), ``framesets``.
+``source = "recording"`` reads the per-camera ``<cam>/frames`` streams of ``path`` (or its
+multi-camera FrameSets when it has no per-camera streams, as ``streamer demo`` writes them) and
+pairs them like live webcams, at ``speed`` × real time (0 = as fast as possible); at speed > 0
+the frames are stamped with the replay time (``restamp = false`` keeps the recorded stamps).
+``video``/``images`` read ``paths`` (one file/glob per camera) in lockstep; ``loop = true``
+starts file sources again at their end. ``depthai`` sets are hardware-synced (``paths`` =
+per-camera videos replays them host-side without a device); the device's factory calibration
+is published for pose nodes with ``calibration = "device"`` (``calibration_json`` replaces the
+device's EEPROM, e.g. for a replay). Live cameras are stamped on the wall clock; a camera that
+stops delivering is reported in one line and reopened with backoff (≤ ``reopen_max_s``), the
+node stays up. Each FrameSet's ``stamp_ns`` is the first camera's capture time.
+Stats: ``sync_matched``, ``sync_dropped_<cam>`` (unpaired frames), ``framesets``,
+``camera_lost``, ``reopen_ok``, ``reopen_failed``, ``camera_down_ms``, ``loops``.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from streamer.capture import SOURCES, FrameSetAssembler, iter_framesets, make_source
+from streamer.capture import SOURCES
+from streamer.capture.oak_calibration import device_calibration_cameras, device_calibration_path
+from streamer.capture.session import LIVE, CameraSession
 from streamer.errors import ConfigError
 from streamer.messages import FrameSet
 from streamer.runtime.node import Node, Param
+
+FILES = ("recording", "video", "images")
 
 
 class CameraNode(Node):
@@ -43,10 +54,15 @@ class CameraNode(Node):
         "fourcc": Param(str, "MJPG", help="v4l2 pixel format"),
         "sockets": Param(list, ["CAM_B", "CAM_C"], help="depthai board sockets"),
         "device_id": Param(str, "", help="depthai device id (default: the first found)"),
+        "calibration_json": Param(str, None, path=True, help="depthai: a calibration JSON to use instead of the "
+                                  "device's (eepromToJsonFile)"),
         "encoding": Param(str, "jpeg", help="jpeg, png or gray8"),
         "quality": Param(int, 90, help="JPEG quality"),
         "grey": Param(bool, True, help="deliver grey images (markers need no colour)"),
         "speed": Param(float, 1.0, help="recording/video/images: × real time, 0 = as fast as possible"),
+        "restamp": Param(bool, True, help="files at speed > 0: stamp frames with the replay time"),
+        "loop": Param(bool, False, help="recording/video/images: start again at the end"),
+        "reopen_max_s": Param(float, 8.0, help="live: longest wait between attempts to reopen a lost camera (s)"),
     }
 
     def open(self) -> None:
@@ -56,41 +72,35 @@ class CameraNode(Node):
         for k in ("speed", "slop_ms"):
             if p[k] < 0:
                 raise ConfigError(f"param {k!r} = {p[k]} is negative", "use a value ≥ 0")
+        if p["reopen_max_s"] < 0.5:
+            raise ConfigError(f"param 'reopen_max_s' = {p['reopen_max_s']} is below 0.5 s", "use a value ≥ 0.5")
+        if p["loop"] and p["source"] not in FILES:
+            raise ConfigError(f"param 'loop' needs a file source, not {p['source']!r}", "remove loop = true")
         paths = [v if Path(v).is_absolute() else str(Path(self.ctx.config_dir) / v) for v in p["paths"]]
-        kw = {}
+        kw = {"path": p["path"], "paths": paths, "devices": p["devices"], "cameras": p["cameras"], "fps": p["fps"],
+              "size": p["size"] or None, "fourcc": p["fourcc"], "grey": p["grey"]}
+        calib = None
         if p["source"] == "depthai":
-            kw = {"sockets": p["sockets"], "device_id": p["device_id"] or None, "sync_ms": p["slop_ms"]}
-        self.src = make_source(p["source"], path=p["path"], paths=paths, devices=p["devices"], cameras=p["cameras"],
-                               fps=p["fps"], size=p["size"] or None, fourcc=p["fourcc"], grey=p["grey"], **kw)
-        self.src.open()
-        try:
-            cams = p["cameras"] or list(getattr(self.src, "cameras", ()))
-            if not cams:
-                raise ConfigError("param 'cameras' is needed for this source", "list the camera names")
-            self.asm = FrameSetAssembler(cams, p["slop_ms"], p["queue_size"], p["encoding"], p["quality"],
-                                         hardware_synced=p["source"] == "depthai")
-        except Exception:
-            self.src.close()                   # release the devices before reporting the error
-            raise
-        self._live = p["source"] in ("v4l2", "depthai")
+            kw |= {"sockets": p["sockets"], "device_id": p["device_id"] or None, "sync_ms": p["slop_ms"],
+                   "calibration_json": p["calibration_json"]}
+            needed = self.id in device_calibration_cameras(self.ctx.pipeline_text).values()
+            calib = (device_calibration_path(self.ctx.run_dir, self.id), needed)
+        self.session = CameraSession(p["source"], kw, slop_ms=p["slop_ms"], queue_size=p["queue_size"],
+                                     encoding=p["encoding"], quality=p["quality"],
+                                     speed=0.0 if p["source"] in LIVE else p["speed"], restamp=p["restamp"],
+                                     loop=p["loop"], stats=self.stats, logger=self.log, device_calibration=calib,
+                                     backoff_s=(0.5, p["reopen_max_s"]))
+        self.session.open(p["cameras"])
 
     def produce(self):
-        for fs in iter_framesets(self.src, self.asm, 0.0 if self._live else self.p["speed"]):
-            self.count("framesets")
-            if fs.frame_index % 30 == 0:
-                self._stats()
-            yield "frames", fs
-        self._stats()
-
-    def _stats(self) -> None:
-        for k, v in self.asm.stats().items():
-            self.stats[k] = v
+        for fs in self.session.framesets():
+            yield None if fs is None else ("frames", fs)
 
     def flush(self):
-        self._stats()
+        self.session.update_stats()
         return ()
 
     def close(self) -> None:
-        src = getattr(self, "src", None)
-        if src is not None:
-            src.close()
+        s = getattr(self, "session", None)
+        if s is not None:
+            s.close()

@@ -12,9 +12,12 @@
 Inputs are the topics themselves (input name = topic, policy ``all``); each input's record type
 is the upstream output's. The pipeline config is stored as attachment ``pipeline.toml`` and every
 file named by a path param of a node in the pipeline (calibration, models) as
-``files/<path relative to the config dir>``; the calibration also as ``calibration.toml``. Every message is flushed to the OS at once, so a
-crash of any process loses nothing already recorded. An existing file is never overwritten:
-a restarted recorder writes ``take1-1.mcap``, ``take1-2.mcap``, ...
+``files/<path relative to the config dir>``; the calibration also as ``calibration.toml`` (for
+``calibration = "device"``, the one the DepthAI camera node read from its device). The file is
+created when the first record arrives (a pipeline whose cameras never deliver leaves none
+behind). Every message is flushed to the OS at once, so a crash of any process loses nothing
+already recorded. An existing file is never overwritten: a restarted recorder writes
+``take1-1.mcap``, ``take1-2.mcap``, ...
 """
 from __future__ import annotations
 
@@ -23,23 +26,12 @@ import socket
 import time
 from pathlib import Path
 
+from streamer.capture.oak_calibration import device_calibration_cameras, device_calibration_path
 from streamer.errors import ConfigError
+from streamer.io.attachments import free_path, pipeline_attachments
 from streamer.io.recording import RecordingWriter
-from streamer.io.replay import recording_attachment
 from streamer.runtime.node import Input, Node, Param
 from streamer.runtime.plan import referenced_files
-
-MAX_ATTACHMENT = 16 << 20
-
-
-def free_path(path: Path) -> Path:
-    """``path`` if it does not exist yet, else the first free ``<stem>-<k><suffix>``."""
-    k = 0
-    cand = path
-    while cand.exists():
-        k += 1
-        cand = path.with_name(f"{path.stem}-{k}{path.suffix}")
-    return cand
 
 
 class Recorder(Node):
@@ -64,44 +56,40 @@ class Recorder(Node):
 
     def open(self) -> None:
         want = Path(self.p["path"])
-        want = want if want.is_absolute() else self.ctx.config_dir / want
-        want.parent.mkdir(parents=True, exist_ok=True)
-        self.path = free_path(want)
+        self.want = want if want.is_absolute() else self.ctx.config_dir / want
+        self.want.parent.mkdir(parents=True, exist_ok=True)
+        if not os.access(self.want.parent, os.W_OK):
+            raise ConfigError(f"recorder: cannot write to {str(self.want.parent)!r}", "fix its permissions or the path")
+        self.writer, text = None, self.ctx.pipeline_text
+        self.files = pipeline_attachments(referenced_files(text, self.ctx.config_dir), self.ctx.config_dir,
+                                          log=self.log) if text else []     # read now: the first record is waiting
+        self.devices = [device_calibration_path(self.ctx.run_dir, c)
+                        for c in dict.fromkeys(device_calibration_cameras(text).values())]
+
+    def _start(self) -> None:
+        self.path = free_path(self.want)
         self.writer = RecordingWriter(self.path, flush_every=1)
         self.writer.metadata({"node": self.id, "host": socket.gethostname(), "pid": os.getpid(),
                               "started_ns": time.time_ns(), "topics": ",".join(self.p["topics"])})
         if self.ctx.pipeline_text:
             self.writer.attach("pipeline.toml", self.ctx.pipeline_text.encode(), "application/toml")
-            self._attach_files()
+            dev = pipeline_attachments((), self.ctx.config_dir, self.devices, self.log)   # written by now
+            own = {n for n, _, _ in dev}
+            for name, data, media in [f for f in self.files if f[0] not in own] + dev:
+                self.writer.attach(name, data, media)
         self.log.info("recording %d topics to %s", len(self.p["topics"]), self.path)
 
-    def _attach_files(self) -> None:
-        """Files named by the pipeline's path params; the calibration also as ``calibration.toml``
-        (the name ``pose``'s ``calibration_from_recording`` reads), copied from a source recording
-        when the pipeline takes it from one."""
-        calib = None
-        for param, f in referenced_files(self.ctx.pipeline_text, self.ctx.config_dir):
-            if f.suffix == ".mcap":
-                calib = calib or recording_attachment(f, "calibration.toml")
-                continue
-            if f.stat().st_size > MAX_ATTACHMENT:
-                self.log.warning("not attaching %s (%d bytes > %d)", f, f.stat().st_size, MAX_ATTACHMENT)
-                continue
-            data = f.read_bytes()
-            rel = os.path.relpath(f, self.ctx.config_dir)
-            self.writer.attach(f"files/{f.name if rel.startswith('..') else rel}", data)
-            if param == "calibration":
-                calib = data
-        if calib is not None:
-            self.writer.attach("calibration.toml", calib, "application/toml")
-
     def on_input(self, name, record):
+        if self.writer is None:
+            self._start()
         self.writer.write(name, record)
         self.count("recorded")
         return ()
 
     def close(self) -> None:
         w = getattr(self, "writer", None)
+        if w is None and hasattr(self, "want"):
+            self.log.info("nothing arrived; no recording written (%s)", self.want)
         if w is not None:
             try:
                 w.close()

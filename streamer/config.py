@@ -145,3 +145,52 @@ def dataclass_from_dict(cls, d: Any, what: str, ranges: dict[str, tuple[float, f
                 raise ConfigError(f"{what} {k} = {v!r} is out of range", f"use a value in {lo:g} … {hi:g}")
         out[k] = v
     return cls(**out)
+
+
+# ---- how to make a file a config names but that does not exist yet (shown by `streamer plan`) --
+#: the board `streamer markers` prints on A4 by default, as `streamer calibrate` options
+A4_BOARD = "--board charuco --columns 5 --rows 7 --square-m 0.04 --marker-m 0.03"
+
+
+def shown(path: str | Path) -> str:
+    """``path`` relative to the working directory when it lies inside it, else as it is."""
+    p = Path(path).resolve()
+    try:
+        return str(p.relative_to(Path.cwd()))
+    except ValueError:
+        return str(p)
+
+
+def recorders_writing(path: str | Path, search: int = 2, max_files: int = 64) -> list[Path]:
+    """Pipeline TOMLs in ``path``'s folder and up to ``search`` folders above it whose recorder
+    node writes ``path`` (its ``params.path``, relative to that TOML's folder)."""
+    target = Path(path).resolve()
+    dirs = [target.parent, *list(target.parent.parents)[:search]]
+    out: list[Path] = []
+    for toml in [f for d in dirs if d.is_dir() for f in sorted(d.glob("*.toml"))][:max_files]:
+        try:
+            nodes = tomllib.loads(toml.read_text()).get("nodes", [])
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+            continue
+        for n in nodes if isinstance(nodes, list) else ():
+            p = (n.get("params") or {}).get("path") if isinstance(n, dict) and n.get("kind") == "recorder" else None
+            if isinstance(p, str) and (toml.parent / p).resolve() == target and toml not in out:
+                out.append(toml)
+    return out
+
+
+def recording_remedy(path: str | Path) -> str:
+    """The commands that make a missing recording: a shipped config that records it, else a
+    rendered session (``streamer synth``; ``streamer demo --dir`` writes ``session.mcap``)."""
+    makers = recorders_writing(path)
+    if makers:
+        return "make it with " + " or ".join(f"`streamer run {shown(m)}`" for m in makers)
+    p = shown(path)
+    demo = f", or `streamer demo --dir {shown(Path(path).parent)}`" if Path(path).name == "session.mcap" else ""
+    return f"make it with `streamer synth {p} --units 8` (a rendered session){demo}, or record one"
+
+
+def calibration_remedy(path: str | Path) -> str:
+    """The command that makes a missing camera calibration."""
+    return (f"make it with `streamer calibrate --videos cam0.mp4 cam1.mp4 {A4_BOARD} --world camera0-level "
+            f"--out {shown(path)}` (see docs/session-guide.md), or for an OAK set calibration = \"device\"")

@@ -348,7 +348,7 @@ def test_camera_node_pairs_a_recording(tmp_path):
                                  "encoding": "gray8"}, NodeContext.for_tests(config_dir=tmp_path))
     node.open()
     try:
-        out = list(node.produce())
+        out = [o for o in node.produce() if o is not None]   # None: a read that completed no set
     finally:
         node.close()
     assert [o for o, _ in out] == ["frames"] * 11

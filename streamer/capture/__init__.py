@@ -7,7 +7,6 @@ Sources: :class:`RecordingSource`, :class:`VideoSource`, :class:`ImageSource` (f
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -26,7 +25,6 @@ from streamer.capture.files import ImageSource, RecordingSource, VideoSource
 from streamer.capture.sync import ApproxTimeSync
 from streamer.capture.v4l2 import V4L2Source
 from streamer.errors import CaptureError
-from streamer.io.replay import Pacer
 from streamer.messages import FrameSet
 
 SOURCES = ("recording", "video", "images", "v4l2", "depthai")
@@ -106,22 +104,6 @@ def make_source(kind: str, *, path: str | None = None, paths: Sequence[str] = ()
     raise CaptureError(f"source {kind!r} is unknown", f"use one of {', '.join(SOURCES)}")
 
 
-def iter_framesets(src: FrameSource, asm: FrameSetAssembler, speed: float = 0.0,
-                   timeout_s: float = 0.1) -> Iterator[FrameSet]:
-    """Read ``src`` to its end, yielding assembled FrameSets, released at ``speed`` × real time
-    by their stamps (0 = as fast as possible; use 0 for live cameras)."""
-    pacer = Pacer(speed)
-    while True:
-        frames = src.read(timeout_s)
-        if frames is None:
-            asm.flush()
-            return
-        for fs in asm.update(frames):
-            while (w := pacer.wait(fs.stamp_ns)) > 0:
-                time.sleep(min(w, 0.05))
-            yield fs
-
-
 def source_images(src: FrameSource, slop_ms: float | None = None,
                   queue_size: int = 30) -> Iterator[list[np.ndarray | None]]:
     """The images of an opened source, one list per frame set in ``src.cameras`` order (None =
@@ -167,7 +149,6 @@ __all__ = [
     "decode_image",
     "encode_image",
     "frameset_images",
-    "iter_framesets",
     "make_frameset",
     "make_source",
     "source_images",

@@ -1,9 +1,10 @@
 """File-backed frame sources: a recording's FrameSet streams, video files, image globs.
 
 - :class:`RecordingSource` — FrameSet messages of an MCAP recording. Per-camera streams
-  (``cam_0/frames``, … one camera per FrameSet, as ``streamer synth`` writes them) and
-  multi-camera FrameSets are both accepted; every image becomes one :class:`Frame` with the
-  camera's own stamp (``stamps_ns[i]``). One ``read`` returns the frames of one message.
+  (``cam_0/frames``, … one camera per FrameSet, as ``streamer synth`` writes them) are read by
+  default, else the (first) multi-camera FrameSet topic (``camera/frames`` of a live recording
+  or of ``streamer demo``); every image becomes one :class:`Frame` with the camera's own stamp
+  (``stamps_ns[i]``). One ``read`` returns the frames of one message.
 - :class:`VideoSource` — one video file per camera (``cv2.VideoCapture``); frame k of every
   file is read together and stamped ``start_ns + k / fps``.
 - :class:`ImageSource` — one glob per camera, files paired in sorted order, same stamping.
@@ -46,6 +47,8 @@ class RecordingSource:
         self.grey = grey
         self._it: Iterator | None = None
         self.reader: RecordingReader | None = None
+        #: the multi-camera FrameSet topic read when the recording has no per-camera streams
+        self.synced_topic: str | None = None
 
     def open(self) -> None:
         if not self.cameras:
@@ -54,18 +57,28 @@ class RecordingSource:
         self._it = iter(self.reader)
 
     def _scan_cameras(self, max_messages: int = 500) -> tuple[str, ...]:
-        """Camera names of the first ``max_messages`` messages (in order of appearance)."""
+        """Camera names of the first ``max_messages`` messages (in order of appearance). Without
+        ``topics`` and without per-camera streams, the multi-camera FrameSet topics are used."""
         names: list[str] = []
+        multi: dict[str, list[str]] = {}
         for k, m in enumerate(RecordingReader(self.path)):
             if k >= max_messages:
                 break
             fs = m.record
-            if isinstance(fs, FrameSet) and ((m.topic in self._topics) if self._topics is not None
-                                             else len(fs.cameras) == 1):
+            if not isinstance(fs, FrameSet):
+                continue
+            if (m.topic in self._topics) if self._topics is not None else len(fs.cameras) == 1:
                 names += [c for c in fs.cameras if c not in names]
+            elif self._topics is None:
+                multi.setdefault(m.topic, list(fs.cameras))
+        if not names and multi:
+            self.synced_topic = next(iter(multi))        # one synchronised topic (more would repeat frames)
+            self._topics = {self.synced_topic}
+            names = multi[self.synced_topic]
         if not names:
-            raise CaptureError(f"recording {str(self.path)!r} has no per-camera FrameSet streams",
-                               "record the cameras' frames (e.g. `streamer synth`) or give topics")
+            raise CaptureError(f"recording {str(self.path)!r} has no FrameSet messages",
+                               "record the camera node's frames (a recorder with topic camera/frames), or render a "
+                               "session with `streamer synth`")
         return tuple(names)
 
     def read(self, timeout_s: float = 0.1) -> list[Frame] | None:

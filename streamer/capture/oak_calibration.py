@@ -152,3 +152,56 @@ def device_calibration_cameras(pipeline_text: str) -> dict[str, str]:
             topic = str((n.get("inputs") or {}).get("frames", "camera/frames"))
             out[str(n.get("id"))] = topic.partition("/")[0]
     return out
+
+
+class DeviceCalibration:
+    """A DepthAI source's factory calibration, published as a calibration TOML at ``path`` for
+    ``calibration = "device"`` consumers (pose; the recorder stores it in the recording).
+
+    :meth:`check` converts once when the source opens (so a device without a usable calibration
+    fails before any frame, if ``required``); :meth:`write` converts again for the size of the
+    first FrameSet and writes the file before that set is published. When the device attached
+    intrinsics to its frames that differ from the conversion by more than ``tol_px``, the
+    device's are used (its ISP knows how it cropped) and a warning says so.
+    """
+
+    def __init__(self, source: Any, sockets: Sequence[str], names: Sequence[str], path: Path, required: bool,
+                 logger: Any, tol_px: float = 0.5):
+        self.source, self.sockets, self.names = source, tuple(sockets), tuple(names)
+        self.path, self.required, self.log, self.tol_px = Path(path), required, logger, tol_px
+        self.handler: Any = None
+        self.written = False
+
+    def check(self, size: tuple[int, int]) -> None:
+        try:
+            h = self.source.calibration()
+            if h is None:
+                raise CalibrationError("a DepthAI replay has no device calibration",
+                                       "give the camera node calibration_json = a depthai calibration JSON "
+                                       "(eepromToJsonFile), or calibrate with a board")
+            cameras_from_depthai(h, self.sockets, self.names, size)
+            self.handler = h
+        except CalibrationError as e:
+            if self.required:
+                raise
+            self.log.warning("no device calibration published: %s", e)
+
+    def write(self, fs: Any) -> None:
+        self.written = True
+        if self.handler is None:
+            return
+        size = next((int(w), int(h)) for w, h in fs.sizes if w > 0)
+        cams = cameras_from_depthai(self.handler, self.sockets, self.names, size)
+        for cam in cams:
+            K, got = (getattr(self.source, "frame_intrinsics", None) or {}).get(cam.name, (None, None))
+            if K is not None and tuple(got) == size and np.abs(np.array(K) - cam.K).max() > self.tol_px:
+                self.log.warning("camera %s: the device reports intrinsics %s for its frames, %.1f px from the "
+                                 "factory-calibration conversion %s; using the device's", cam.name,
+                                 np.round(K, 1).tolist(), float(np.abs(np.array(K) - cam.K).max()),
+                                 np.round(cam.K, 1).tolist())
+                cam.K = np.array(K, np.float64)
+        meta = {"tool": "streamer camera node", "source": f"depthai factory calibration "
+                f"({getattr(self.source, 'device_name', 'device')})", "sockets": list(self.sockets),
+                "size": list(size), "world": "camera0-level"}
+        write_device_calibration(self.path, cams, meta)
+        self.log.info("device calibration (%s) written to %s", ", ".join(self.sockets), self.path)

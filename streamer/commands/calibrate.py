@@ -26,10 +26,9 @@ from streamer.calib.detect import EMPTY
 from streamer.calib.rig import ASPECT, REFINE
 from streamer.capture import ImageSource, RecordingSource, VideoSource, frameset_images, source_images
 from streamer.commands._common import Progress, phase
-from streamer.errors import CaptureError, ConfigError
+from streamer.errors import ConfigError
 from streamer.geometry.camera import save_calibration
 from streamer.io.recording import RecordingReader
-from streamer.messages import FrameSet
 
 HELP = "calibrate cameras from ChArUco/chessboard views (recording, videos or images) → calibration TOML"
 log = logging.getLogger(__name__)
@@ -116,21 +115,11 @@ def _recording_frames(path: str, slop_ms: float) -> tuple[list[str], Iterator[li
     """Stream a recording's frames: the per-camera ``<cam>/frames`` streams paired by stamps
     (``slop_ms``), or else the first multi-camera FrameSet topic as it is."""
     src = RecordingSource(path, grey=True)
-    try:
-        src.open()
-    except CaptureError as e:
-        if "per-camera" not in e.problem:      # missing/corrupt file: report it
-            raise
-    else:
+    src.open()                                 # raises CaptureError naming a missing/corrupt/frameless file
+    if src.synced_topic is None:
         return list(src.cameras), source_images(src, slop_ms)
-    topic, names = None, []                    # no per-camera streams: look for a synchronised topic
-    for m in RecordingReader(path):
-        if isinstance(m.record, FrameSet) and len(m.record.cameras) > 1:
-            topic, names = m.topic, list(m.record.cameras)
-            break
-    if topic is None:
-        raise CalibrationError(f"recording {path!r} has no FrameSet messages",
-                               "record the camera node's frames (or pass --videos / --images)")
+    topic, names = src.synced_topic, list(src.cameras)   # no per-camera streams: the synchronised sets as they are
+    src.close()
 
     def synced() -> Iterator[list[np.ndarray | None]]:
         for m in RecordingReader(path):

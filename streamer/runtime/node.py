@@ -135,10 +135,17 @@ class Node:
                 pth = Path(v) if Path(v).is_absolute() else (Path(config_dir) / v)
                 if not pth.exists():
                     raise ConfigError(f"param {name!r}: file {str(pth)!r} does not exist",
-                                      spec.help or "fix the path (relative paths are relative to the config file)")
+                                      cls.missing_file_remedy(name, pth) or spec.help
+                                      or "fix the path (relative paths are relative to the config file)")
                 v = str(pth)
             out[name] = v
         return out
+
+    @classmethod
+    def missing_file_remedy(cls, name: str, path: Path) -> str | None:
+        """The fix shown when path param ``name`` names a missing file (e.g. the command that
+        makes it); None = the param's help."""
+        return None
 
     @classmethod
     def input_specs(cls, params: dict[str, Any]) -> dict[str, Input]:
@@ -179,7 +186,8 @@ class Node:
         """Sources only: an iterator of outputs; the source is done when it is exhausted.
 
         The runner pulls one item at a time and services heartbeats and signals between
-        items, so an item may block for up to ~100 ms (a camera read) but not longer.
+        items, so an item may block for up to ~100 ms (a camera read) but not longer. A source
+        that has nothing to publish yet (a camera waiting or reconnecting) yields ``None``.
         """
         return None
 

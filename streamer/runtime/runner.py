@@ -233,7 +233,8 @@ class NodeRunner:
             except Exception:
                 self.log.exception("produce() of %r raised", self.id)
                 return None
-            self.publish((item,), "produce")
+            if item is not None:  # None: nothing yet (a camera waiting, reconnecting); heartbeats go on
+                self.publish((item,), "produce")
         return False
 
     def _run_stage(self) -> bool:

@@ -31,6 +31,7 @@ from pathlib import Path
 from streamer.capture import SOURCES
 from streamer.capture.oak_calibration import device_calibration_cameras, device_calibration_path
 from streamer.capture.session import LIVE, CameraSession
+from streamer.config import recording_remedy
 from streamer.errors import ConfigError
 from streamer.messages import FrameSet
 from streamer.runtime.node import Node, Param
@@ -64,6 +65,10 @@ class CameraNode(Node):
         "loop": Param(bool, False, help="recording/video/images: start again at the end"),
         "reopen_max_s": Param(float, 8.0, help="live: longest wait between attempts to reopen a lost camera (s)"),
     }
+
+    @classmethod
+    def missing_file_remedy(cls, name, path):
+        return recording_remedy(path) if name == "path" else None
 
     def open(self) -> None:
         p = self.p

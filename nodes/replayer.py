@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import time
 
+from streamer.config import recording_remedy
 from streamer.errors import ConfigError
 from streamer.io.recording import RecordingReader
 from streamer.io.replay import Pacer, replay_outputs
@@ -35,6 +36,10 @@ class Replayer(Node):
         "loop": Param(bool, False, help="start again at the end of the recording"),
         "rename": Param(dict, {}, help="recorded topic -> output name, e.g. {\"cam2/frames\" = \"frames2\"}"),
     }
+
+    @classmethod
+    def missing_file_remedy(cls, name, path):
+        return recording_remedy(path)
 
     @classmethod
     def output_specs(cls, params):

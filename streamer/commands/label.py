@@ -4,8 +4,10 @@ The config's non-source nodes (recorders excluded) run in this process, determin
 as fast as possible (:mod:`streamer.runtime.inline`). Recorded topics feed the inputs that
 reference them; a recorded topic that an included node recomputes is ignored, unless it is
 named with ``--topics`` (then its producer is left out and the recording feeds it). Nodes whose
-inputs nothing can feed are left out. Printed: every ``ActionLabel`` and ``BehaviourLabel`` output
-as a JSON line (or, when no node produces labels, the outputs of the last stages).
+inputs nothing can feed are left out. A pose node with ``calibration = "device"`` (an OAK) uses
+the calibration the recording stores instead. Printed: every ``ActionLabel`` and
+``BehaviourLabel`` output as a JSON line (or, when no node produces labels, the outputs of the
+last stages).
 """
 from __future__ import annotations
 
@@ -67,9 +69,14 @@ def wanted_topics(plan: Plan, ids: list[str]) -> set[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    plan = validate(load_pipeline(args.config), kinds=KINDS)
     if not Path(args.recording).is_file():
         raise ConfigError(f"recording {args.recording!r} not found", "pass the path of an .mcap file")
+    pipeline = load_pipeline(args.config)
+    for nc in pipeline.nodes:   # no device offline: the recorder stored its calibration in the recording
+        if nc.params.get("calibration") == "device":
+            nc.params = {k: v for k, v in nc.params.items() if k != "calibration"} | {
+                "calibration_from_recording": str(Path(args.recording).resolve())}
+    plan = validate(pipeline, kinds=KINDS)
     recorded = set(recording_channels(args.recording))
     forced = {t.strip() for t in (args.topics or "").split(",") if t.strip()}
     for t in sorted(forced - recorded):

@@ -181,6 +181,7 @@ def run(args: argparse.Namespace) -> int:
               "performer": {"name": perf.name, "height": perf.height, "dims": perf.dims},
               "rig": {"distance_m": args.distance, "separation_deg": args.separation, "hfov_deg": args.hfov,
                       "cam_height_m": args.cam_height, "target": target}, "frame_drop": args.frame_drop}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     bar = Progress(f"rendering {Path(args.out).name}", None, "images")
 
     def show(i: int, n: int) -> None:
@@ -215,10 +216,22 @@ def run(args: argparse.Namespace) -> int:
     topics = [c.name + "/frames" for c in cams] if args.streams != "synced" else []
     topics += [f"camera/frames ({s.sets_written})"] if args.streams != "per-camera" else []
     print(f"  topics: {', '.join(topics)}, truth/joints, truth/units; render {s.render_ms:.1f} ms CPU/image")
+    from streamer.synth.charuco import DEFAULT_BOARD as B
+    board = (f"--board charuco --columns {B.columns} --rows {B.rows} --square-m {B.square_m:g} --marker-m {B.marker_m:g} "
+             f"--dictionary {B.dictionary}")
+    print(f"  calibration: the true rig is the recording's calibration.toml (pose: calibration_from_recording = "
+          f"\"{args.out}\")")
     if args.calibration_sequence:
         from streamer.synth.calibseq import write_calibration_session
         out = Path(args.calibration_out or Path(args.out).with_name(Path(args.out).stem + "_calib.mcap"))
+        out.parent.mkdir(parents=True, exist_ok=True)
         n = write_calibration_session(out, cams, args.calibration_sequence, rng, fps=args.fps, seed=args.seed,
                                       params={"command": "streamer synth --calibration-sequence"})
-        print(f"wrote {out}: {n} ChArUco board views (true rig in its calibration.toml attachment)")
+        print(f"wrote {out}: {n} views of a ChArUco board, {B.columns}x{B.rows} squares of {100 * B.square_m:g} cm, "
+              f"markers {100 * B.marker_m:g} cm, {B.dictionary} (true rig in its calibration.toml attachment)")
+        print(f"  calibrate from it: streamer calibrate --recording {out} {board} --world camera0-level "
+              f"--out {Path(out).with_name(Path(out).stem + '.toml')}")
+    else:
+        print(f"  to practise calibrating add --calibration-sequence 40: views of a ChArUco board ({board}), "
+              "then streamer calibrate --recording OUT_calib.mcap with those options")
     return 0

@@ -149,7 +149,7 @@ def dataclass_from_dict(cls, d: Any, what: str, ranges: dict[str, tuple[float, f
 
 # ---- how to make a file a config names but that does not exist yet (shown by `streamer plan`) --
 #: the board `streamer markers` prints on A4 by default, as `streamer calibrate` options
-A4_BOARD = "--board charuco --columns 5 --rows 7 --square-m 0.04 --marker-m 0.03"
+A4_BOARD = "--board charuco --columns 5 --rows 7 --square-m 0.035 --marker-m 0.026"
 
 
 def shown(path: str | Path) -> str:

@@ -250,3 +250,22 @@ def test_golden_over_processes(golden_dir, tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     msgs = [m.record for m in read_all(tmp_path / "out.mcap")[0] if m.topic == "pose/joints"]
     _compare(_stack(msgs), np.load(GOLDEN))
+
+
+def _kernel_signatures() -> dict[str, list]:
+    import numba
+    return {f"{name}.{k}": list(v.signatures) for name, mod in list(sys.modules.items())
+            if name.startswith("streamer.") for k, v in vars(mod).items()
+            if isinstance(v, numba.core.registry.CPUDispatcher)}
+
+
+def test_warm_up_compiles_every_kernel_signature_the_frames_use(golden_dir):
+    """After open() (warm-up), the first frames compile nothing more: a kernel specialised on the
+    first real frame costs ~0.1–0.2 s, and a live pose node drops the frames that arrive meanwhile."""
+    node = Pose("pose", {"calibration_from_recording": "in.mcap"}, NodeContext.for_tests("pose", golden_dir))
+    node.open()
+    before = _kernel_signatures()
+    for m in read_all(golden_dir / "in.mcap")[0]:
+        node.on_input("frames", m.record)
+    new = {k: [s for s in v if s not in before.get(k, [])] for k, v in _kernel_signatures().items()}
+    assert not {k: v for k, v in new.items() if v}

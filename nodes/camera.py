@@ -22,7 +22,8 @@ device's EEPROM, e.g. for a replay). Live cameras are stamped on the wall clock;
 stops delivering is reported in one line and reopened with backoff (≤ ``reopen_max_s``), the
 node stays up. Each FrameSet's ``stamp_ns`` is the first camera's capture time.
 Stats: ``sync_matched``, ``sync_dropped_<cam>`` (unpaired frames), ``framesets``,
-``camera_lost``, ``reopen_ok``, ``reopen_failed``, ``camera_down_ms``, ``loops``.
+``late_framesets`` (left more than ``late_ms`` after capture: a live driver queue overflows),
+``lag_ms_max``, ``camera_lost``, ``reopen_ok``, ``reopen_failed``, ``camera_down_ms``, ``loops``.
 """
 from __future__ import annotations
 
@@ -64,6 +65,7 @@ class CameraNode(Node):
         "restamp": Param(bool, True, help="files at speed > 0: stamp frames with the replay time"),
         "loop": Param(bool, False, help="recording/video/images: start again at the end"),
         "reopen_max_s": Param(float, 8.0, help="live: longest wait between attempts to reopen a lost camera (s)"),
+        "late_ms": Param(float, 133.0, help="a set published this long after its capture counts as late (ms)"),
     }
 
     @classmethod
@@ -94,7 +96,7 @@ class CameraNode(Node):
                                      encoding=p["encoding"], quality=p["quality"],
                                      speed=0.0 if p["source"] in LIVE else p["speed"], restamp=p["restamp"],
                                      loop=p["loop"], stats=self.stats, logger=self.log, device_calibration=calib,
-                                     backoff_s=(0.5, p["reopen_max_s"]))
+                                     backoff_s=(0.5, p["reopen_max_s"]), late_ms=p["late_ms"])
         self.session.open(p["cameras"])
 
     def produce(self):

@@ -83,17 +83,22 @@ class FlakyDevices:
         return True
 
 
-def install(devices: FlakyDevices) -> None:
-    """Put ``devices`` where streamer.capture.v4l2 opens cameras (its ``cv2.VideoCapture``)."""
-    import streamer.capture.v4l2 as v4l2
+def cv2_with(open_device) -> object:
+    """The cv2 module with ``VideoCapture`` replaced by ``open_device(dev, api)`` (the test double)."""
 
     class _CV2:
-        VideoCapture = staticmethod(devices.open)
+        VideoCapture = staticmethod(open_device)
 
         def __getattr__(self, name):
             return getattr(cv2, name)
 
-    v4l2.cv2 = _CV2()
+    return _CV2()
+
+
+def install(devices: FlakyDevices) -> None:
+    """Put ``devices`` where streamer.capture.v4l2 opens cameras (its ``cv2.VideoCapture``)."""
+    import streamer.capture.v4l2 as v4l2
+    v4l2.cv2 = cv2_with(devices.open)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from collections import Counter
 import cv2
 import numpy as np
 import pytest
-from camera_double import FlakyDevices
+from camera_double import FlakyDevices, cv2_with
 from runtime_helpers import REPO, HeartbeatLog, Nodes, short_run_dir, write_pipeline
 
 from streamer.capture import ImageSource, V4L2Source
@@ -198,3 +198,33 @@ def test_camera_loss_through_real_processes():
         assert [m.record.frame_index for m in msgs] == list(range(len(msgs)))
     finally:
         shutil.rmtree(run_dir, ignore_errors=True)
+
+
+def test_sets_that_leave_long_after_their_capture_are_counted_late(monkeypatch):
+    """A camera whose buffers are 0.5 s old when read (a machine that does not keep up: the driver's
+    queue overflows) — every set counts in late_framesets, lag_ms_max shows how late."""
+    from streamer.capture.session import CameraSession
+
+    devs = FlakyDevices(deliver=10**9, pace=False)
+    stale = devs.open                                       # the double's buffer time = now − 0.5 s
+
+    def open_stale(dev, api=None):
+        cam = stale(dev)
+        cam.get = lambda prop, cam=cam: (time.monotonic() - 0.5) * 1000.0 if prop == cv2.CAP_PROP_POS_MSEC \
+            else cam.props.get(prop, 0.0)
+        return cam
+
+    monkeypatch.setattr("streamer.capture.v4l2.cv2", cv2_with(open_stale))
+    s = CameraSession("v4l2", {"devices": [0, 1], "cameras": ["a", "b"]}, encoding="gray8", late_ms=133.0)
+    s.open(["a", "b"])
+    try:
+        sets = []
+        for fs in s.framesets():
+            if fs is not None:
+                sets.append(fs)
+            if len(sets) == 5:
+                break
+    finally:
+        s.close()
+    assert s.stats["framesets"] == 5 and s.stats["late_framesets"] == 5 and s.stats["lag_ms_max"] >= 500
+    assert abs(sets[0].stamp_ns / 1e9 - (time.time() - 0.5)) < 60      # stamps on the wall clock

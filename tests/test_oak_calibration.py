@@ -142,3 +142,71 @@ params = { calibration = "calibration.toml" }
 """
     assert device_calibration_cameras(text) == {"pose": "cam"}
     assert device_calibration_cameras("") == {}
+
+
+def test_device_calibration_flows_from_the_camera_node_to_pose_and_the_recording(tmp_path):
+    """camera node (DepthAI host-side replay; a calibration JSON stands in for the device's EEPROM)
+    → writes the converted calibration before its first set → pose (calibration = "device") loads
+    it at its first frame → the recorder stores it as calibration.toml."""
+    from nodes.camera import CameraNode
+    from nodes.pose import Pose
+    from nodes.recorder import Recorder
+    from streamer.capture.oak_calibration import device_calibration_path
+    from streamer.io.recording import RecordingReader
+    from streamer.runtime.node import NodeContext
+
+    js = tmp_path / "oak.json"
+    assert oak_handler().eepromToJsonFile(js)
+    for c, name in enumerate(("left", "right")):
+        w = cv2.VideoWriter(str(tmp_path / f"{name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, (160, 96), False)
+        for k in range(6):
+            w.write(np.full((96, 160), 20 * k + 5 * c, np.uint8))
+        w.release()
+    text = """
+[[nodes]]
+id = "oak"
+kind = "camera"
+[[nodes]]
+id = "pose"
+kind = "pose"
+params = { calibration = "device" }
+inputs = { frames = "oak/frames" }
+"""
+
+    def ctx(nid):
+        return NodeContext(node_id=nid, config_dir=tmp_path, run_dir=tmp_path / "run", pipeline_text=text)
+
+    cam = CameraNode("oak", {"source": "depthai", "paths": ["left.avi", "right.avi"], "cameras": ["left", "right"],
+                             "fps": 15.0, "slop_ms": 30.0, "calibration_json": "oak.json", "encoding": "gray8"},
+                     ctx("oak"))
+    pose = Pose("pose", {"calibration": "device"}, ctx("pose"))
+    rec = Recorder("rec", {"path": "take.mcap", "topics": ["oak/frames"]}, ctx("rec"))
+    pose.open()
+    rec.open()
+    f = device_calibration_path(tmp_path / "run", "oak")
+    assert not f.exists()
+    cam.open()
+    try:
+        sets = []
+        for item in cam.produce():
+            if item is not None:
+                if not sets:
+                    assert f.is_file()                 # written before the first set is published
+                sets.append(item[1])
+    finally:
+        cam.close()
+    assert len(sets) == 6 and sets[0].cameras == ("left", "right")
+    cams = load_calibration(f)
+    ref = cameras_from_depthai(oak_handler(), ("CAM_B", "CAM_C"), ("left", "right"), (160, 96))
+    assert [c.size for c in cams] == [(160, 96)] * 2
+    for a, b in zip(cams, ref):
+        np.testing.assert_allclose(a.K, b.K)
+        np.testing.assert_allclose(a.t, b.t)
+    out = [o for fs in sets for o in pose.on_input("frames", fs)]
+    assert len(out) == 6 and pose.stats["no_calibration"] == 0   # no markers in these frames: joints unknown
+    for fs in sets:
+        rec.on_input("oak/frames", fs)
+    rec.close()
+    r = RecordingReader(tmp_path / "take.mcap")
+    assert sum(1 for _ in r) == 6
+    assert r.attachments["calibration.toml"] == f.read_bytes()

@@ -8,11 +8,14 @@ the frames too (``streamer run``, one process per node). After N seconds of capt
 pipeline is stopped with SIGINT, as a user would.
 
 Reported: frame sets the camera published, frame sets lost — unpaired by the camera, published
-but not recorded, or released more than 4 frame periods (133 ms) after their capture time (a
-live V4L2 queue of 4 buffers would have dropped those) — the recording's MB per second, and the
-RSS growth of the camera, recorder and pose processes from the first fifth of the run (after
-warm-up) to its last tenth, in % (their sum; each is printed too). Memory is sampled from
-/proc every 2 s.
+but not recorded, or published by the camera more than 4 frame periods (133 ms) after their
+capture time (the camera node's ``late_framesets``: a live V4L2 queue of 4 buffers would have
+dropped those; an outside subscriber to the frames would itself slow the camera down) —
+the recording's MB per second, and the RSS growth of the camera, recorder and pose processes from
+the first fifth of the run (after warm-up) to its last tenth, in % (their sum; each is printed
+too). Memory is sampled from /proc every 2 s; also printed: each process's CPU time per frame set
+and the machine's load average (the development machine is shared: a late set is most often a
+process that did not get a core in time).
 
 Last line: ``frame_sets: A lost: B mb_per_s: C rss_growth_pct: D``. Targets (issue 11):
 ``lost: 0`` over 600 s, RSS growth < 10 %.
@@ -23,6 +26,7 @@ Last line: ``frame_sets: A lost: B mb_per_s: C rss_growth_pct: D``. Targets (iss
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import subprocess
 import sys
@@ -32,6 +36,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _proc import children, cpu_s, rss_kb
 
 from streamer.capture.base import frameset_images
 from streamer.io.recording import RecordingReader
@@ -89,32 +96,6 @@ def prepare(base: Path, seconds: float, seed: int) -> None:
     rec.unlink()
 
 
-def children(pid: int) -> dict[str, int]:
-    """Node id → pid of the ``python -m nodes CONFIG ID`` children of the launcher ``pid``."""
-    out = {}
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            cmd = (d / "cmdline").read_bytes().split(b"\0")
-        except (OSError, IndexError, ValueError):
-            continue
-        if ppid == pid and b"nodes" in cmd:
-            out[cmd[cmd.index(b"nodes") + 2].decode()] = int(d.name)
-    return out
-
-
-def rss_kb(pid: int) -> int:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except OSError:
-        pass
-    return 0
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="capture this long (after warm-up)")
@@ -141,28 +122,34 @@ def main(argv=None) -> int:
                              str(run_dir), "--ready-timeout", "180"], stdout=log, stderr=subprocess.STDOUT)
     latest: dict[str, object] = {}
     samples: list[tuple[float, dict[str, int]]] = []
+    subs, cpu0, load0 = [hb], {}, os.getloadavg()
     t_run = None
     next_sample = 0.0
     try:
         while proc.poll() is None:
-            for _b, _h, rec in hb._inputs.poll(100):
-                latest[rec.node] = rec
-                if rec.node == "camera" and rec.state == "running" and t_run is None:
-                    t_run = time.monotonic()
+            for sub in subs:
+                for _b, _h, rec in sub._inputs.poll(100):
+                    latest[rec.node] = rec
+                    if rec.node == "camera" and rec.state == "running" and t_run is None:
+                        t_run = time.monotonic()
+                        cpu0 = {k: cpu_s(p) for k, p in children(proc.pid).items()}
             now = time.monotonic()
             if t_run is not None and now >= next_sample:
                 next_sample = now + 2.0
                 pids = children(proc.pid)
                 samples.append((now - t_run, {k: rss_kb(p) for k, p in pids.items()}))
             if t_run is not None and now - t_run >= a.seconds:
+                cpu1 = {k: cpu_s(p) for k, p in children(proc.pid).items()}
                 proc.send_signal(signal.SIGINT)
                 break
         rc = proc.wait(timeout=120)
     finally:
-        hb.close()
+        for sub in subs:
+            sub.close()
         if proc.poll() is None:
             proc.kill()
         log.close()
+    load1 = os.getloadavg()
     cam = dict(latest["camera"].stats) if "camera" in latest else {}
     idx, lag = [], []
     for m in RecordingReader(out):
@@ -173,12 +160,17 @@ def main(argv=None) -> int:
     sent = int(idx.max()) + 1 if idx.size else 0               # sets published up to the last one recorded
     missing = sent - np.unique(idx).size                       # published but never recorded
     unpaired = sum(v for k, v in cam.items() if k.startswith("sync_dropped_"))
-    late = int((lag > LATE_MS).sum())
+    late = cam.get("late_framesets", 0)
     span = (samples[-1][0] if samples else a.seconds)
     print(f"camera: {sent} frame sets published and {idx.size} recorded ({missing} missing), {unpaired} unpaired "
-          f"frames, {cam.get('loops', 0)} loops of the clip; capture -> recorded p50 {np.median(lag):.1f} ms, p99 "
-          f"{np.percentile(lag, 99):.1f} ms, max {lag.max():.1f} ms, {late} sets later than {LATE_MS:.0f} ms; "
-          f"exit {rc}")
+          f"frames, {cam.get('loops', 0)} loops of the clip; exit {rc}; load average {load0[0]:.1f} at the start, "
+          f"{load1[0]:.1f} at the end ({os.cpu_count()} cores)")
+    print(f"camera: {late} sets left later than {LATE_MS:.0f} ms after capture (a 4-buffer V4L2 queue would have "
+          f"overflowed; largest lag {cam.get('lag_ms_max', 0)} ms); capture -> recorded p50 {np.median(lag):.1f} ms, "
+          f"p99 {np.percentile(lag, 99):.1f} ms")
+    for k in sorted(cpu0):
+        used = cpu1.get(k, 0.0) - cpu0[k]
+        print(f"  {k}: CPU {1000 * used / max(sent, 1):.1f} ms per frame set ({100 * used / a.seconds:.0f} % of a core)")
     growth = {}
     if len(samples) >= 10:
         times = np.array([s for s, _ in samples])

@@ -156,7 +156,10 @@ def _formats(fd: int, ioctl: IoctlFn) -> list[V4L2Format]:
 
 def _nodes(root: Path, dev_root: Path) -> list[tuple[str, str]]:
     """(device path, sysfs name) of every video node, in numeric order."""
-    key = lambda s: int(m.group(1)) if (m := re.search(r"(\d+)$", s)) else 1 << 30  # noqa: E731
+    def key(name: str) -> int:
+        m = re.search(r"(\d+)$", name)
+        return int(m.group(1)) if m else 1 << 30
+
     sys_dir = root / "class" / "video4linux"
     if sys_dir.is_dir():
         names = sorted((p.name for p in sys_dir.iterdir() if p.name.startswith("video")), key=key)

@@ -10,11 +10,13 @@
   (:class:`streamer.capture.oak_calibration.DeviceCalibration`), written before the first set.
 
 :meth:`CameraSession.framesets` yields FrameSets, and ``None`` whenever a read brought nothing
-to publish (so the runner keeps its heartbeats going while a camera waits or reconnects).
+to publish (so the runner keeps its heartbeats going while a camera waits or reconnects). It
+counts ``late_framesets``: sets that leave more than ``late_ms`` after their capture.
 """
 from __future__ import annotations
 
 import logging
+import time
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -43,18 +45,23 @@ class CameraSession:
     stats : the node's counters (``camera_lost``, ``reopen_ok``, ``sync_*`` … reach its heartbeats).
     device_calibration : (path, required) for a DepthAI source: where to write its calibration.
     backoff_s : reopen backoff of live sources (first, longest), s.
+    late_ms : a set assembled more than this after its capture stamp counts in ``late_framesets``
+        (live, or replayed with replay-time stamps); ``lag_ms_max`` is the largest lag seen. A V4L2
+        driver queue of 4 buffers at 30 fps overflows after ≈ 133 ms: a late set means frames lost.
     """
 
     def __init__(self, kind: str, source_kw: dict[str, Any], *, slop_ms: float = 15.0, queue_size: int = 10,
                  encoding: str = "jpeg", quality: int = 90, speed: float = 1.0, restamp: bool = True,
                  loop: bool = False, stats: Counter | None = None, logger: logging.Logger | None = None,
-                 device_calibration: tuple[Path, bool] | None = None, backoff_s: tuple[float, float] = (0.5, 8.0)):
+                 device_calibration: tuple[Path, bool] | None = None, backoff_s: tuple[float, float] = (0.5, 8.0),
+                 late_ms: float = 133.0):
         self.kind, self.kw = kind, dict(source_kw)
         self.live = kind in LIVE
         self.stats = stats if stats is not None else Counter()
         self.log = logger or log
         self.speed, self.restamp, self.loop, self.backoff_s = float(speed), restamp, loop, backoff_s
         self.asm_args = (slop_ms, queue_size, encoding, quality)
+        self.late_ns = int(late_ms * 1e6) if self.live or (self.speed > 0 and restamp) else None
         self.device_calibration = device_calibration if kind == "depthai" else None
         self.src: FrameSource | None = None
         self.device: Any = None          # the DepthAISource, for its calibration
@@ -109,6 +116,10 @@ class CameraSession:
                 if self.calib is not None and not self.calib.written:
                     self.calib.write(fs)
                 self.stats["framesets"] += 1
+                if self.late_ns is not None:
+                    lag = time.time_ns() - fs.stamp_ns
+                    self.stats["late_framesets"] += lag > self.late_ns
+                    self.stats["lag_ms_max"] = max(self.stats["lag_ms_max"], lag // 1_000_000)
                 if fs.frame_index % 30 == 0:
                     self.update_stats()
                 yield fs

@@ -10,11 +10,12 @@ subscriber in this process takes every record with its header.
 Reported, per stage (camera/frames, pose/joints, segment/segments, recognise/labels): latency
 from capture stamp to the record's publish time (``sent_ns`` − ``stamp_ns``, one wall clock), p50
 and p99 (camera = pairing + JPEG re-encode; pose = camera + transport + markers + triangulation +
-IK; segment/labels: from the capture of the frame that closed the segment/decided the label).
+IK; segment/labels: from the capture of the frame that closed the segment/decided the label;
+camera/frames is taken from the recording: capture → the recorder's write, because a subscriber
+here to the frames, a lossless topic, would slow the camera when this process lags).
 Frame sets lost: frames the session holds that never became joints (unpaired by the camera, or
-superseded on pose's ``latest`` input), and camera sets the recorder missed. (This process
-subscribes to camera/frames only once the camera runs, so that it cannot stand in for the
-recorder in the camera's wait for its consumers: see ``eval_live.run_live``.) Final-label latency
+superseded on pose's ``latest`` input), and camera sets the recorder missed; also printed: the
+camera's ``late_framesets`` (left > 133 ms after capture) and the load average. Final-label latency
 after each unit's true end: the publish time of the final label that overlaps a true unit most,
 minus the capture stamp (replay clock) of the unit's last frame.
 
@@ -27,6 +28,7 @@ latency median). Targets (issue 11): A ≤ 50, B ≤ 0.5, C = 0.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -101,10 +103,12 @@ def session(base: Path, seed: int, units: int, model: Path) -> dict:
     print(f"  seed {seed}: rendered {n_frames} frame pairs, {len(truth)} units in {time.monotonic() - t:.0f} s",
           flush=True)
     live = run_live(cfg, timeout_s=600, log_path=base / f"s{seed}.run.log",
-                    topics=STAGES[1:] + ["camera/heartbeat", "pose/heartbeat"], late=STAGES[:1])
+                    topics=STAGES[1:] + ["camera/heartbeat", "pose/heartbeat"])
     if live.rc != 0:
         print(live.out[-3000:], flush=True)
     lat = {s: np.array([(h["sent_ns"] - r.stamp_ns) / 1e6 for _, h, r in live.got.get(s, [])]) for s in STAGES}
+    lat[STAGES[0]] = np.array([(m.publish_time - m.log_time) / 1e6 for m in RecordingReader(out)
+                               if m.topic == STAGES[0]]) if out.is_file() else np.zeros(0)
     frames = {r.frame_index: r.stamp_ns for _, _, r in live.got.get("pose/joints", [])}
     finals = [(h["sent_ns"], r) for _, h, r in live.got.get("recognise/labels", []) if r.final]
     flab = [(r.start_frame, r.end_frame, r.label) for _, r in finals]
@@ -112,11 +116,13 @@ def session(base: Path, seed: int, units: int, model: Path) -> dict:
                  if k >= 0 and e - 1 in frames]
     joints = live.got.get("pose/joints", [])
     recorded = sum(1 for m in RecordingReader(out) if m.topic == "camera/frames") if out.is_file() else 0
-    sent = live.last_stats("camera").get("sent_frames", 0)
+    cam = live.last_stats("camera")
+    sent = cam.get("sent_frames", 0)
     pose = live.last_stats("pose")
     return {"seed": seed, "frames": n_frames, "sets": sent, "joints": len(joints), "recorded": recorded,
             "lost": (n_frames - len(joints)) + (sent - recorded), "unpaired": n_frames - sent,
-            "pose_dropped": pose.get("dropped_frames", 0), "lat": lat, "final": final_lat, "units": len(truth),
+            "pose_dropped": pose.get("dropped_frames", 0), "late": cam.get("late_framesets", 0),
+            "lag_max": cam.get("lag_ms_max", 0), "load": os.getloadavg()[0], "lat": lat, "final": final_lat, "units": len(truth),
             "matched": len(final_lat), "rc": live.rc}
 
 
@@ -138,8 +144,11 @@ def main(argv=None) -> int:
     for r in res:
         print(f"session seed {r['seed']}: {r['frames']} frame pairs -> {r['sets']} sets -> {r['joints']} joints, "
               f"{r['recorded']} sets recorded; lost {r['lost']} (unpaired {r['unpaired']}, pose dropped "
-              f"{r['pose_dropped']}); final labels for {r['matched']}/{r['units']} units; exit {r['rc']}")
-    print(f"{'stage':<18}{'n':>7}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}   (capture stamp -> publish)")
+              f"{r['pose_dropped']}); camera: {r['late']} sets late > 133 ms, largest lag {r['lag_max']} ms; final "
+              f"labels for {r['matched']}/{r['units']} units; exit {r['rc']}; load average {r['load']:.1f} "
+              f"({os.cpu_count()} cores)")
+    print(f"{'stage':<18}{'n':>7}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}   (capture stamp -> publish; camera/frames: "
+          "-> written by the recorder)")
     for s in STAGES:
         x = np.concatenate([r["lat"][s] for r in res])
         print(f"{s:<18}{x.size:>7}{pct(x, 50):>9.1f}{pct(x, 99):>9.1f}{(x.max() if x.size else np.nan):>9.1f}")

@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -17,7 +18,9 @@ from streamer.messages import FrameSet
 from streamer.runtime.node import NodeContext
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIGS = sorted(p.relative_to(REPO / "configs") for p in (REPO / "configs").rglob("*.toml"))
+#: the shipped pipeline configs (other TOML files there, e.g. behaviour files, have no [[nodes]])
+CONFIGS = sorted(p.relative_to(REPO / "configs") for p in (REPO / "configs").rglob("*.toml")
+                 if "nodes" in tomllib.loads(p.read_text()))
 
 
 def cli(*args, cwd):

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -149,6 +150,7 @@ def main(argv=None) -> int:
         if proc.poll() is None:
             proc.kill()
         log.close()
+        shutil.rmtree(run_dir, ignore_errors=True)
     load1 = os.getloadavg()
     cam = dict(latest["camera"].stats) if "camera" in latest else {}
     idx, lag = [], []

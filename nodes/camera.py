@@ -38,35 +38,49 @@ from streamer.messages import FrameSet
 from streamer.runtime.node import Node, Param
 
 FILES = ("recording", "video", "images")
+MAX_CAMERAS = 16
 
 
 class CameraNode(Node):
     kind = "camera"
     outputs = {"frames": FrameSet}
     params = {
-        "source": Param(str, required=True, help=f"one of {', '.join(SOURCES)}"),
+        "source": Param(str, required=True, help=f"one of {', '.join(SOURCES)}", choices=SOURCES),
         "path": Param(str, None, path=True, help="source 'recording': the .mcap file"),
-        "paths": Param(list, [], help="video files / image globs, one per camera (relative to the config)"),
-        "devices": Param(list, [], help="v4l2: device indices or /dev/videoN paths"),
-        "cameras": Param(list, [], help="camera names, in calibration order"),
-        "slop_ms": Param(float, 15.0, help="largest stamp spread within a FrameSet (ms)"),
-        "queue_size": Param(int, 10, help="frames per camera waiting for partners"),
-        "fps": Param(float, 30.0, help="requested rate (v4l2/depthai) or stamping rate (images)"),
-        "size": Param(list, [], help="requested [width, height] (v4l2/depthai)"),
-        "fourcc": Param(str, "MJPG", help="v4l2 pixel format"),
-        "sockets": Param(list, ["CAM_B", "CAM_C"], help="depthai board sockets"),
+        "paths": Param(list, [], help="video files / image globs, one per camera (relative to the config)",
+                       items=str, length=(0, MAX_CAMERAS)),
+        "devices": Param(list, [], help="v4l2: device indices or /dev/videoN paths", items=(int, str),
+                         length=(0, MAX_CAMERAS), min=0, max=4095),
+        "cameras": Param(list, [], help="camera names, in calibration order", items=str, length=(0, MAX_CAMERAS)),
+        "slop_ms": Param(float, 15.0, help="largest stamp spread within a FrameSet (ms)", min=0.0, max=10_000.0),
+        "queue_size": Param(int, 10, help="frames per camera waiting for partners", min=1, max=1000),
+        "fps": Param(float, 30.0, help="requested rate (v4l2/depthai) or stamping rate (images)", min=0.1, max=1000.0),
+        "size": Param(list, [], help="requested [width, height] (v4l2/depthai)", items=int, min=1, max=16384,
+                      length=(0, 2)),
+        "fourcc": Param(str, "MJPG", help="v4l2 pixel format (4 characters)", length=(4, 4)),
+        "sockets": Param(list, ["CAM_B", "CAM_C"], help="depthai board sockets", items=str, length=(1, MAX_CAMERAS)),
         "device_id": Param(str, "", help="depthai device id (default: the first found)"),
         "calibration_json": Param(str, None, path=True, help="depthai: a calibration JSON to use instead of the "
                                   "device's (eepromToJsonFile)"),
-        "encoding": Param(str, "jpeg", help="jpeg, png or gray8"),
-        "quality": Param(int, 90, help="JPEG quality"),
+        "encoding": Param(str, "jpeg", help="jpeg, png or gray8", choices=("jpeg", "png", "gray8")),
+        "quality": Param(int, 90, help="JPEG quality", min=1, max=100),
         "grey": Param(bool, True, help="deliver grey images (markers need no colour)"),
-        "speed": Param(float, 1.0, help="recording/video/images: × real time, 0 = as fast as possible"),
+        "speed": Param(float, 1.0, help="recording/video/images: × real time, 0 = as fast as possible",
+                       min=0.0, max=1000.0),
         "restamp": Param(bool, True, help="files at speed > 0: stamp frames with the replay time"),
         "loop": Param(bool, False, help="recording/video/images: start again at the end"),
-        "reopen_max_s": Param(float, 8.0, help="live: longest wait between attempts to reopen a lost camera (s)"),
-        "late_ms": Param(float, 133.0, help="a set published this long after its capture counts as late (ms)"),
+        "reopen_max_s": Param(float, 8.0, help="live: longest wait between attempts to reopen a lost camera (s)",
+                              min=0.5, max=3600.0),
+        "late_ms": Param(float, 133.0, help="a set published this long after its capture counts as late (ms)",
+                         min=0.0, max=60_000.0),
     }
+
+    @classmethod
+    def check_params(cls, params) -> None:
+        if len(params["size"]) == 1:
+            raise ConfigError("param 'size' must be [width, height]", "or [] for the camera's default")
+        if params["loop"] and params["source"] not in FILES:
+            raise ConfigError(f"param 'loop' needs a file source, not {params['source']!r}", "remove loop = true")
 
     @classmethod
     def missing_file_remedy(cls, name, path):
@@ -74,15 +88,6 @@ class CameraNode(Node):
 
     def open(self) -> None:
         p = self.p
-        if p["source"] not in SOURCES:
-            raise ConfigError(f"param 'source' = {p['source']!r} is unknown", f"use one of {', '.join(SOURCES)}")
-        for k in ("speed", "slop_ms"):
-            if p[k] < 0:
-                raise ConfigError(f"param {k!r} = {p[k]} is negative", "use a value ≥ 0")
-        if p["reopen_max_s"] < 0.5:
-            raise ConfigError(f"param 'reopen_max_s' = {p['reopen_max_s']} is below 0.5 s", "use a value ≥ 0.5")
-        if p["loop"] and p["source"] not in FILES:
-            raise ConfigError(f"param 'loop' needs a file source, not {p['source']!r}", "remove loop = true")
         paths = [v if Path(v).is_absolute() else str(Path(self.ctx.config_dir) / v) for v in p["paths"]]
         kw = {"path": p["path"], "paths": paths, "devices": p["devices"], "cameras": p["cameras"], "fps": p["fps"],
               "size": p["size"] or None, "fourcc": p["fourcc"], "grey": p["grey"]}

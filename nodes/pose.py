@@ -10,6 +10,7 @@ delivered nothing), ``unknown_camera`` (name not in the calibration), ``unknown_
     calibration = "calibration.toml"          # or calibration_from_recording = "session.mcap"
     marker_ids = [0, 1, 2, ...]               # one per joint, JOINT_NAMES order
     ik = { hinge_max_deg = 160.0 }            # streamer.pose.ik.IKParams overrides
+    policy = "latest"                        # or "all": every frame (replays matching offline runs)
 
 ``calibration = "device"``: the factory calibration the DepthAI camera node feeding ``frames``
 read from its device (:mod:`streamer.capture.oak_calibration`), loaded when the first frame
@@ -27,31 +28,37 @@ from streamer.messages import FrameSet, Joints3D
 from streamer.pose.estimator import PoseEstimator, warm_up
 from streamer.pose.ik import IKParams
 from streamer.pose.inputs import frameset_views
-from streamer.pose.markers import ArucoJointDetector
-from streamer.runtime.node import Input, Node, Param
-from streamer.skeleton import DEFAULT_MARKER_IDS
+from streamer.pose.markers import ArucoJointDetector, aruco_dictionary, marker_lookup
+from streamer.runtime.node import POLICIES, Input, Node, Param
+from streamer.skeleton import DEFAULT_MARKER_IDS, N_JOINTS
 
 
 class Pose(Node):
     kind = "pose"
-    inputs = {"frames": Input(FrameSet, "latest")}
+    dynamic_io = True
     outputs = {"joints": Joints3D}
     params = {
         "calibration": Param(str, None, "aniposelib-style calibration TOML (see streamer/geometry/camera.py), or "
-                             "\"device\" (an OAK's factory calibration)", path=True),
+                             "\"device\" (an OAK's factory calibration)", path=True, literals=(DEVICE,)),
         "calibration_from_recording": Param(str, None, "use the calibration.toml attachment of this .mcap",
                                             path=True),
-        "dictionary": Param(str, "DICT_4X4_50", "ArUco dictionary of the joint markers"),
-        "marker_ids": Param(list, list(DEFAULT_MARKER_IDS), "marker id per joint, in JOINT_NAMES order"),
-        "ik": Param(dict, {}, "IK parameter overrides (streamer.pose.ik.IKParams fields)"),
+        "dictionary": Param(str, "DICT_4X4_50", "ArUco dictionary of the joint markers", check=aruco_dictionary),
+        "marker_ids": Param(list, list(DEFAULT_MARKER_IDS), "marker id per joint, in JOINT_NAMES order",
+                            items=int, min=0, max=100_000, check=lambda ids: marker_lookup(ids, N_JOINTS)),
+        "ik": Param(dict, {}, "IK parameter overrides (streamer.pose.ik.IKParams fields)", check=IKParams.from_dict),
+        "policy": Param(str, "latest", "frames input: latest (live: skip frames pose is too slow for) or all "
+                        "(every frame, in order: replays that must match offline results)", choices=POLICIES),
     }
 
     @classmethod
-    def resolve_params(cls, params, config_dir):
-        if params.get("calibration") != DEVICE:
-            return super().resolve_params(params, config_dir)
-        return super().resolve_params({k: v for k, v in params.items() if k != "calibration"}, config_dir) | {
-            "calibration": DEVICE}
+    def input_specs(cls, params):
+        return {"frames": Input(FrameSet, params.get("policy") or "latest")}
+
+    @classmethod
+    def check_params(cls, params) -> None:
+        if (params["calibration"] is None) == (params["calibration_from_recording"] is None):
+            raise ConfigError("pose: give exactly one of 'calibration' and 'calibration_from_recording'",
+                              "calibration = \"calib.toml\" or calibration_from_recording = \"session.mcap\"")
 
     @classmethod
     def missing_file_remedy(cls, name, path):
@@ -59,8 +66,6 @@ class Pose(Node):
 
     def open(self) -> None:
         p = self.p
-        if (p["calibration"] is None) == (p["calibration_from_recording"] is None):
-            raise ConfigError("pose: give exactly one of 'calibration' and 'calibration_from_recording'")
         self.est, self.ik = None, IKParams.from_dict(p["ik"])
         if p["calibration"] == DEVICE:
             cam = device_calibration_cameras(self.ctx.pipeline_text).get(self.id, "camera")

@@ -14,7 +14,6 @@ Provisional LimbSegments (a resting limb's open segment) advance time without cl
 """
 from __future__ import annotations
 
-from streamer.errors import ConfigError
 from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.model import load_model
 from streamer.recognise.params import DECODERS
@@ -29,7 +28,8 @@ class Recognise(Node):
     outputs = {"labels": ActionLabel}
     params = {
         "model": Param(str, None, "model file from `streamer train`", required=True, path=True),
-        "decoder": Param(str, "", f"override the model's decoder ({' or '.join(DECODERS)})"),
+        "decoder": Param(str, "", f"override the model's decoder ({' or '.join(DECODERS)})",
+                         choices=("", *DECODERS)),
         "provisional": Param(bool, True, "publish provisional labels while a unit grows"),
         "rest_final": Param(bool, None, "override the model's rest_final: true = a unit's final label as "
                             "soon as every limb rests (low latency), false = when the next unit begins"),
@@ -37,8 +37,6 @@ class Recognise(Node):
 
     def open(self) -> None:
         dec = self.p["decoder"] or None
-        if dec is not None and dec not in DECODERS:
-            raise ConfigError(f"recognise: decoder {dec!r} unknown", f"use one of {', '.join(DECODERS)}")
         self.model = load_model(self.p["model"])
         warm_up(self.model)
         self.rec = Recognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,

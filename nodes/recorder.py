@@ -38,8 +38,10 @@ class Recorder(Node):
     kind = "recorder"
     dynamic_io = True
     params = {
-        "path": Param(str, required=True, help="output .mcap file (relative to the config file, or absolute)"),
-        "topics": Param(list, required=True, help="topics to record, e.g. [\"camera/frames\", \"pose/joints\"]"),
+        "path": Param(str, required=True, output=True,
+                      help="output .mcap file (relative to the config file, or absolute)"),
+        "topics": Param(list, required=True, help="topics to record, e.g. [\"camera/frames\", \"pose/joints\"]",
+                        items=str, length=(1, 1024)),
     }
 
     @classmethod

@@ -25,9 +25,10 @@ class Relay(Node):
     kind = "relay"
     dynamic_io = True
     params = {
-        "record": Param(str, "Joints3D", "record type passed through (e.g. Joints3D, FrameSet)"),
-        "policy": Param(str, "all", "input policy: all (every record, in order) or latest"),
-        "delay_ms": Param(float, 0.0, "sleep this long per record (simulates a slow stage)"),
+        "record": Param(str, "Joints3D", "record type passed through (e.g. Joints3D, FrameSet)",
+                        choices=tuple(sorted(RECORD_TYPES))),
+        "policy": Param(str, "all", "input policy: all (every record, in order) or latest", choices=POLICIES),
+        "delay_ms": Param(float, 0.0, "sleep this long per record (simulates a slow stage)", min=0.0, max=60_000.0),
     }
 
     @classmethod

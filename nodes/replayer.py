@@ -20,7 +20,6 @@ from __future__ import annotations
 import time
 
 from streamer.config import recording_remedy
-from streamer.errors import ConfigError
 from streamer.io.recording import RecordingReader
 from streamer.io.replay import Pacer, replay_outputs
 from streamer.runtime.node import Node, Param
@@ -31,10 +30,13 @@ class Replayer(Node):
     dynamic_io = True
     params = {
         "path": Param(str, required=True, path=True, help="the .mcap recording (relative to the config file)"),
-        "topics": Param(list, [], help="recorded topics to replay (default: all but heartbeats)"),
-        "speed": Param(float, 1.0, help="1.0 = real time by log_time, N = N× faster, 0 = as fast as possible"),
-        "loop": Param(bool, False, help="start again at the end of the recording"),
-        "rename": Param(dict, {}, help="recorded topic -> output name, e.g. {\"cam2/frames\" = \"frames2\"}"),
+        "topics": Param(list, [], help="recorded topics to replay (default: all but heartbeats)", items=str),
+        "speed": Param(float, 1.0, help="1.0 = real time by log_time, N = N× faster, 0 = as fast as possible",
+                       min=0.0, max=1000.0),
+        "loop": Param(bool, False, help="start again at the end of the recording (frame numbers and stamps "
+                      "continue, so consumers see one stream)"),
+        "rename": Param(dict, {}, help="recorded topic -> output name, e.g. {\"cam2/frames\" = \"frames2\"}",
+                        items=str),
     }
 
     @classmethod
@@ -43,8 +45,6 @@ class Replayer(Node):
 
     @classmethod
     def output_specs(cls, params):
-        if params["speed"] < 0:
-            raise ConfigError(f"param 'speed' = {params['speed']} is negative", "use 0 (as fast as possible) or > 0")
         return {name: rc for name, (_, rc) in replay_outputs(params["path"], params["topics"],
                                                               params["rename"]).items()}
 

@@ -14,12 +14,12 @@ import numpy as np
 
 from streamer.messages import Joints3D, LimbSegment
 from streamer.runtime.node import Input, Node, Param
-from streamer.segment.params import SegmentParams
+from streamer.segment.params import SegmentParams, field_range
 from streamer.segment.segmenter import BodySegmenter, warm_joints
 
-_SEG_PARAMS = {f.name: Param(float if f.type in (float, "float") else int, None,
-                             f"segmentation param (built-in default {f.default}; see SegmentParams)")
-               for f in dataclasses.fields(SegmentParams)}
+_SEG_PARAMS = {f.name: Param(t, None, f"segmentation param (built-in default {f.default}; see SegmentParams)",
+                             min=field_range(f.name, t)[0], max=field_range(f.name, t)[1])
+               for f in dataclasses.fields(SegmentParams) for t in [float if f.type in (float, "float") else int]}
 
 
 class SegmentNode(Node):
@@ -27,12 +27,17 @@ class SegmentNode(Node):
     inputs = {"joints": Input(Joints3D, "all")}
     outputs = {"segments": LimbSegment}
     params = {
-        "fps": Param(float, None, "frame rate of the skeleton stream (default: the model's, else 30)"),
+        "fps": Param(float, None, "frame rate of the skeleton stream (default: the model's, else 30)",
+                     min=1.0, max=1000.0),
         "model": Param(str, None, "trained model file (streamer train); its primitives label segments",
                        path=True),
         "invalid_as_missing": Param(bool, True, "treat joints with valid = False as missing (NaN)"),
         **_SEG_PARAMS,
     }
+
+    @classmethod
+    def check_params(cls, params) -> None:
+        SegmentParams.from_dict({k: params[k] for k in _SEG_PARAMS if params.get(k) is not None})
 
     def open(self) -> None:
         primitives, seg_defaults, fps = None, {}, 30.0

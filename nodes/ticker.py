@@ -48,10 +48,11 @@ class Ticker(Node):
     kind = "ticker"
     dynamic_io = True
     params = {
-        "count": Param(int, 1000, "number of records to emit (then done)"),
-        "rate_hz": Param(float, 0.0, "emission rate; 0 = as fast as possible"),
-        "payload": Param(str, "joints", "joints (Joints3D) or frames (FrameSet)"),
-        "frame_bytes": Param(int, 300_000, "total image bytes per FrameSet (payload = frames)"),
+        "count": Param(int, 1000, "number of records to emit (then done)", min=0, max=10**12),
+        "rate_hz": Param(float, 0.0, "emission rate; 0 = as fast as possible", min=0.0, max=1e6),
+        "payload": Param(str, "joints", "joints (Joints3D) or frames (FrameSet)", choices=("joints", "frames")),
+        "frame_bytes": Param(int, 300_000, "total image bytes per FrameSet (payload = frames; over the 64 MiB "
+                             "message limit they are refused by the publisher, counted)", min=2, max=1 << 28),
     }
 
     @classmethod

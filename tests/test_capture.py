@@ -378,7 +378,7 @@ def test_camera_node_config_errors(tmp_path):
     with pytest.raises(CaptureError, match=r"no files match .*l_\*\.png.* — quote the glob"):
         CameraNode("c", {"source": "images", "paths": ["l_*.png"]}, ctx).open()
     cv2.imwrite(str(tmp_path / "c0.png"), np.zeros((4, 4), np.uint8))
-    with pytest.raises(CaptureError, match="encoding 'bmp' is unknown"):
+    with pytest.raises(ConfigError, match="'encoding' = 'bmp' is unknown"):   # refused by plan already
         CameraNode("c", {"source": "images", "paths": ["c*.png"], "encoding": "bmp"}, ctx).open()
     with pytest.raises(CaptureError, match="encoding"):
         FrameSetAssembler(["a"], 10, encoding="bmp")

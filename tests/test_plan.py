@@ -137,3 +137,116 @@ def test_frames_pipeline_type_flows_through_relay(tmp_path):
     plan = validate(load_pipeline(write(tmp_path, text)), tmp_path / "run", kinds=KINDS)
     assert plan.node("pose").inputs["in"].policy == "latest"
     assert plan.node("rec").inputs["pose/out"].record is FrameSet
+
+
+# issue 10 case 5: configs `plan` passed that then lost data or crash-looped at run
+SEG = '[[nodes]]\nid = "seg"\nkind = "segment"\ninputs = { joints = "tick/out" }\n'
+RANGES = [
+    ("heartbeat_type", GOOD.replace('name = "good"', 'name = "good"\nheartbeat_s = "fast"'),
+     ["pipeline.heartbeat_s", "'fast'", "expected float"]),
+    ("ready_timeout_negative", GOOD.replace('name = "good"', 'name = "good"\nready_timeout_s = -10'),
+     ["pipeline.ready_timeout_s", "-10", "below 0.1"]),
+    ("hwm_negative", GOOD.replace('name = "good"', 'name = "good"\nhwm = -1'), ["pipeline.hwm", "-1", "below 1"]),
+    ("hwm_float", GOOD.replace('name = "good"', 'name = "good"\nlatest_hwm = 2.5'), ["pipeline.latest_hwm", "expected int"]),
+    ("linger_nan", GOOD.replace('name = "good"', 'name = "good"\ndone_linger_s = nan'), ["pipeline.done_linger_s", "finite"]),
+    ("base_port_range", GOOD.replace('name = "good"', 'name = "good"\ntransport = "tcp"\nbase_port = 80'),
+     ["pipeline.base_port", "below 1024"]),
+    ("name_dotdot", GOOD.replace('name = "good"', 'name = ".."'), ["pipeline.name", "'..'", "plain name"]),
+    ("name_slash", GOOD.replace('name = "good"', 'name = "a/../../etc"'), ["pipeline.name", "plain name"]),
+    ("name_type", GOOD.replace('name = "good"', 'name = 5'), ["pipeline.name", "expected str"]),
+    ("security_not_table", GOOD.replace('name = "good"', 'name = "good"\nsecurity = 3'), ["pipeline.security", "table"]),
+    ("count_negative", GOOD.replace(TICK, TICK + "params = { count = -5 }\n"), ["'tick'.params", "'count'", "negative"]),
+    ("frame_bytes_huge", GOOD.replace(TICK, TICK + 'params = { payload = "frames", frame_bytes = 100000000000 }\n')
+     .replace(RELAY, RELAY + 'params = { record = "FrameSet" }\n'), ["'tick'.params", "'frame_bytes'", "above"]),
+    ("delay_huge", GOOD.replace(RELAY, RELAY + "params = { delay_ms = 1e308 }\n"), ["'pose'.params", "'delay_ms'", "above"]),
+    ("delay_inf", GOOD.replace(RELAY, RELAY + "params = { delay_ms = inf }\n"), ["'pose'.params", "'delay_ms'", "finite"]),
+    ("policy_choice", GOOD.replace(RELAY, RELAY + 'params = { policy = "newest" }\n'), ["'pose'.params", "'policy'", "'latest'"]),
+    ("rate_negative", GOOD.replace(TICK, TICK + "params = { rate_hz = -1.0 }\n"), ["'tick'.params", "'rate_hz'", "negative"]),
+    ("seg_fps_negative", TICK + SEG + 'params = { fps = -30.0 }\n', ["'seg'.params", "'fps'", "below 1"]),
+    ("seg_history_huge", TICK + SEG + 'params = { history = 1000000000 }\n', ["'seg'.params", "history", "32768"]),
+    ("recorder_path_is_dir", GOOD.replace('path = "o.mcap"', 'path = "."'), ["'rec'.params", "'path'", "is a directory"]),
+    ("recorder_parent_is_file", GOOD.replace('path = "o.mcap"', 'path = "in.mcap/o.mcap"'),
+     ["'rec'.params", "'path'", "is not a directory"]),
+    ("recorder_topics_items", GOOD.replace('topics = ["pose/out"]', 'topics = ["pose/out", 3]'), ["'rec'.params", "item 1"]),
+    ("max_restarts_huge", GOOD.replace(RELAY, RELAY + "max_restarts = 10000000000\n"), [".max_restarts", "≤ 1000"]),
+]
+
+
+@pytest.mark.parametrize("case,text,parts", RANGES, ids=[b[0] for b in RANGES])
+def test_every_setting_and_param_has_a_type_and_range(tmp_path, case, text, parts):
+    test_bad_config_one_clear_line(tmp_path, case, text, parts)
+
+
+def test_pose_ik_and_marker_params_are_checked_by_plan(tmp_path):
+    from _posekit import make_cams
+
+    from streamer.geometry.camera import save_calibration
+    save_calibration(tmp_path / "calib.toml", make_cams(2))
+    pose = '[[nodes]]\nid = "pose"\nkind = "pose"\ninputs = { frames = "cam/out" }\n'
+    cam = '[[nodes]]\nid = "cam"\nkind = "ticker"\nparams = { payload = "frames" }\n'
+    for extra, part in (('calibration = "calib.toml", ik = { iterations = 1000000000 }', "iterations"),
+                        ('calibration = "calib.toml", ik = { iterations = 2.5 }', "expected int"),
+                        ('calibration = "calib.toml", ik = { hinge_max_deg = 400.0 }', "hinge_max_deg"),
+                        ('calibration = "calib.toml", marker_ids = [1, 1, 2]', "marker_ids"),
+                        ('calibration = "calib.toml", dictionary = "DICT_9X9"', "ArUco dictionary"),
+                        ('ik = {}', "exactly one of")):
+        cfg = write(tmp_path, cam + pose + f"params = {{ {extra} }}\n")
+        with pytest.raises(ConfigError, match=r"'pose'\.params") as ei:
+            validate(load_pipeline(cfg), tmp_path / "run", kinds=KINDS)
+        assert part in str(ei.value) and "\n" not in str(ei.value)
+
+
+def test_every_numeric_param_of_every_kind_declares_a_range():
+    """The rule behind the table above, for every kind in nodes/ (new kinds included)."""
+    from nodes import kinds, node_class
+    from streamer.runtime.settings import SETTINGS
+    specs = [(f"pipeline.{k}", s) for k, s in SETTINGS.items()]
+    for kind in kinds():
+        specs += [(f"{kind}.{k}", s) for k, s in node_class(kind).params.items()]
+    missing = []
+    for name, s in specs:
+        types = s.type if isinstance(s.type, tuple) else (s.type,)
+        numeric = {int, float} & set(types) or (list in types and s.items in (int, float))
+        if numeric and s.check is None and (s.min is None or s.max is None) and s.choices is None:
+            missing.append(name)
+    assert not missing, f"numeric params without a range: {missing}"
+
+
+def _certs(d):
+    """server and client certificates in ``d``, an empty ``d/authorized``; the client's public key file."""
+    import zmq.auth
+    (d / "authorized").mkdir(parents=True)
+    zmq.auth.create_certificates(d, "server")
+    return zmq.auth.create_certificates(d, "client")[0]
+
+
+def test_security_without_the_pipelines_own_client_key_is_refused(tmp_path):
+    import shutil
+    client_pub = _certs(tmp_path / "keys")
+    secure = GOOD.replace(TICK, TICK + 'endpoint = "tcp://0.0.0.0:47998"\n').replace(
+        'name = "good"\n', 'name = "good"\n[pipeline.security]\ncurve_secret_key_file = "keys/server.key_secret"\n'
+        'curve_authorized_dir = "keys/authorized"\n')
+    # no client certificate: the recorder and pose would be refused by tick (0 messages recorded)
+    with pytest.raises(ConfigError, match="curve_client_secret_key_file") as ei:
+        validate(load_pipeline(write(tmp_path, secure)), tmp_path / "run", kinds=KINDS)
+    assert "refused" in str(ei.value)
+    # a client certificate that is not among the authorised ones
+    with_client = secure.replace('curve_authorized_dir', 'curve_client_secret_key_file = "keys/client.key_secret"\n'
+                                 'curve_authorized_dir')
+    with pytest.raises(ConfigError, match="not in curve_authorized_dir"):
+        validate(load_pipeline(write(tmp_path, with_client)), tmp_path / "run", kinds=KINDS)
+    shutil.copy(client_pub, tmp_path / "keys" / "authorized")
+    plan = validate(load_pipeline(write(tmp_path, with_client)), tmp_path / "run", kinds=KINDS)
+    assert plan.security.client_secret is not None
+
+
+@pytest.mark.parametrize("case", ["heartbeat_type", "hwm_negative", "ready_timeout_negative"])
+def test_a_node_given_a_bad_setting_exits_2_with_one_line(tmp_path, case):
+    """`python -m nodes` (the launcher's children) on a setting plan refuses: exit 2 (never restarted),
+    one error line, no traceback (main: every node crash-looped with a traceback)."""
+    text = next(t for c, t, _ in RANGES if c == case)
+    cfg = write(tmp_path, text)
+    r = subprocess.run([sys.executable, "-m", "nodes", str(cfg), "tick", "--run-dir", str(tmp_path / "run")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr

@@ -219,7 +219,7 @@ def test_config_errors_exit_2_with_one_line(run_dir):
         assert ns.wait_all(10) == {"src": 2, "r": 2}
         assert "reachable from other machines" in ns["src"].output()
         assert "Traceback" not in ns["src"].output()
-        assert "'Nope' is not a record type" in ns["r"].output()
+        assert "'Nope' is unknown: use one of" in ns["r"].output()
 
 
 def test_exit_codes_of_failing_sources(run_dir):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import socket
@@ -175,3 +176,54 @@ def test_echo_prints_json_lines(tmp_path):
     assert all(x["topic"] == "src/out" and x["type"] == "Joints3D" for x in lines)
     assert [x["seq"] for x in lines] == list(range(lines[0]["seq"], lines[0]["seq"] + 3))
     assert lines[0]["joints"][1][2] == pytest.approx(lines[0]["frame_index"] % 100000 + 0.012, abs=1e-4)
+
+
+# issue 10 case 8: the ipc run directory is not trusted blindly
+def _foreign_dir(d: Path) -> Path:
+    """A directory owned by another user (needs root, as in CI here)."""
+    if os.geteuid() != 0:
+        pytest.skip("making a directory of another user needs root")
+    d.mkdir(mode=0o700)
+    os.chown(d, 12345, 12345)
+    return d
+
+
+def test_run_dir_owned_by_another_user_or_open_to_others_is_refused(tmp_path):
+    from streamer.errors import TransportError
+    mine = tmp_path / "mine"
+    assert transport.secure_run_dir(mine) == mine and (mine.stat().st_mode & 0o777) == 0o700
+    theirs = _foreign_dir(tmp_path / "theirs")
+    with pytest.raises(TransportError, match="belongs to uid 12345"):
+        transport.secure_run_dir(theirs)
+    with pytest.raises(TransportError, match="belongs to uid 12345"):
+        transport.secure_run_dir(theirs, create=False)
+    open_dir = tmp_path / "open"
+    open_dir.mkdir()
+    open_dir.chmod(0o777)
+    with pytest.raises(TransportError, match="mode 0777") as ei:
+        transport.secure_run_dir(open_dir)
+    assert "chmod 700" in ei.value.remedy
+    link = tmp_path / "link"
+    link.symlink_to(mine)
+    with pytest.raises(TransportError, match="not a directory"):
+        transport.secure_run_dir(link)
+    readable = tmp_path / "readable"
+    readable.mkdir(mode=0o755)
+    readable.chmod(0o755)
+    transport.secure_run_dir(readable, create=False)        # only checked: not writable by others
+    assert (readable.stat().st_mode & 0o777) == 0o755
+    transport.secure_run_dir(readable)                      # ours: closed
+    assert (readable.stat().st_mode & 0o777) == 0o700
+    transport.secure_run_dir(tmp_path / "absent", create=False)   # nothing there yet: nothing to trust
+
+
+def test_plan_and_run_refuse_a_foreign_run_dir(tmp_path):
+    cfg = tmp_path / "p.toml"
+    cfg.write_text('[pipeline]\nname = "x"\n[[nodes]]\nid = "a"\nkind = "ticker"\nparams = { count = 1 }\n')
+    bad = _foreign_dir(tmp_path / "run")
+    for cmd in ("plan", "run"):
+        r = subprocess.run([sys.executable, "-m", "streamer.cli", cmd, str(cfg), "--run-dir", str(bad)],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (cmd, r.stdout, r.stderr)
+        assert r.stderr.startswith("error: ") and "belongs to uid 12345" in r.stderr and "Traceback" not in r.stderr
+        assert not list(bad.iterdir())

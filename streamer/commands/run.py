@@ -9,6 +9,7 @@ from nodes import KINDS
 from streamer.commands._common import add_config, add_run_dir
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
+from streamer.runtime import transport
 from streamer.runtime.launch import Launcher
 from streamer.runtime.plan import Plan, PlannedNode, format_plan, validate
 
@@ -54,5 +55,5 @@ def run(args: argparse.Namespace) -> int:
     print(format_plan(plan), flush=True)
     nodes = local_nodes(plan, args.only, args.host)
     logging.getLogger("streamer.launch").setLevel(logging.INFO)
-    plan.run_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+    transport.secure_run_dir(plan.run_dir)
     return Launcher(plan, nodes, ready_timeout=args.ready_timeout).run(args.seconds)

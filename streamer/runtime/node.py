@@ -22,6 +22,9 @@ from typing import Any, ClassVar
 
 from streamer.errors import ConfigError
 from streamer.messages import Record
+from streamer.runtime.params import Param, check_param
+
+__all__ = ["POLICIES", "Input", "Node", "NodeContext", "NodeKinds", "Output", "Param", "run_inline"]
 
 Output = tuple[str, Record]
 
@@ -41,17 +44,6 @@ class Input:
     record: type[Record] | None
     policy: str = "all"
     optional: bool = False
-
-
-@dataclass(frozen=True)
-class Param:
-    """A declared parameter: its type, default and a one-line help (``required`` if no default)."""
-
-    type: type | tuple[type, ...]
-    default: Any = None
-    help: str = ""
-    required: bool = False
-    path: bool = False  # a file path, resolved against the config's directory; must exist
 
 
 @dataclass
@@ -106,14 +98,15 @@ class Node:
     # ---- declaration helpers (used by plan validation too) -------------------------------
     @classmethod
     def resolve_params(cls, params: dict[str, Any], config_dir: Path) -> dict[str, Any]:
-        """Check ``params`` against :attr:`params`, fill defaults, resolve paths.
+        """Check ``params`` against :attr:`params` (type, range, files: :func:`.params.check_param`),
+        fill defaults, resolve paths, then :meth:`check_params`.
 
-        Raises ConfigError naming the key on unknown/missing/mistyped params or missing files.
+        Raises ConfigError naming the key on unknown/missing/bad params or missing files.
         """
         out: dict[str, Any] = {}
         unknown = set(params) - set(cls.params)
         if unknown:
-            k = sorted(unknown)[0]
+            k = sorted(map(str, unknown))[0]
             raise ConfigError(f"unknown param {k!r} for node kind {cls.kind!r}",
                               f"valid params: {', '.join(sorted(cls.params)) or '(none)'}")
         for name, spec in cls.params.items():
@@ -123,23 +116,16 @@ class Node:
                                       spec.help or "add it under the node's [params]")
                 out[name] = spec.default
                 continue
-            v = params[name]
-            types = spec.type if isinstance(spec.type, tuple) else (spec.type,)
-            if float in types and type(v) is int:
-                v = float(v)
-            if not isinstance(v, types) or (type(v) is bool and bool not in types):
-                raise ConfigError(
-                    f"param {name!r} = {v!r} has type {type(v).__name__}, expected "
-                    f"{' or '.join(t.__name__ for t in types)}", spec.help or None)
-            if spec.path and isinstance(v, str):
-                pth = Path(v) if Path(v).is_absolute() else (Path(config_dir) / v)
-                if not pth.exists():
-                    raise ConfigError(f"param {name!r}: file {str(pth)!r} does not exist",
-                                      cls.missing_file_remedy(name, pth) or spec.help
-                                      or "fix the path (relative paths are relative to the config file)")
-                v = str(pth)
-            out[name] = v
+            out[name] = check_param(f"param {name!r}", spec, params[name], config_dir,
+                                    missing_remedy=lambda pth, n=name: cls.missing_file_remedy(n, pth))
+        cls.check_params(out)
         return out
+
+    @classmethod
+    def check_params(cls, params: dict[str, Any]) -> None:
+        """Checks across params (resolved, defaults filled) that one :class:`Param` cannot
+        express, e.g. "exactly one of a and b"; raise ConfigError. Called by ``streamer plan``
+        and before :meth:`open`, so keep it cheap (no devices, no big files)."""
 
     @classmethod
     def missing_file_remedy(cls, name: str, path: Path) -> str | None:

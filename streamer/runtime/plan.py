@@ -15,19 +15,17 @@ from pathlib import Path
 from typing import Any
 
 from streamer.config import RESTART_POLICIES, NodeConfig, Pipeline
-from streamer.errors import ConfigError
+from streamer.errors import ConfigError, StreamerError
 from streamer.messages import Heartbeat, Record
-from streamer.runtime import transport
+from streamer.runtime import settings, transport
 from streamer.runtime.inputs import HEARTBEAT
 from streamer.runtime.node import POLICIES, Node, NodeKinds
+from streamer.runtime.security import check_own_clients
 from streamer.runtime.wiring import check_served
 
 ID_RE = re.compile(r"^[a-z0-9_-]+$")
 TOP_KEYS = {"pipeline", "nodes"}
-# [pipeline] keys: ours, transport's (base_port) and the runner's timing/HWM settings
-PIPELINE_KEYS = {"name", "transport", "security", "base_port", "heartbeat_s", "ready_timeout_s",
-                 "done_linger_s", "drain_timeout_s", "hwm", "latest_hwm"}
-TRANSPORTS = ("ipc", "tcp")
+MAX_RESTARTS = 1000
 NODE_KEYS = ("id", "kind", "params", "inputs", "endpoint", "host", "restart", "max_restarts")
 MAX_IPC_PATH = 100  # sun_path is 108 bytes on Linux; keep a margin
 
@@ -110,20 +108,15 @@ def _check_keys(pl: Pipeline) -> None:
     for k in pl.raw:
         if k not in TOP_KEYS:
             raise _fail(pl, f"top-level key {k!r}", "unknown key", "valid top-level tables: [pipeline], [[nodes]]")
-    for k in pl.settings:
-        if k not in PIPELINE_KEYS:
-            raise _fail(pl, f"pipeline.{k}", "unknown key", f"valid keys: {', '.join(sorted(PIPELINE_KEYS))}")
-    tr = pl.settings.get("transport", "ipc")
-    if tr not in TRANSPORTS:
-        raise _fail(pl, "pipeline.transport", f"{tr!r} is not a transport", "use \"ipc\" or \"tcp\"")
+    settings.check(pl, lambda where, problem, remedy=None: _fail(pl, where, problem, remedy))
 
 
 def _check_node_shape(pl: Pipeline, i: int, nc: NodeConfig, seen: set[str]) -> None:
     where = f"nodes[{i}] (id {nc.id!r})"
     for k in nc.extra:
         raise _fail(pl, f"{where}.{k}", "unknown key", f"valid node keys: {', '.join(NODE_KEYS)}")
-    if not ID_RE.match(nc.id):
-        raise _fail(pl, f"{where}.id", f"{nc.id!r} has characters other than a-z 0-9 _ -",
+    if not ID_RE.match(nc.id) or len(nc.id) > 64:
+        raise _fail(pl, f"{where}.id", f"{nc.id!r:.70} is not 1-64 of a-z 0-9 _ -",
                     "ids appear in topics and file names: use lower-case letters, digits, _ and -")
     if nc.id in seen:
         raise _fail(pl, f"{where}.id", f"duplicate id {nc.id!r}", "give every node a unique id")
@@ -131,10 +124,10 @@ def _check_node_shape(pl: Pipeline, i: int, nc: NodeConfig, seen: set[str]) -> N
     if nc.restart not in RESTART_POLICIES:
         raise _fail(pl, f"{where}.restart", f"{nc.restart!r} is not a restart policy",
                     f"use one of {', '.join(RESTART_POLICIES)}")
-    if type(nc.max_restarts) is not int or nc.max_restarts < 0:
-        raise _fail(pl, f"{where}.max_restarts", f"{nc.max_restarts!r} is not a non-negative integer",
+    if type(nc.max_restarts) is not int or not 0 <= nc.max_restarts <= MAX_RESTARTS:
+        raise _fail(pl, f"{where}.max_restarts", f"{nc.max_restarts!r:.60} is not a non-negative integer ≤ {MAX_RESTARTS}",
                     "e.g. max_restarts = 5")
-    if not isinstance(nc.host, str) or not nc.host:
+    if not isinstance(nc.host, str) or not nc.host or len(nc.host) > 255:
         raise _fail(pl, f"{where}.host", f"{nc.host!r} is not a host name", "e.g. host = \"localhost\"")
     if nc.endpoint is not None and not isinstance(nc.endpoint, str):
         raise _fail(pl, f"{where}.endpoint", f"{nc.endpoint!r} is not a string", "e.g. \"tcp://127.0.0.1:5601\"")
@@ -218,6 +211,7 @@ def _check_endpoints(pl: Pipeline, nodes: list[PlannedNode], curve) -> None:
                         "set [pipeline.security] curve_secret_key_file (and curve_authorized_dir), "
                         "or bind tcp://127.0.0.1")
     by_id = {n.id: n for n in nodes}
+    secure_edges = []
     for n in nodes:
         for i in n.inputs.values():
             p = by_id[i.producer]
@@ -225,6 +219,15 @@ def _check_endpoints(pl: Pipeline, nodes: list[PlannedNode], curve) -> None:
                 raise _fail(pl, f"node {p.id!r}.endpoint", f"{p.endpoint!r} is local to host {p.host!r} "
                             f"but consumer {n.id!r} runs on {n.host!r}",
                             "give the producer a tcp://<interface>:<port> endpoint reachable from the consumer")
+            if not transport.is_loopback(p.endpoint):
+                secure_edges.append((n.id, p.id))
+    # `streamer run` watches every node's heartbeats, so it is a client of every CURVE server too
+    secure_edges += [("streamer run (heartbeats)", n.id) for n in nodes if not transport.is_loopback(n.endpoint)]
+    try:
+        if curve is not None:
+            check_own_clients(curve, secure_edges)
+    except ConfigError as e:
+        raise _fail(pl, "pipeline.security", e.problem, e.remedy) from None
 
 
 def validate(pipeline: Pipeline, run_dir: str | Path | None = None, *, kinds: NodeKinds) -> Plan:
@@ -263,11 +266,13 @@ def validate(pipeline: Pipeline, run_dir: str | Path | None = None, *, kinds: No
             edges[prod].add(nc.id)
         planned_inputs[nc.id] = ins
     level = _levels(pl, edges)
-    run_dir = Path(run_dir) if run_dir is not None else transport.default_run_dir(pl)
     try:
+        run_dir = Path(run_dir) if run_dir is not None else transport.default_run_dir(pl)
         endpoints = transport.resolve_endpoints(pl, run_dir)
-    except ConfigError as e:
-        raise _fail(pl, "endpoint", e.problem, e.remedy) from None
+        if any(ep.startswith(f"ipc://{run_dir}/") for ep in endpoints.values()):
+            transport.secure_run_dir(run_dir, create=False)
+    except StreamerError as e:
+        raise _fail(pl, "run dir / endpoints", e.problem, e.remedy) from None
     order = {nc.id: i for i, nc in enumerate(pl.nodes)}
     nodes = [PlannedNode(nc.id, nc.kind, resolved[nc.id][0], nc, resolved[nc.id][1], endpoints[nc.id],
                          planned_inputs[nc.id], resolved[nc.id][3], level[nc.id]) for nc in pl.nodes]

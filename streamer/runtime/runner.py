@@ -38,7 +38,7 @@ import zmq
 from streamer.config import Pipeline, load_pipeline
 from streamer.errors import ConfigError, StreamerError
 from streamer.messages import Heartbeat, Record
-from streamer.runtime import transport
+from streamer.runtime import settings, transport
 from streamer.runtime.inputs import HEARTBEAT, InputSet, RateLimitedLog
 from streamer.runtime.node import Node, NodeContext, NodeKinds
 from streamer.runtime.publisher import Publisher
@@ -63,13 +63,10 @@ class NodeRunner:
         self.stop_count = 0
         self.stop_deadline = float("inf")
         self._next_hb = 0.0
-        s = lambda k, d, t: transport.setting(pipeline, k, d, t)  # noqa: E731
-        self.heartbeat_s = s("heartbeat_s", 0.5, float)
-        self.ready_timeout_s = s("ready_timeout_s", 10.0, float)
-        self.done_linger_s = s("done_linger_s", 2.0, float)
-        self.drain_timeout_s = s("drain_timeout_s", 30.0, float)
-        self.hwm = s("hwm", 1000, int)
-        self.latest_hwm = s("latest_hwm", 4, int)
+        s = lambda k: settings.get(pipeline, k)  # noqa: E731
+        self.heartbeat_s, self.ready_timeout_s = s("heartbeat_s"), s("ready_timeout_s")
+        self.done_linger_s, self.drain_timeout_s = s("done_linger_s"), s("drain_timeout_s")
+        self.hwm, self.latest_hwm = s("hwm"), s("latest_hwm")
         self.node: Node | None = None
         self.pub: Publisher | None = None
         self.inputs: InputSet | None = None
@@ -173,6 +170,9 @@ class NodeRunner:
                                   "but [pipeline.security] is not configured",
                                   "bind 127.0.0.1/ipc, or configure CurveZMQ keys")
             auth = transport.Authenticator(ctx, curve)
+        if any(Path(ep[6:]).parent == self.run_dir for ep in [w.endpoint, *w.upstream_endpoints.values()]
+               if ep.startswith("ipc://")):
+            transport.secure_run_dir(self.run_dir)   # ours and closed, before binding or connecting there
         nodrop = bool(w.lossless_topics)
         small = not nodrop and w.expected and len(w.expected) == len(w.outputs)
         sock = transport.bind_xpub(ctx, w.endpoint, lossless=nodrop,
@@ -292,9 +292,15 @@ def run_node(pipeline: Pipeline, node_id: str, run_dir: Path | str | None = None
     ``run_dir`` defaults to :func:`.transport.default_run_dir`. ``node_class`` overrides this
     node's kind lookup (tests). ``stop_event`` (set from another thread) requests a graceful stop.
     """
-    if run_dir is None:
-        run_dir = transport.default_run_dir(pipeline)
-    return NodeRunner(pipeline, node_id, run_dir, kinds, stop_event, node_class).run()
+    log = logging.getLogger(f"streamer.runner.{node_id}")
+    try:
+        if run_dir is None:
+            run_dir = transport.default_run_dir(pipeline)
+        runner = NodeRunner(pipeline, node_id, run_dir, kinds, stop_event, node_class)
+    except StreamerError as e:  # a setting `streamer plan` refuses: one line, never retried
+        log.error("cannot start node %r: %s", node_id, e)
+        return EXIT_CONFIG
+    return runner.run()
 
 
 def main(argv: list[str] | None, kinds: NodeKinds) -> int:

@@ -66,6 +66,8 @@ class Subscription:
             pl = config if isinstance(config, Pipeline) else load_pipeline(config)
             rd = Path(run_dir) if run_dir is not None else transport.default_run_dir(pl)
             eps = transport.resolve_endpoints(pl, rd)
+            if any(e.startswith(f"ipc://{rd}/") for e in eps.values()):
+                transport.secure_run_dir(rd, create=False)   # nobody else's sockets
             ups = {t: producer_of(pl, t) for t in topics}
             endpoints = {u: transport.connect_endpoint(pl.node(u), eps[u]) for u in set(ups.values())}
             secure = {u for u in endpoints if not transport.is_loopback(eps[u])}

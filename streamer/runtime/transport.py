@@ -12,36 +12,41 @@ node's ``endpoint`` key if set, else ``ipc://<run_dir>/<id>.sock`` (``[pipeline]
 
 Security
 --------
-A node that binds a non-loopback endpoint (``tcp://*:…``, ``tcp://0.0.0.0:…``, a LAN address)
-must run as a CURVE server; ``[pipeline.security]`` then names the key files (``zmq.auth``
-certificate format, made with ``zmq.auth.create_certificates``)::
+Non-loopback endpoints speak CurveZMQ (:mod:`.security`, ``[pipeline.security]``).
 
-    [pipeline.security]
-    curve_secret_key_file = "keys/server.key_secret"        # the pipeline's server certificate
-    curve_authorized_dir = "keys/authorized"                # public certs of allowed clients
-    curve_client_secret_key_file = "keys/client.key_secret" # used by nodes connecting to nodes
-    # curve_allow_any = true   # encryption only: any client knowing the server key may connect
-
-Connections to loopback endpoints are never encrypted; connections to non-loopback endpoints
-always are (so both sides agree from the config alone).
+Run directory
+-------------
+ipc sockets live in ``/tmp/streamer-<uid>/<pipeline name>`` (or ``--run-dir``). Whoever can
+write there can swap a socket file and play a producer, so both directories must be ours,
+real directories (no symlinks) and closed to others (mode 0700): :func:`secure_run_dir` makes
+them so or refuses with the remedy.
 """
 from __future__ import annotations
 
 import logging
 import os
 import re
-from dataclasses import dataclass
+import stat
 from pathlib import Path
-from typing import Any
 
 import zmq
 
 from streamer.config import NodeConfig, Pipeline
 from streamer.errors import ConfigError, TransportError
+from streamer.runtime import settings
+from streamer.runtime.security import (  # re-exported: the transport's public names
+    Authenticator,
+    CurveSettings,
+    apply_curve_client,
+    apply_curve_server,
+    security_settings,
+)
+
+__all__ = ["Authenticator", "CurveSettings", "bind_xpub", "connect_endpoint", "connect_node", "connect_sub",
+           "default_run_dir", "is_loopback", "resolve_endpoints", "secure_run_dir", "security_settings"]
 
 log = logging.getLogger("streamer.transport")
 
-DEFAULT_BASE_PORT = 47100
 MAX_IPC_PATH = 100  # sun_path is 108 bytes; keep a margin
 _LOOPBACK_HOSTS = {"localhost", "127.0.0.1", "::1", "[::1]", "ip6-localhost"}
 _WILDCARD_HOSTS = {"*", "0.0.0.0", "::", "[::]"}
@@ -49,8 +54,14 @@ _WILDCARD_HOSTS = {"*", "0.0.0.0", "::", "[::]"}
 
 # ---- endpoints ------------------------------------------------------------------------------
 def default_run_dir(pipeline: Pipeline) -> Path:
-    """Short per-user run directory for ipc sockets: ``/tmp/streamer-<uid>/<pipeline name>``."""
-    name = re.sub(r"[^A-Za-z0-9_.-]", "_", pipeline.name) or "pipeline"
+    """Short per-user run directory for ipc sockets: ``/tmp/streamer-<uid>/<pipeline name>``
+    (an explicit ``name`` must be plain, see :mod:`.settings`; a name taken from the config
+    file's name has other characters replaced by ``_``)."""
+    name = pipeline.settings.get("name")
+    if name is not None:
+        settings.get(pipeline, "name")          # ConfigError unless plain
+    else:
+        name = re.sub(r"[^A-Za-z0-9_.-]", "_", pipeline.name).lstrip(".") or "pipeline"
     d = Path("/tmp") / f"streamer-{os.getuid()}" / name
     if len(str(d)) > MAX_IPC_PATH - 12:
         raise ConfigError(f"run dir {str(d)!r} is too long for ipc socket paths",
@@ -58,16 +69,48 @@ def default_run_dir(pipeline: Pipeline) -> Path:
     return d
 
 
+def _check_dir(d: Path, fix: str, tighten: bool) -> None:
+    st = os.lstat(d)
+    if stat.S_ISLNK(st.st_mode) or not stat.S_ISDIR(st.st_mode):
+        raise TransportError(f"run dir {str(d)!r} is not a directory (a symlink or a file)", fix)
+    if st.st_uid != os.getuid():
+        raise TransportError(f"run dir {str(d)!r} belongs to uid {st.st_uid}, not to you (uid {os.getuid()}): "
+                             "its owner could swap the socket files", fix)
+    if st.st_mode & 0o022:
+        raise TransportError(f"run dir {str(d)!r} has mode {stat.S_IMODE(st.st_mode):04o}: others could swap "
+                             "the socket files", f"chmod 700 {d} (or {fix})")
+    if st.st_mode & 0o077 and tighten:   # readable by others (an older streamer made it so): close it
+        os.chmod(d, 0o700)
+
+
+def secure_run_dir(run_dir: Path | str, create: bool = True) -> Path:
+    """``run_dir`` (and, for the default layout, its ``/tmp/streamer-<uid>`` parent) created
+    with mode 0700 if missing and checked: ours, a real directory, not writable by others
+    (with ``create``, one readable by others is closed to mode 0700).
+
+    With ``create=False`` a missing directory is fine (nothing to trust yet). Raises
+    TransportError naming the directory and the fix.
+    """
+    d = Path(run_dir)
+    fix = f"remove {d} (or pass --run-dir DIR, a directory of your own)"
+    dirs = [d.parent, d] if d.parent.name == f"streamer-{os.getuid()}" else [d]
+    for x in dirs:
+        if create:
+            try:
+                x.mkdir(mode=0o700, exist_ok=True, parents=x is dirs[0])
+            except OSError as e:
+                raise TransportError(f"cannot create run dir {str(x)!r}: {e.strerror}", fix) from None
+        if create or os.path.lexists(x):
+            _check_dir(x, fix, tighten=create)
+    return d
+
+
 def resolve_endpoints(pipeline: Pipeline, run_dir: Path | str) -> dict[str, str]:
     """The endpoint each node binds (node id → endpoint), see the module docstring."""
-    settings = pipeline.settings
-    kind = settings.get("transport", "ipc")
-    if kind not in ("ipc", "tcp"):
-        raise ConfigError(f"[pipeline] transport = {kind!r} is not supported", 'use "ipc" or "tcp"')
-    base = settings.get("base_port", DEFAULT_BASE_PORT)
-    if type(base) is not int or not 1024 <= base <= 65535 - len(pipeline.nodes):
-        raise ConfigError(f"[pipeline] base_port = {base!r} is not a usable port",
-                          "use an integer in 1024..65000")
+    kind, base = settings.get(pipeline, "transport"), settings.get(pipeline, "base_port")
+    if kind == "tcp" and base + len(pipeline.nodes) - 1 > 65535:
+        raise ConfigError(f"[pipeline] base_port = {base} + {len(pipeline.nodes)} nodes runs past port 65535",
+                          "use a lower base_port")
     out: dict[str, str] = {}
     for i, n in enumerate(pipeline.nodes):
         if n.endpoint:
@@ -114,114 +157,6 @@ def connect_endpoint(node: NodeConfig, bind_endpoint: str) -> str:
         target = "127.0.0.1" if node.host in ("localhost", "", None) else node.host
         return bind_endpoint.replace(f"tcp://{host}", f"tcp://{target}", 1)
     return bind_endpoint
-
-
-# ---- security --------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class CurveSettings:
-    """CurveZMQ keys of a pipeline (z85 bytes as loaded by ``zmq.auth.load_certificate``)."""
-
-    server_public: bytes
-    server_secret: bytes | None
-    authorized_dir: Path | None
-    allow_any: bool
-    client_public: bytes | None
-    client_secret: bytes | None
-
-
-def _load_cert(path: Path, what: str, need_secret: bool) -> tuple[bytes, bytes | None]:
-    import zmq.auth
-    if not path.is_file():
-        raise ConfigError(f"[pipeline.security] {what}: {str(path)!r} does not exist",
-                          "create keys with zmq.auth.create_certificates(dir, name)")
-    try:
-        public, secret = zmq.auth.load_certificate(path)
-    except (ValueError, OSError) as e:
-        raise ConfigError(f"[pipeline.security] {what}: {str(path)!r} is not a zmq certificate ({e})",
-                          "use a file written by zmq.auth.create_certificates") from None
-    if need_secret and not secret:
-        raise ConfigError(f"[pipeline.security] {what}: {str(path)!r} holds no secret key",
-                          "point it at the .key_secret file, not the public .key")
-    return public, secret
-
-
-def security_settings(pipeline: Pipeline) -> CurveSettings | None:
-    """Read ``[pipeline.security]``; None when it is absent or empty."""
-    sec = pipeline.settings.get("security")
-    if not sec:
-        return None
-    if not isinstance(sec, dict):
-        raise ConfigError("[pipeline.security] must be a table")
-    known = {"curve_secret_key_file", "curve_authorized_dir", "curve_client_secret_key_file",
-             "curve_allow_any", "curve_server_public_key_file"}
-    unknown = sorted(set(sec) - known)
-    if unknown:
-        raise ConfigError(f"[pipeline.security] unknown key {unknown[0]!r}", f"valid keys: {', '.join(sorted(known))}")
-
-    def path(key: str) -> Path | None:
-        v = sec.get(key)
-        if v is None:
-            return None
-        if not isinstance(v, str):
-            raise ConfigError(f"[pipeline.security] {key} must be a path string")
-        p = Path(v)
-        return p if p.is_absolute() else pipeline.config_dir / p
-
-    server_file, client_file = path("curve_secret_key_file"), path("curve_client_secret_key_file")
-    public_file = path("curve_server_public_key_file")
-    if server_file is not None:
-        spub, ssec = _load_cert(server_file, "curve_secret_key_file", True)
-    elif public_file is not None:  # a host that only connects (split pipeline, consumer side)
-        spub, ssec = _load_cert(public_file, "curve_server_public_key_file", False)[0], None
-    else:
-        raise ConfigError("[pipeline.security] needs curve_secret_key_file",
-                          "the pipeline's server certificate (zmq.auth .key_secret file)")
-    cpub = csec = None
-    if client_file is not None:
-        cpub, csec = _load_cert(client_file, "curve_client_secret_key_file", True)
-    auth_dir = path("curve_authorized_dir")
-    allow_any = sec.get("curve_allow_any", False) is True
-    if auth_dir is not None and not auth_dir.is_dir():
-        raise ConfigError(f"[pipeline.security] curve_authorized_dir {str(auth_dir)!r} is not a directory",
-                          "a directory of the allowed clients' public .key files")
-    if ssec is not None and auth_dir is None and not allow_any:
-        raise ConfigError("[pipeline.security] needs curve_authorized_dir (or curve_allow_any = true)",
-                          "list the public certificates of the clients allowed to subscribe")
-    return CurveSettings(spub, ssec, auth_dir, allow_any, cpub, csec)
-
-
-class Authenticator:
-    """A ZAP handler (``zmq.auth`` thread) checking CURVE clients against the authorized dir."""
-
-    def __init__(self, ctx: zmq.Context, curve: CurveSettings):
-        from zmq.auth.thread import ThreadAuthenticator
-        self._auth = ThreadAuthenticator(ctx, log=logging.getLogger("streamer.transport.zap"))
-        self._auth.start()
-        import zmq.auth
-        where = zmq.auth.CURVE_ALLOW_ANY if curve.allow_any or curve.authorized_dir is None \
-            else str(curve.authorized_dir)
-        self._auth.configure_curve(domain="*", location=where)
-
-    def stop(self) -> None:
-        self._auth.stop()
-
-
-def apply_curve_server(sock: zmq.Socket, curve: CurveSettings) -> None:
-    if curve.server_secret is None:
-        raise ConfigError("this node binds a non-loopback endpoint but [pipeline.security] has no "
-                          "curve_secret_key_file", "add the pipeline's server certificate")
-    sock.curve_secretkey = curve.server_secret
-    sock.curve_publickey = curve.server_public
-    sock.curve_server = True
-
-
-def apply_curve_client(sock: zmq.Socket, server_public: bytes, client_public: bytes | None,
-                       client_secret: bytes | None) -> None:
-    if client_secret is None or client_public is None:
-        client_public, client_secret = zmq.curve_keypair()  # accepted only with curve_allow_any
-    sock.curve_secretkey = client_secret
-    sock.curve_publickey = client_public
-    sock.curve_serverkey = server_public
 
 
 # ---- sockets ---------------------------------------------------------------------------------
@@ -291,15 +226,3 @@ def connect_node(ctx: zmq.Context, node: NodeConfig, bind_endpoint: str, *, hwm:
     """A SUB connected to pipeline node ``node`` that binds ``bind_endpoint`` (subscribes nothing)."""
     return connect_sub(ctx, connect_endpoint(node, bind_endpoint), hwm=hwm, max_msg_bytes=max_msg_bytes,
                        curve=curve, secure=not is_loopback(bind_endpoint))
-
-
-def setting(pipeline: Pipeline | None, key: str, default: Any, typ: type | tuple[type, ...]) -> Any:
-    """A runtime setting from ``[pipeline]`` with a type check."""
-    if pipeline is None:
-        return default
-    v = pipeline.settings.get(key, default)
-    if typ is float and type(v) is int:
-        v = float(v)
-    if not isinstance(v, typ) or (isinstance(v, bool) and typ is not bool):
-        raise ConfigError(f"[pipeline] {key} = {v!r} has the wrong type", f"use a {getattr(typ, '__name__', typ)}")
-    return v

@@ -9,6 +9,22 @@ import numpy as np
 from streamer.config import dataclass_from_dict
 from streamer.errors import ConfigError
 
+#: longest history ring (frames): the segmenter's per-limb buffers scale with it
+MAX_HISTORY = 1 << 15
+
+
+def field_range(name: str, typ: type) -> tuple[float, float]:
+    """Inclusive range of one field on its own (:meth:`SegmentParams.__post_init__` also
+    checks the fields against each other, e.g. history > max_len)."""
+    if name in ("lam", "lam_d"):
+        return (1e-6, 1.0)
+    if name == "cues":
+        return (0, 7)
+    if name == "early":
+        return (0, 1)
+    lo = -MAX_HISTORY if name.endswith("_offset") else 0
+    return (lo, MAX_HISTORY) if typ is int else (float(lo), 1e12)
+
 
 @dataclass(frozen=True)
 class SegmentParams:
@@ -124,6 +140,15 @@ class SegmentParams:
             raise ConfigError(f"lam = {self.lam}, lam_d = {self.lam_d} must be in (0, 1]")
         if self.m < 3 or self.min_len < 3:
             raise ConfigError(f"m = {self.m} and min_len = {self.min_len} must be ≥ 3")
+        if self.history > MAX_HISTORY:
+            raise ConfigError(f"history = {self.history} is above {MAX_HISTORY} frames", "lower history")
+        for f in fields(self):   # frame counts index the history ring: none may exceed it
+            v = getattr(self, f.name)
+            if f.type in (int, "int") and abs(v) > self.history:
+                raise ConfigError(f"segmentation param {f.name} = {v} is above history = {self.history}",
+                                  "frame counts must stay within the history ring")
+        if not (0 <= self.cues <= 7 and self.early in (0, 1)):
+            raise ConfigError(f"cues = {self.cues}, early = {self.early}: cues is a bit mask 0..7, early 0 or 1")
         if self.history <= self.max_len + 2 * self.peak_lag + 4:
             raise ConfigError(f"history = {self.history} must exceed max_len = {self.max_len}",
                               "raise history or lower max_len")

@@ -204,7 +204,7 @@ params = { path = "in.mcap", topics = ["camera/frames"], speed = 0.5 }
 id = "pose"
 kind = "pose"
 inputs = { frames = "camera/frames" }
-params = { calibration_from_recording = "in.mcap" }
+params = { calibration_from_recording = "in.mcap", policy = "all" }   # every frame: the golden needs them all
 [[nodes]]
 id = "rec"
 kind = "recorder"
@@ -242,7 +242,11 @@ def test_golden_in_process(golden_dir):
 
 @pytest.mark.slow
 def test_golden_over_processes(golden_dir, tmp_path):
-    """camera (replayer of the recording) → pose → recorder as three OS processes over ZeroMQ."""
+    """camera (replayer of the recording) → pose → recorder as three OS processes over ZeroMQ.
+
+    pose reads the frames losslessly (``policy = "all"``): on the default ``latest`` edge a
+    loaded machine may drop a frame, and pose's state (bone lengths, predictions) then makes
+    every later frame differ from the golden file (a fresh-clone CI run failed so)."""
     (tmp_path / "in.mcap").symlink_to(golden_dir / "in.mcap")
     (tmp_path / "pipe.toml").write_text(PIPELINE)
     r = subprocess.run([sys.executable, "-m", "streamer.cli", "run", "pipe.toml", "--run-dir",

@@ -9,7 +9,8 @@ Wire format (see docs in README "Wire format"): a message is three ZeroMQ frames
    raw C-order bytes``.
 
 Decoding is strict: unknown envelope/type/version, missing or extra fields, wrong field types,
-disallowed dtypes, wrong shapes and anything over the size limits raise :class:`DecodeError`
+ints outside int64 (header ``seq`` also < 0), disallowed dtypes, wrong shapes and anything over
+the size limits raise :class:`DecodeError`
 (a :class:`~streamer.errors.SchemaError`) with a short ``reason`` usable as a counter name.
 """
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 
 from streamer import codec_gen as gen
 from streamer.codec_gen import ALLOWED_DTYPES as _ALLOWED_DTYPES  # noqa: F401
-from streamer.codec_gen import ENVELOPE_VERSION, EXT_NDARRAY
+from streamer.codec_gen import ENVELOPE_VERSION, EXT_NDARRAY, INT64_MAX, INT64_MIN
 from streamer.errors import SchemaError
 from streamer.messages import RECORD_TYPES, FieldSpec, Record
 
@@ -160,6 +161,8 @@ def _check_field(spec: FieldSpec, v: Any) -> Any:
         return v
     if k == "int":
         ok = type(v) is int
+        if ok and not INT64_MIN <= v <= INT64_MAX:
+            raise DecodeError("field", f"{spec.name}: {v} is outside int64")
     elif k == "float":
         if type(v) is int:
             v = float(v)
@@ -177,7 +180,7 @@ def _check_field(spec: FieldSpec, v: Any) -> Any:
     elif k in ("dict_int", "dict_float"):
         ok = type(v) is dict and all(type(a) is str for a in v)
         if ok and k == "dict_int":
-            ok = all(type(x) is int for x in v.values())
+            ok = all(type(x) is int and INT64_MIN <= x <= INT64_MAX for x in v.values())
         elif ok:
             v = {a: float(x) if type(x) is int else x for a, x in v.items()}
             ok = all(type(x) is float for x in v.values())
@@ -226,6 +229,8 @@ def decode_header(header: bytes, limits: Limits = DEFAULT_LIMITS) -> dict[str, A
         for key, t in (("type", str), ("tv", int), ("seq", int), ("sent_ns", int)):
             if type(h.get(key)) is not t:
                 raise DecodeError("header", f"header field {key!r} missing or not {t.__name__}")
+    if not 0 <= h["seq"] <= INT64_MAX or not INT64_MIN <= h["sent_ns"] <= INT64_MAX:
+        raise DecodeError("header", f"seq {h['seq']} / sent_ns {h['sent_ns']} outside int64 (seq ≥ 0)")
     return h
 
 

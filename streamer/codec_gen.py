@@ -20,6 +20,8 @@ from streamer.messages import RECORD_TYPES, Record
 
 ENVELOPE_VERSION = 1
 EXT_NDARRAY = 1
+#: every int on the wire (header seq and sent_ns, record fields) is an int64; seq is also ≥ 0
+INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
 ALLOWED_DTYPES = frozenset(np.dtype(t).str for t in (
     "bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64", "int64",
     "float32", "float64"))
@@ -189,7 +191,9 @@ def compile_decoder(cls: type[Record], check: Callable[[Any, Any], Any]) -> tupl
         env[f"S{i}"] = spec
         v = f"v{i}"
         lines.append(f"    {v} = d[{spec.name!r}]")
-        if spec.kind in _PLAIN:
+        if spec.kind == "int":
+            lines.append(f"    if type({v}) is not int or not {INT64_MIN} <= {v} <= {INT64_MAX}: {v} = _chk(S{i}, {v})")
+        elif spec.kind in _PLAIN:
             lines.append(f"    if type({v}) is not {_PLAIN[spec.kind]}: {v} = _chk(S{i}, {v})")
         elif spec.kind == "ndarray" and None not in spec.shape and spec.dtype in DTYPES:
             env[f"D{i}"], env[f"H{i}"] = DTYPES[spec.dtype], tuple(spec.shape)
@@ -242,5 +246,7 @@ def header_fast(h: Any) -> dict[str, Any] | None:
             return None
     except IndexError:
         return None
-    return {"v": ENVELOPE_VERSION, "type": canon[1], "tv": canon[2], "seq": seq,
-            "sent_ns": int.from_bytes(h[pos + 10:], "big")}
+    sent = int.from_bytes(h[pos + 10:], "big")
+    if seq > INT64_MAX or sent > INT64_MAX:
+        return None                    # the slow path names the problem
+    return {"v": ENVELOPE_VERSION, "type": canon[1], "tv": canon[2], "seq": seq, "sent_ns": sent}

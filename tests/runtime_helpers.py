@@ -161,3 +161,45 @@ def rss_kb(pid: int) -> int:
         if line.startswith("VmRSS:"):
             return int(line.split()[1])
     raise AssertionError("no VmRSS")
+
+
+class RawPeer:
+    """A raw pyzmq XPUB bound where node ``node_id`` of a pipeline would bind: it plays that
+    producer and can send anything (well-formed or not) to the pipeline's consumers of it."""
+
+    def __init__(self, run_dir: Path, node_id: str = "src"):
+        import zmq
+        self.zmq, self.node_id = zmq, node_id
+        self.ctx = zmq.Context()
+        self.sock = self.ctx.socket(zmq.XPUB)
+        self.sock.setsockopt(zmq.XPUB_NODROP, 1)
+        self.sock.setsockopt(zmq.SNDHWM, 100_000)
+        self.sock.setsockopt(zmq.LINGER, 1000)
+        self.sock.bind(f"ipc://{run_dir}/{node_id}.sock")
+        self.subs: list[bytes] = []
+
+    def wait_subscribed(self, topic: str, n: int = 1, timeout: float = 15.0) -> None:
+        """Until ``topic`` has been subscribed ``n`` times in all (a reconnect subscribes again)."""
+        deadline = time.monotonic() + timeout
+        want = b"\x01" + topic.encode()
+        while self.subs.count(want) < n:
+            assert time.monotonic() < deadline, f"{topic!r} subscribed {self.subs.count(want)} of {n} times"
+            if self.sock.poll(50):
+                self.subs.append(self.sock.recv())
+
+    def send(self, frames: list[bytes]) -> None:
+        self.sock.send_multipart(frames)
+
+    def send_record(self, output: str, record: Any, seq: int) -> None:
+        from streamer import codec
+        self.send(codec.encode_message(f"{self.node_id}/{output}", record, seq=seq))
+
+    def done(self) -> None:
+        """The producer's ``done`` heartbeat: its consumers finish."""
+        from streamer.messages import Heartbeat
+        hb = Heartbeat(stamp_ns=time.time_ns(), node=self.node_id, state="done", pid=1, stats={})
+        self.send_record("heartbeat", hb, 0)
+
+    def close(self) -> None:
+        self.sock.close()
+        self.ctx.term()

@@ -72,3 +72,26 @@ def test_oversize_and_bad_dtype_refused():
 
 def test_all_record_types_roundtrip_default_instances():
     assert {"FrameSet", "Joints3D", "LimbSegment", "ActionLabel", "Heartbeat"} <= set(RECORD_TYPES)
+
+
+def test_ints_outside_int64_are_refused():
+    """Issue 10 case 2: a header seq of 2⁶⁴−1 (or < 0), or an int field outside int64, is a bad
+    message (counted by consumers), never a value that later overflows a counter or an array."""
+    from streamer.messages import Heartbeat
+    rec = Joints3D(stamp_ns=1, frame_index=3, joints=np.zeros((16, 3), np.float32), valid=np.ones(16, bool),
+                   flags=np.zeros(16, np.uint8), reproj_px=np.zeros(16, np.float32))
+    for seq in (2**64 - 1, 2**63, -1):
+        frames = encode_message("a/b", rec, seq=0)
+        frames[1] = msgpack.packb({**msgpack.unpackb(frames[1]), "seq": seq})
+        with pytest.raises(DecodeError) as ei:
+            decode_message(frames)
+        assert ei.value.reason == "header"
+    assert decode_message(encode_message("a/b", rec, seq=2**63 - 1))[1]["seq"] == 2**63 - 1
+    body = msgpack.unpackb(encode_message("a/b", rec, seq=0)[2], raw=False, ext_hook=lambda c, d: msgpack.ExtType(c, d))
+    for v in (2**63, 2**64 - 1):
+        frames = encode_message("a/b", rec, seq=0)
+        frames[2] = msgpack.packb({**body, "frame_index": v}, use_bin_type=True)
+        with pytest.raises(DecodeError, match="int64"):
+            decode_message(frames)
+    hb = Heartbeat(stamp_ns=1, node="n", state="running", pid=1, stats={"gap_in": 2**63 - 1})
+    assert decode_message(encode_message("n/heartbeat", hb, seq=0))[2].stats == {"gap_in": 2**63 - 1}

@@ -21,6 +21,7 @@ from typing import Any
 import zmq
 
 from streamer.codec import DEFAULT_LIMITS, DecodeError, Limits, decode_body, decode_header
+from streamer.codec_gen import INT64_MAX
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import transport
 
@@ -298,8 +299,9 @@ class InputSet:
             self._seq_jump(b, last, seq, lost_key)
 
     def _seq_jump(self, b: Binding, last: int, seq: int, lost_key: str) -> None:
-        if seq > last + 1:
-            self.stats[f"{lost_key}{b.name}"] += seq - last - 1
+        if seq > last + 1:   # a crafted seq may jump by 2⁶³: counters saturate, never overflow
+            key = f"{lost_key}{b.name}"
+            self.stats[key] = min(self.stats[key] + seq - last - 1, INT64_MAX)
         elif seq <= last:
             self.upstreams[b.upstream].pid_reset = True
             self.upstreams[b.upstream].done = False

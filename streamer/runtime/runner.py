@@ -35,6 +35,7 @@ from pathlib import Path
 
 import zmq
 
+from streamer.codec_gen import INT64_MAX
 from streamer.config import Pipeline, load_pipeline
 from streamer.errors import ConfigError, StreamerError
 from streamer.messages import Heartbeat, Record
@@ -45,6 +46,13 @@ from streamer.runtime.publisher import Publisher
 from streamer.runtime.wiring import wiring
 
 EXIT_DONE, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2
+
+
+def _int64(v: float) -> int:
+    """A stats counter as the int64 a Heartbeat carries (saturated; NaN → 0)."""
+    if v != v:
+        return 0
+    return int(max(-INT64_MAX - 1, min(INT64_MAX, v)))
 
 
 class NodeRunner:
@@ -92,7 +100,7 @@ class NodeRunner:
             return
         self._next_hb = now + self.heartbeat_s
         self.pub.service()
-        stats = {str(k): int(v) for k, v in self.stats.items() if isinstance(v, (int, float))}
+        stats = {str(k): _int64(v) for k, v in self.stats.items() if isinstance(v, (int, float))}
         hb = Heartbeat(stamp_ns=time.time_ns(), node=self.id, state=self.state, pid=os.getpid(), stats=stats)
         self.pub.send(f"{self.id}/{HEARTBEAT}", hb, lossless=lossless, abort=self._abort_send)
 

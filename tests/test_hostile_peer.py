@@ -80,3 +80,55 @@ def test_crafted_sequence_numbers_are_counted_and_never_crash(run_dir):
     assert st["bad_header"] == 6, st                  # the six seq = 2⁶⁴−1
     assert st["recv_in"] == 9 and len(got["relay/out"]) == 9
     assert 0 < st["gap_in"] < 2**63 and st["restart_in"] >= 2, st
+
+
+def test_a_message_over_the_limit_is_counted_and_the_stream_goes_on(run_dir):
+    """Case 1: one message over the 64 MiB decode limit made libzmq (MAXMSGSIZE) drop the
+    consumer's connection for good: no counter, no log line, the pipeline never ended."""
+    cfg = _relay_behind_peer(run_dir)
+    peer = RawPeer(run_dir)
+    try:
+        with Nodes(cfg, run_dir) as ns:
+            relay = ns.start("relay")
+            got, t = _watch(cfg, run_dir, ["relay/out", "relay/heartbeat"])
+            peer.wait_subscribed("src/out")
+            while not got["relay/heartbeat"]:   # our own subscriber is connected
+                time.sleep(0.01)
+            peer.send_record("out", make_record("joints", 0, time.time_ns()), 0)
+            big = make_record("joints", 1, time.time_ns())
+            from streamer import codec
+            frames = codec.encode_message("src/out", big, seq=1)
+            peer.send([frames[0], frames[1], frames[2] + b"\0" * (70_000_000 - len(frames[2]))])
+            peer.wait_subscribed("src/out", n=2, timeout=20)      # the consumer came back by itself
+            for i in range(2, 12):
+                peer.send_record("out", make_record("joints", i, time.time_ns()), i)
+            deadline = time.monotonic() + 15
+            while len(got["relay/out"]) < 11 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            peer.done()
+            assert relay.wait(15) == 0, relay.output()[-3000:]
+            t.join(10)
+            log = relay.output()
+    finally:
+        peer.close()
+    assert [r.frame_index for r in got["relay/out"]] == [0, *range(2, 12)]
+    st = got["relay/heartbeat"][-1].stats
+    assert st["bad_oversize"] == 1 and st["recv_in"] == 11 and st["gap_in"] == 1, st
+    assert log.count("was cut by libzmq: a message over the 67108864-byte limit") == 1
+
+
+def test_a_node_never_sends_a_record_its_consumers_cannot_take(run_dir):
+    """The producer side of case 1 (ticker frame_bytes = 70 MB → relay): refused at the
+    publisher, counted and logged; the consumer sees the end of the stream and exits 0."""
+    cfg = write_pipeline(run_dir / "p.toml", "big", [
+        {"id": "src", "kind": "ticker", "params": {"payload": "frames", "frame_bytes": 70_000_000, "count": 3}},
+        {"id": "relay", "kind": "relay", "params": {"record": "FrameSet"}, "inputs": {"in": "src/out"}},
+    ], **FAST)
+    with Nodes(cfg, run_dir) as ns:
+        ns.start("relay")
+        ns.start("src")
+        assert ns.wait_all(40) == {"relay": 0, "src": 0}, {k: p.output()[-2000:] for k, p in ns.procs.items()}
+        src, relay = ns["src"].exit_stats(), ns["relay"].exit_stats()
+        assert "over the 67108864-byte message limit" in ns["src"].output()
+    assert src["dropped_oversize_out"] == 3 and "sent_out" not in src, src
+    assert "recv_in" not in relay and not any(k.startswith(("bad_", "gap_")) for k in relay), relay

@@ -128,8 +128,10 @@ def test_curve_only_authorised_clients_receive(tmp_path):
             ns.start("src")
             hb = HeartbeatLog(cfg, run_dir, ["r"])   # r binds ipc (loopback): no keys needed
             hb.wait_state("r", "running", 10)
-            intruder = list(subscribe("src/out", endpoint=ep, timeout_s=1.5, curve_server_public=keys["server"],
-                                      curve_client_secret=keys["intruder_secret"]))
+            isub = subscribe("src/out", endpoint=ep, timeout_s=1.5, curve_server_public=keys["server"],
+                             curve_client_secret=keys["intruder_secret"])
+            intruder = list(isub)
+            assert isub.stats["refused_src"] >= 1, isub.stats   # refused, and told so (not silence)
             good = []
             for _t, _h, rec in subscribe("src/out", endpoint=ep, timeout_s=5, curve_server_public=keys["server"],
                                          curve_client_secret=keys["client_secret"]):

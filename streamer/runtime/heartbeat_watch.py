@@ -25,7 +25,7 @@ class HeartbeatWatch:
         self.socks = []
         try:
             for n in nodes:
-                s = transport.connect_node(self.ctx, n.config, n.endpoint, hwm=100, max_msg_bytes=1 << 16,
+                s = transport.connect_node(self.ctx, n.config, n.endpoint, hwm=100, max_msg_bytes=1 << 20,
                                            curve=curve)
                 self.socks.append(s)
                 s.setsockopt(zmq.RECONNECT_IVL, 50)

@@ -24,6 +24,8 @@ from streamer.codec import DEFAULT_LIMITS, DecodeError, Limits, decode_body, dec
 from streamer.codec_gen import INT64_MAX
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import transport
+from streamer.runtime.linkwatch import LinkWatch
+from streamer.runtime.ratelog import RateLimitedLog
 
 HEARTBEAT = "heartbeat"
 _BIG_BODY = 65536  # bodies of at least this size are received without a copy
@@ -51,26 +53,6 @@ class Upstream:
     last_seen: float = 0.0
     done: bool = False
     pid_reset: bool = False
-
-
-class RateLimitedLog:
-    """At most one line per ``period`` s per key; suppressed lines are counted in the next one."""
-
-    def __init__(self, log: logging.Logger, period: float = 1.0):
-        self.log, self.period = log, period
-        self._last: dict[str, float] = {}
-        self._suppressed: Counter = Counter()
-
-    def warning(self, key: str, msg: str, *args: Any, exc_info: bool = False) -> None:
-        now = time.monotonic()
-        if now - self._last.get(key, -1e9) < self.period:
-            self._suppressed[key] += 1
-            return
-        self._last[key] = now
-        n = self._suppressed.pop(key, 0)
-        if n:
-            msg += f" [{n} similar suppressed]"
-        self.log.warning(msg, *args, exc_info=exc_info)
 
 
 class InputSet:
@@ -102,6 +84,8 @@ class InputSet:
         self._caps: dict[zmq.Socket, tuple[int, bool]] = {}
         self._all_only: set[zmq.Socket] = set()
         self._big: set[bytes] = set()  # topics whose last body was ≥ _BIG_BODY bytes
+        self._watches: list[LinkWatch] = []
+        self._next_watch = 0.0
         self._poller = zmq.Poller()
         for b in bindings:
             self._by_topic.setdefault(b.topic.encode(), []).append(b)
@@ -123,6 +107,7 @@ class InputSet:
             if all(b.policy == "all" for b in mine):
                 self._all_only.add(sock)
             self._sock_of[up_id] = sock
+            self._watches.append(LinkWatch(sock, ep, up_id, self.stats, self.log, limits.max_message_bytes))
             self._poller.register(sock, zmq.POLLIN)
         self._rcvtimeo = -1
         self._data_subscribed = False
@@ -155,6 +140,10 @@ class InputSet:
         out: list[tuple[Binding, dict[str, Any], Record]] = []
         pending: dict[str, tuple[Binding, dict[str, Any], Any]] = {}
         timeout_ms = max(0, int(timeout_ms))
+        if (now := time.monotonic()) >= self._next_watch:   # connections cut by libzmq (linkwatch)
+            self._next_watch = now + 0.05
+            for w in self._watches:
+                w.check()
         if len(self._socks) == 1:
             sock, cap, latest_only = self._socks[0]
             if timeout_ms != self._rcvtimeo:
@@ -328,6 +317,9 @@ class InputSet:
         up.done = hb.state == "done"
 
     def close(self) -> None:
+        for w in self._watches:
+            w.close()
+        self._watches = []
         for sock, _, _ in self._socks:
             sock.close(0)
         self._socks = []

@@ -23,8 +23,9 @@ from collections.abc import Callable
 
 import zmq
 
-from streamer.codec import encode_body, encode_header
+from streamer.codec import DEFAULT_LIMITS, encode_body, encode_header
 from streamer.messages import Record
+from streamer.runtime.ratelog import RateLimitedLog
 
 _nothing: Callable[[], None] = lambda: None  # noqa: E731
 _send = zmq.backend.Socket.send  # pyzmq's C-level send, without the sugar layer's Python frame
@@ -44,15 +45,21 @@ class Publisher:
         Topics whose sends must never be dropped.
     stats : Counter
         Where ``sent_<out>``, ``send_blocked``, ``dropped_send_<out>`` are counted.
+    max_body : int
+        Bodies longer than this (the consumers' decode limit) are not sent but counted
+        ``dropped_oversize_<out>`` (libzmq would cut the consumers' connections).
     """
 
     def __init__(self, sock: zmq.Socket, *, nodrop: bool, lossless_topics: set[str] = frozenset(),
-                 stats: Counter | None = None, log: logging.Logger | None = None):
+                 stats: Counter | None = None, log: logging.Logger | None = None,
+                 max_body: int = DEFAULT_LIMITS.max_message_bytes):
         self.sock = sock
         self.nodrop = nodrop
         self.lossless_topics = set(lossless_topics)
         self.stats = stats if stats is not None else Counter()
         self.log = log or logging.getLogger("streamer.publisher")
+        self._rlog = RateLimitedLog(self.log)
+        self.max_body = max_body
         self.seq: Counter = Counter()
         self.subs: Counter = Counter()
         self._names: dict[str, str] = {}
@@ -114,9 +121,11 @@ class Publisher:
             t = self._topics[topic] = [topic.encode(), topic in self.lossless_topics,
                                        f"sent_{self._name(topic)}"]
         seq = self.seq[topic]
-        self.seq[topic] = seq + 1
         header = encode_header(record, seq)
         body = encode_body(record)
+        if len(body) > self.max_body:
+            return self._oversize(topic, len(body))
+        self.seq[topic] = seq + 1      # only a message that goes out takes a seq (no false gap)
         sock = self.sock
         try:  # a multipart message is accepted or refused as a whole at its first frame
             _send(sock, t[0], _MORE)
@@ -135,6 +144,8 @@ class Publisher:
     def send_frames(self, topic: str, frames: list[bytes], *, lossless: bool,
                     idle: Callable[[], None] = _nothing, abort: Callable[[], bool] = _never) -> bool:
         """Publish pre-encoded ``[topic, header, body]`` frames (see :meth:`send`)."""
+        if any(len(f) > self.max_body for f in frames):
+            return self._oversize(topic, max(len(f) for f in frames))
         try:
             self.sock.send_multipart(frames, zmq.NOBLOCK)
         except zmq.Again:
@@ -148,6 +159,15 @@ class Publisher:
             key = self._sent[topic] = f"sent_{self._name(topic)}"
         self.stats[key] += 1
         return True
+
+    def _oversize(self, topic: str, n: int) -> bool:
+        """A record over the consumers' decode limit: libzmq would cut every consumer's connection
+        (MAXMSGSIZE), so it is not sent; counted ``dropped_oversize_<out>`` and logged."""
+        self.stats[f"dropped_oversize_{self._name(topic)}"] += 1
+        self._rlog.warning(f"oversize:{topic}", "not sending a %d-byte message on %s: over the %d-byte message "
+                           "limit of its consumers (make the records smaller, e.g. JPEG frames or a lower "
+                           "resolution)", n, topic, self.max_body)
+        return False
 
     def _send_blocking(self, topic: str, frames: list[bytes], idle: Callable[[], None],
                        abort: Callable[[], bool]) -> bool:

@@ -40,9 +40,10 @@ from streamer.config import Pipeline, load_pipeline
 from streamer.errors import ConfigError, StreamerError
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import settings, transport
-from streamer.runtime.inputs import HEARTBEAT, InputSet, RateLimitedLog
+from streamer.runtime.inputs import HEARTBEAT, InputSet
 from streamer.runtime.node import Node, NodeContext, NodeKinds
 from streamer.runtime.publisher import Publisher
+from streamer.runtime.ratelog import RateLimitedLog
 from streamer.runtime.wiring import wiring
 
 EXIT_DONE, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2

@@ -3,12 +3,15 @@ numbers, messages over the size limit, a consumer that stops reading. Real proce
 assertion is about what the edges promise, not about timing."""
 from __future__ import annotations
 
+import json
 import shutil
+import signal
+import sys
 import threading
 import time
 
 import pytest
-from runtime_helpers import Nodes, RawPeer, short_run_dir, write_pipeline
+from runtime_helpers import REPO, Nodes, RawPeer, short_run_dir, write_pipeline
 
 from nodes.ticker import make_record
 from streamer import subscribe
@@ -132,3 +135,40 @@ def test_a_node_never_sends_a_record_its_consumers_cannot_take(run_dir):
         assert "over the 67108864-byte message limit" in ns["src"].output()
     assert src["dropped_oversize_out"] == 3 and "sent_out" not in src, src
     assert "recv_in" not in relay and not any(k.startswith(("bad_", "gap_")) for k in relay), relay
+
+
+def test_a_stopped_latest_consumer_never_holds_back_a_recorded_stream(run_dir):
+    """Case 6, the shape of configs/live-*.toml (recorder `all` + pose `latest` on the camera's
+    frames): with a `latest` reader that does not read at all (SIGSTOP), the producer still
+    finishes and the `all` reader gets every message in order (main: the producer blocked as
+    soon as the stopped reader's pipe was full, for good)."""
+    n = 3000
+    cfg = write_pipeline(run_dir / "p.toml", "shadow", [
+        {"id": "src", "kind": "ticker", "params": {"count": n, "rate_hz": 1000.0}},
+        {"id": "rec", "kind": "relay", "inputs": {"in": "src/out"}},                        # all
+        {"id": "slow", "kind": "relay", "params": {"policy": "latest"}, "inputs": {"in": "src/out"}},
+    ], hwm=50, **FAST)
+    with Nodes(cfg, run_dir) as ns:
+        ns.start("rec", [sys.executable, str(REPO / "tests" / "check_sink.py")])
+        slow = ns.start("slow")
+        got, _t = _watch(cfg, run_dir, ["slow/heartbeat"])
+        src = ns.start("src")
+        deadline = time.monotonic() + 30
+        while not any(h.stats.get("recv_in") for h in got["slow/heartbeat"]) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        slow.signal(signal.SIGSTOP)                  # connected, reading, then not at all
+        try:
+            assert src.wait(60) == 0, src.output()[-2000:]
+            assert ns["rec"].wait(30) == 0, ns["rec"].output()[-2000:]
+        finally:
+            slow.signal(signal.SIGCONT)
+        # a reader frozen past done_linger_s at the end misses `done` (a lossy edge may drop
+        # anything): it runs on until stopped, and stops cleanly
+        time.sleep(0.5)
+        assert slow.proc.poll() is None, slow.output()[-2000:]
+        slow.signal(signal.SIGINT)
+        assert slow.wait(30) == 130, slow.output()[-2000:]
+        frames = json.loads((run_dir / "rec.json").read_text())["frames"]
+        st = src.exit_stats()
+    assert frames == list(range(n))
+    assert st["sent_out"] == n and st["dropped_latest_out"] > 0, st   # the stopped reader's copies were dropped

@@ -28,19 +28,34 @@ from streamer.runtime.linkwatch import LinkWatch
 from streamer.runtime.ratelog import RateLimitedLog
 
 HEARTBEAT = "heartbeat"
+LATEST_PREFIX = "~"
+
+
+def latest_topic(topic: str) -> str:
+    """The lossy copy of a lossless topic that its ``latest`` consumers read instead (see
+    :mod:`.wiring`); a consumer that reads only such copies from a producer reads the copy of
+    its heartbeats too, so that it never holds back a ``done`` meant for the lossless ones."""
+    return LATEST_PREFIX + topic
 _BIG_BODY = 65536  # bodies of at least this size are received without a copy
 
 
 @dataclass(frozen=True)
 class Binding:
     """One subscribed input: ``name`` (input name), exact ``topic``, policy, expected type
-    (None = any) and the producing node id ``upstream``."""
+    (None = any), the producing node id ``upstream`` and the ``wire`` topic subscribed
+    (default ``topic``; a ``latest`` input of a lossless topic reads its lossy copy
+    :func:`.wiring.latest_topic`)."""
 
     name: str
     topic: str
     policy: str
     record: type[Record] | None
     upstream: str
+    wire: str = ""
+
+    @property
+    def wire_topic(self) -> str:
+        return self.wire or self.topic
 
 
 @dataclass
@@ -88,7 +103,7 @@ class InputSet:
         self._next_watch = 0.0
         self._poller = zmq.Poller()
         for b in bindings:
-            self._by_topic.setdefault(b.topic.encode(), []).append(b)
+            self._by_topic.setdefault(b.wire_topic.encode(), []).append(b)
         for up_id in dict.fromkeys(b.upstream for b in bindings):
             ep = endpoints[up_id]
             mine = [b for b in bindings if b.upstream == up_id]
@@ -100,6 +115,8 @@ class InputSet:
                 secure=None if secure is None else up_id in secure)
             up = self.upstreams[up_id] = Upstream(up_id, ep)
             hb = f"{up_id}/{HEARTBEAT}"
+            if all(b.wire_topic != b.topic for b in mine):   # only lossy copies from it: its heartbeats too
+                hb = latest_topic(hb)
             self._hb[hb.encode()] = up
             sock.setsockopt(zmq.SUBSCRIBE, hb.encode())
             self._socks.append((sock, 256 if lossless else 8192, not lossless))
@@ -119,7 +136,7 @@ class InputSet:
         self._data_subscribed = True
         for b in self.bindings:
             if not b.topic.endswith("/" + HEARTBEAT) or b.topic.encode() not in self._hb:
-                self._sock_of[b.upstream].setsockopt(zmq.SUBSCRIBE, b.topic.encode())
+                self._sock_of[b.upstream].setsockopt(zmq.SUBSCRIBE, b.wire_topic.encode())
 
     def all_done(self) -> bool:
         """True when every upstream has reported state ``done``."""

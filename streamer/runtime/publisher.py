@@ -8,7 +8,9 @@ Delivery rules (DESIGN §3):
   callback keeps heartbeats and signal handling alive;
 * other topics are *lossy*: on a NODROP socket a full pipe drops the message (counted
   ``dropped_send_<output>``); on a plain socket (no lossless topic at all) zmq drops per
-  subscriber at a small HWM. Either way a slow ``latest`` consumer never slows the producer.
+  subscriber at a small HWM. Either way a slow ``latest`` consumer never slows the producer;
+* a lossless topic that ``latest`` consumers read too is sent again, lossily, on its copy
+  ``~<topic>`` that they subscribe instead (a NODROP send waits for every subscribed pipe).
 
 XPUB_VERBOSER lets us count exact-topic subscribers (``subscribers(topic)``), which is how a
 node waits for its in-pipeline consumers before producing (no slow-joiner loss) and how it knows
@@ -48,11 +50,15 @@ class Publisher:
     max_body : int
         Bodies longer than this (the consumers' decode limit) are not sent but counted
         ``dropped_oversize_<out>`` (libzmq would cut the consumers' connections).
+    latest_topics : dict of str to str
+        Lossless topics that ``latest`` consumers read too → the topic of their lossy copy
+        (:func:`.wiring.latest_topic`): sent after each lossless message, dropped (counted
+        ``dropped_latest_<out>``) when a ``latest`` consumer's pipe is full.
     """
 
     def __init__(self, sock: zmq.Socket, *, nodrop: bool, lossless_topics: set[str] = frozenset(),
                  stats: Counter | None = None, log: logging.Logger | None = None,
-                 max_body: int = DEFAULT_LIMITS.max_message_bytes):
+                 max_body: int = DEFAULT_LIMITS.max_message_bytes, latest_topics: dict[str, str] | None = None):
         self.sock = sock
         self.nodrop = nodrop
         self.lossless_topics = set(lossless_topics)
@@ -60,6 +66,7 @@ class Publisher:
         self.log = log or logging.getLogger("streamer.publisher")
         self._rlog = RateLimitedLog(self.log)
         self.max_body = max_body
+        self.latest_topics = {t: w.encode() for t, w in (latest_topics or {}).items()}
         self.seq: Counter = Counter()
         self.subs: Counter = Counter()
         self._names: dict[str, str] = {}
@@ -118,8 +125,8 @@ class Publisher:
         """
         t = self._topics.get(topic)
         if t is None:
-            t = self._topics[topic] = [topic.encode(), topic in self.lossless_topics,
-                                       f"sent_{self._name(topic)}"]
+            t = self._topics[topic] = [topic.encode(), topic in self.lossless_topics, f"sent_{self._name(topic)}",
+                                       self.latest_topics.get(topic)]
         seq = self.seq[topic]
         header = encode_header(record, seq)
         body = encode_body(record)
@@ -139,6 +146,14 @@ class Publisher:
             _send(sock, header, zmq.SNDMORE)
             _send(sock, body, 0, len(body) < _ZERO_COPY_BYTES)  # big bodies: no copy (zmq keeps a reference)
         self.stats[t[2]] += 1
+        if t[3] is not None:   # the lossy copy for `latest` consumers: never waits
+            try:
+                _send(sock, t[3], _MORE)
+            except zmq.Again:
+                self.stats[f"dropped_latest_{self._name(topic)}"] += 1
+            else:
+                _send(sock, header, zmq.SNDMORE)
+                _send(sock, body, 0, len(body) < _ZERO_COPY_BYTES)
         return True
 
     def send_frames(self, topic: str, frames: list[bytes], *, lossless: bool,

@@ -40,7 +40,7 @@ from streamer.config import Pipeline, load_pipeline
 from streamer.errors import ConfigError, StreamerError
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import settings, transport
-from streamer.runtime.inputs import HEARTBEAT, InputSet
+from streamer.runtime.inputs import HEARTBEAT, InputSet, latest_topic
 from streamer.runtime.node import Node, NodeContext, NodeKinds
 from streamer.runtime.publisher import Publisher
 from streamer.runtime.ratelog import RateLimitedLog
@@ -62,6 +62,7 @@ class NodeRunner:
     def __init__(self, pipeline: Pipeline, node_id: str, run_dir: Path | str, kinds: NodeKinds,
                  stop_event: threading.Event | None = None, node_class: type[Node] | None = None):
         self.pipeline, self.id, self.run_dir, self.kinds = pipeline, node_id, Path(run_dir), kinds
+        self._hb_topic = f"{node_id}/{HEARTBEAT}"
         self.stop_event = stop_event
         self.node_class = node_class
         self.log = logging.getLogger(f"streamer.runner.{node_id}")
@@ -103,7 +104,7 @@ class NodeRunner:
         self.pub.service()
         stats = {str(k): _int64(v) for k, v in self.stats.items() if isinstance(v, (int, float))}
         hb = Heartbeat(stamp_ns=time.time_ns(), node=self.id, state=self.state, pid=os.getpid(), stats=stats)
-        self.pub.send(f"{self.id}/{HEARTBEAT}", hb, lossless=lossless, abort=self._abort_send)
+        self.pub.send(self._hb_topic, hb, lossless=lossless, abort=self._abort_send)
 
     def _set_state(self, state: str) -> None:
         self.state = state
@@ -187,7 +188,8 @@ class NodeRunner:
         sock = transport.bind_xpub(ctx, w.endpoint, lossless=nodrop,
                                    hwm=self.latest_hwm if small else self.hwm, curve=curve)
         self.pub = Publisher(sock, nodrop=nodrop, lossless_topics=w.lossless_topics, stats=self.stats,
-                             log=self.log)
+                             log=self.log, latest_topics={t: latest_topic(t) for t in w.latest_topics
+                                                          | ({self._hb_topic} if w.latest_topics else set())})
         self.expected = w.expected
         self.lossless_topics = w.lossless_topics
         self._set_state("starting")
@@ -273,14 +275,15 @@ class NodeRunner:
 
     def _linger(self) -> None:
         """Repeat ``done`` until our consumers have left (they leave after seeing it)."""
-        hb = f"{self.id}/{HEARTBEAT}"
+        hb = self._hb_topic
         t0 = time.monotonic()
         last_log = t0
         while not self.stopping:
             self.pub.service()
             now = time.monotonic()
             busy = [t for t in self.lossless_topics if self.pub.subscribers(t)]
-            if not busy and (self.pub.subscribers(hb) == 0 or now - t0 >= self.done_linger_s):
+            watchers = self.pub.subscribers(hb) + self.pub.subscribers(latest_topic(hb))
+            if not busy and (watchers == 0 or now - t0 >= self.done_linger_s):
                 return
             if busy and now - t0 >= self.drain_timeout_s:
                 self.log.warning("consumers of %s still connected after %.0f s; exiting", busy, now - t0)

@@ -3,6 +3,11 @@
 Used by the runner (and by anything that needs the same answers, e.g. a launcher's plan):
 topic ``"<id>/<output>"`` belongs to the node whose id is its longest matching prefix; a topic
 is *lossless* when some in-pipeline consumer reads it with policy ``all``.
+
+A lossless topic that ``latest`` consumers read too goes out twice: losslessly on the topic for
+the ``all`` consumers and lossily on :func:`latest_topic` (``"~<topic>"``) for the ``latest``
+ones, so a slow ``latest`` consumer (pose behind a camera that is also recorded) never holds
+the producer back: its copies are dropped (counted ``dropped_latest_<out>``) instead.
 """
 from __future__ import annotations
 
@@ -16,7 +21,7 @@ from streamer.config import Pipeline
 from streamer.errors import ConfigError
 from streamer.messages import Record
 from streamer.runtime import transport
-from streamer.runtime.inputs import HEARTBEAT, Binding
+from streamer.runtime.inputs import HEARTBEAT, Binding, latest_topic
 from streamer.runtime.node import Node, NodeKinds
 
 log = logging.getLogger("streamer.wiring")
@@ -32,6 +37,7 @@ class Wiring:
     expected: dict[str, int]                    # own topic -> number of in-pipeline consumer nodes
     lossless_topics: set[str]                   # own topics with an `all` consumer
     needs_curve: bool
+    latest_topics: set[str] = frozenset()       # lossless own topics also read by `latest` consumers
 
 
 def producer_of(pipeline: Pipeline, topic: str) -> str:
@@ -108,27 +114,43 @@ def wiring(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, 
     if missing:
         raise ConfigError(f"input {missing[0]!r} of node {node_id!r} is not connected",
                           f'add {missing[0]} = "<node id>/<output>" under [nodes.inputs]')
+    latest_in = {t for k, t in cfg_inputs.items() if in_specs[k].policy == "latest"}
+    readers = topic_readers(pipeline, latest_in, kinds) if latest_in else {}   # is a latest input shadowed?
     bindings, ups = [], {}
     for name, topic in cfg_inputs.items():
         up = producer_of(pipeline, topic)
         spec = in_specs[name]
-        bindings.append(Binding(name, topic, spec.policy, spec.record, up))
+        lossless_topic = any("all" in pols for pols in readers.get(topic, {}).values())
+        wire = latest_topic(topic) if spec.policy == "latest" and lossless_topic else topic
+        bindings.append(Binding(name, topic, spec.policy, spec.record, up, wire))
         ups[up] = transport.connect_endpoint(pipeline.node(up), eps[up])
     mine = {f"{node_id}/{o}" for o in outputs}
     expected: dict[str, int] = {}
     lossless: set[str] = set()
-    for n in pipeline.nodes:
-        if n.id == node_id:
-            continue
-        if not _mentions(n, mine):  # cheap test first: loading a kind may import numba/OpenCV
-            continue
-        ins = input_wiring(pipeline, n.id, kinds)
-        topics = {t for t, _pol in ins.values() if t in mine}
-        for t in topics:
-            expected[t] = expected.get(t, 0) + 1
-            if any(pol == "all" for v, pol in ins.values() if v == t):
-                lossless.add(t)
+    shadowed: set[str] = set()
+    for t, by_node in topic_readers(pipeline, mine, kinds, exclude=node_id).items():
+        if any("all" in pols for pols in by_node.values()):
+            lossless.add(t)
+        for pols in by_node.values():
+            if "all" in pols or t not in lossless:
+                expected[t] = expected.get(t, 0) + 1
+            if "latest" in pols and t in lossless:
+                shadowed.add(t)
+                expected[latest_topic(t)] = expected.get(latest_topic(t), 0) + 1
     check_served(pipeline, node_id, cls, params)
     secure = {u for u in ups if not transport.is_loopback(eps[u])}
     needs_curve = not transport.is_loopback(eps[node_id]) or bool(secure)
-    return Wiring(eps[node_id], outputs, bindings, ups, secure, expected, lossless, needs_curve)
+    return Wiring(eps[node_id], outputs, bindings, ups, secure, expected, lossless, needs_curve, shadowed)
+
+
+def topic_readers(pipeline: Pipeline, topics: set[str], kinds: NodeKinds,
+                  exclude: str | None = None) -> dict[str, dict[str, set[str]]]:
+    """topic → {in-pipeline consumer node id → the policies it reads the topic with}."""
+    out: dict[str, dict[str, set[str]]] = {}
+    for n in pipeline.nodes:
+        if n.id == exclude or not _mentions(n, topics):   # cheap test first: a kind may import numba/OpenCV
+            continue
+        for t, pol in input_wiring(pipeline, n.id, kinds).values():
+            if t in topics:
+                out.setdefault(t, {}).setdefault(n.id, set()).add(pol)
+    return out

@@ -68,11 +68,16 @@ class SegmentNode(Node):
             if bad.any():
                 j = j.copy()
                 j[bad] = np.nan
+        out = []
         if self._last_frame is not None and record.frame_index <= self._last_frame:
-            self.count("frame_out_of_order")
-            return []
+            if record.frame_index == self._last_frame:
+                self.count("frame_out_of_order")
+                return []
+            out = self.seg.flush()               # numbering went back: a new stream (a re-opened camera)
+            self.seg.reset()
+            self.count("frame_restart")
         self._last_frame = record.frame_index
-        out = self.seg.update(record.frame_index, record.stamp_ns, j)
+        out += self.seg.update(record.frame_index, record.stamp_ns, j)
         self.count("segments", len(out))
         return [("segments", s) for s in out]
 

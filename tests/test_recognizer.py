@@ -290,3 +290,41 @@ def test_connected_decoder_units_follow_the_viterbi_path(model):
             units.append((t * model.lam, CLASSES[s // N]))
     assert len(units) >= 4
     assert [(l.start_frame, l.label) for l in labels if l.final] == units
+
+
+@pytest.mark.parametrize("decoder", ["units", "connected"])
+def test_a_far_ahead_segment_costs_bounded_work(model, decoder):
+    """Issue 10 case 3: a LimbSegment 10⁶ frames after the previous one cost 28 s and 333k
+    labels (one observation per λ frames of the gap); at 2⁶² frames the node hung. A jump
+    beyond MAX_JUMP_S of model frames is a gap: what was open is closed, the stream restarts at
+    the new segment (counted ``frame_jumps``), and a stream that goes on is labelled as before."""
+    from streamer.recognise import recognizer
+    max_jump_s = getattr(recognizer, "MAX_JUMP_S", 10.0)
+    rng = np.random.default_rng(4)
+    segs, _ = stream(rng, [0, 1, 2])
+    rec = Recognizer(model, decoder=decoder)
+    recs = records(segs)
+    labels = [lab for r in recs for lab in rec.update(r)]
+    bound = 2 * max_jump_s * model.fps / model.lam + 10      # observations one message may emit
+    for jump in (100_000, 2**50):
+        last = recs[-1]
+        far = LimbSegment(**{**last.to_dict(), "start_frame": last.start_frame + jump,
+                             "end_frame": last.end_frame + jump, "seg_index": last.seg_index + 1})
+        out = rec.update(far)
+        assert len(out) <= bound, (jump, len(out))
+        assert max((lab.end_frame for lab in out), default=0) < 2**63
+    assert rec.stats["frame_jumps"] == 2
+    # absurd or inverted frame numbers are refused, never fed to the unit tracker's int64 arrays
+    for s, e in ((2**62, 2**62 + 9), (2**63 - 1, 2**63 - 1), (50, 40), (-5, 3)):
+        assert rec.update(LimbSegment(**{**recs[0].to_dict(), "start_frame": s, "end_frame": e})) == []
+    assert rec.stats["bad_frames"] == 4
+    # after a gap the recogniser works as on a fresh stream
+    rec2 = Recognizer(model, decoder=decoder)
+    shift = model.lam * 10**6        # far behind the 2⁵⁰ jump: the numbering restarted; same λ grid
+    segs2, truth2 = stream(np.random.default_rng(5), [2, 0, 1])
+    again = [lab for r in records([(l, s + shift, e + shift, k) for l, s, e, k in segs2]) for lab in rec.update(r)]
+    again += rec.flush()
+    ref = [lab for r in records(segs2) for lab in rec2.update(r)] + rec2.flush()
+    assert [(lab.label, lab.final, lab.end_frame - shift) for lab in again if lab.final] == \
+        [(lab.label, lab.final, lab.end_frame) for lab in ref if lab.final]
+    assert truth2

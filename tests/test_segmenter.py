@@ -351,3 +351,26 @@ def test_anchored_fill_follows_a_yawing_trunk():
     f.observe(hidden)                       # an unseen chest teaches nothing
     np.testing.assert_allclose(f.fill(hidden)[1], moved[1], atol=1e-12)
     assert f.fill(moved) is moved           # a seen chest is left alone
+
+
+def test_segment_node_restarts_when_the_frame_numbering_goes_back():
+    """A producer whose frame numbering restarts without a process restart (a re-opened camera):
+    main dropped every later frame as out of order, forever. Now it is a new stream."""
+    from nodes.segment import SegmentNode
+    from streamer.messages import Joints3D
+    from streamer.runtime.node import NodeContext, run_inline
+    J, _ = _arm_clip(KEYS, np.random.default_rng(3), noise=0.002)
+    J = J.astype(np.float32)
+
+    def recs():
+        return [("joints", Joints3D(stamp_ns=int(t * 1e9 / FPS), frame_index=t, joints=J[t], valid=np.ones(16, bool),
+                                    flags=np.zeros(16, np.uint8), reproj_px=np.zeros(16, np.float32)))
+                for t in range(len(J))]
+    once = run_inline(SegmentNode("seg", {}, NodeContext.for_tests()), recs())
+    node = SegmentNode("seg", {}, NodeContext.for_tests())
+    dup = recs()
+    twice = run_inline(node, dup + dup[-1:] + recs())
+    assert node.stats["frame_restart"] == 1 and node.stats["frame_out_of_order"] == 1
+    assert len(twice) == 2 * len(once)
+    key = [(s.limb, s.start_frame, s.end_frame) for _, s in once]
+    assert [(s.limb, s.start_frame, s.end_frame) for _, s in twice[len(once):]] == key

@@ -44,6 +44,13 @@ from streamer.skeleton import LIMB_INDEX
 
 __all__ = ["DECODERS", "DecoderParams", "Recognizer", "warm_up"]
 
+#: a segment ending more than this many seconds (model frames) after every limb's last one
+#: starts a new stream (issue 10 case 3: the work per segment stays bounded)
+MAX_JUMP_S = 10.0
+#: frame numbers beyond this are refused (counted ``bad_frames``): far from any real stream
+#: (2⁵³ frames at 1 kHz = 285,000 years) and from int64/float64 trouble
+MAX_FRAME = 1 << 53
+
 
 class Recognizer:
     """``update(segment) -> [ActionLabel]``, ``flush() -> [ActionLabel]``, ``reset()``.
@@ -58,6 +65,7 @@ class Recognizer:
         self.params = (params or model.decoder).with_overrides(**overrides)
         self.stats = stats if stats is not None else Counter()
         self.dec = STRATEGIES[self.params.decoder](model, self.params, provisional, self.stats)
+        self.max_jump = max(1, int(MAX_JUMP_S * model.fps))
         self.reset()
 
     @property
@@ -78,9 +86,28 @@ class Recognizer:
         limb = LIMB_INDEX.get(seg.limb)
         if limb is None:
             return []
+        if not 0 <= seg.start_frame <= seg.end_frame <= MAX_FRAME:
+            self.stats["bad_frames"] += 1
+            return []
+        out, start = self._gap(seg), seg.start_frame
+        start = max(start, seg.end_frame - self.max_jump)     # a segment spans at most max_jump frames
         prim = self.model.primitives.assign(seg.limb, seg.plane, seg.features, seg.descriptor)
         self.dec.ref, self.dec.stamp = (seg.end_frame, seg.end_ns), seg.stamp_ns
-        return self._events(self.tracker.add(limb, seg.start_frame, seg.end_frame, prim, seg.provisional))
+        return out + self._events(self.tracker.add(limb, start, seg.end_frame, prim, seg.provisional))
+
+    def _gap(self, seg: LimbSegment) -> list[ActionLabel]:
+        """A segment ending more than ``max_jump`` frames after every limb's last one: the frames
+        between carry nothing, and sampling them would cost one observation per λ frames (2⁶²
+        frames: forever); or as far before (the producer's numbering restarted). Close what is
+        open, restart the stream there (counted ``frame_jumps``)."""
+        if self.tracker.origin is None or abs(seg.end_frame - int(self.tracker.progress.max())) <= self.max_jump:
+            return []
+        out = self.flush()
+        index = self.dec.unit_index
+        self.reset()
+        self.dec.unit_index = index               # unit indices keep increasing across the gap
+        self.stats["frame_jumps"] += 1
+        return out
 
     def flush(self) -> list[ActionLabel]:
         out = self._events(self.tracker.flush())

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -128,3 +129,46 @@ def test_inline_graph_routes_depth_first(session):
         out = g.feed("tick/out", make_record("joints", 3, 3))
         assert [(t, r.frame_index) for t, r in out] == [("pose/out", 3), ("pose2/out", 3)]
         assert g.flush() == []
+
+
+def test_no_command_overwrites_its_input(session, capsys, tmp_path):
+    """Issue 10 case 4: `streamer label S.mcap --out S.mcap` truncated the recording to 1 KB and
+    exited 0. Every command refuses an output that is one of its inputs; outputs are written
+    under a temporary name and renamed, so a failure never leaves a half file under the name."""
+    rec = session / "s.mcap"
+    before = rec.read_bytes()
+    (session / "alias.mcap").symlink_to(rec)
+    for out in (rec, session / "alias.mcap", session / "." / "s.mcap"):
+        assert main(["label", str(rec), "--config", str(session / "pipe.toml"), "--out", str(out)]) == 2
+        assert "also an input" in capsys.readouterr().err
+    assert rec.read_bytes() == before
+    assert main(["label", str(rec), "--config", str(session / "pipe.toml"), "--out", str(session / "pipe.toml")]) == 2
+    assert main(["label", str(rec), "--config", str(session / "pipe.toml"), "--out", str(session / "o.jsonl")]) == 0
+    assert not [p for p in session.iterdir() if ".tmp" in p.name]
+    # train over one of its clips, evaluate --json over the model
+    from streamer.io.clips import Clip, save_clip
+    clip = session / "c.npz"
+    save_clip(clip, Clip(joints=np.zeros((5, 16, 3), np.float32), fps=30.0, label="bend"))
+    clip_bytes = clip.read_bytes()
+    assert main(["train", "--clips", str(clip), "--out", str(clip)]) == 2
+    assert clip.read_bytes() == clip_bytes and "also an input" in capsys.readouterr().err
+    model = Path(__file__).resolve().parents[1] / "configs" / "model-default.npz"
+    assert main(["evaluate", "--model", str(model), "--clips", str(clip), "--json", str(clip)]) == 2
+    assert clip.read_bytes() == clip_bytes
+
+
+def test_outputs_are_renamed_into_place_only_when_complete(tmp_path):
+    from streamer.errors import ConfigError
+    from streamer.io.atomic import atomic_path
+    out = tmp_path / "o.mcap"
+    out.write_bytes(b"previous")
+    with pytest.raises(RuntimeError), atomic_path(out) as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("a stage failed")
+    assert out.read_bytes() == b"previous" and list(tmp_path.iterdir()) == [out]
+    with pytest.raises(RuntimeError), atomic_path(out, keep_partial=True) as tmp:   # valid up to the cut (MCAP)
+        tmp.write_bytes(b"complete up to here")
+        raise RuntimeError("a stage failed")
+    assert out.read_bytes() == b"complete up to here" and list(tmp_path.iterdir()) == [out]
+    with pytest.raises(ConfigError, match="does not exist"), atomic_path(tmp_path / "no" / "o.mcap"):
+        pass

@@ -304,7 +304,7 @@ def test_a_far_ahead_segment_costs_bounded_work(model, decoder):
     segs, _ = stream(rng, [0, 1, 2])
     rec = Recognizer(model, decoder=decoder)
     recs = records(segs)
-    labels = [lab for r in recs for lab in rec.update(r)]
+    assert any(lab.final for r in recs for lab in rec.update(r))
     bound = 2 * max_jump_s * model.fps / model.lam + 10      # observations one message may emit
     for jump in (100_000, 2**50):
         last = recs[-1]

@@ -28,6 +28,7 @@ from streamer.capture import ImageSource, RecordingSource, VideoSource, frameset
 from streamer.commands._common import Progress, phase
 from streamer.errors import ConfigError
 from streamer.geometry.camera import save_calibration
+from streamer.io.atomic import refuse_overwrite
 from streamer.io.recording import RecordingReader
 
 HELP = "calibrate cameras from ChArUco/chessboard views (recording, videos or images) → calibration TOML"
@@ -157,6 +158,10 @@ def from_depthai(args: argparse.Namespace) -> int:
 def run(args: argparse.Namespace) -> int:
     if args.from_depthai:
         return from_depthai(args)
+    import glob
+    inputs = [args.recording, args.board_file, *(args.videos or ())]
+    inputs += [f for g in args.images or () for f in glob.glob(g)]
+    refuse_overwrite(args.out, [i for i in inputs if i])
     spec = board_spec(args)
     names = args.names
     if args.recording:

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from streamer.commands import _plots
 from streamer.commands._common import Progress, add_split, warm_numba
-from streamer.io.atomic import ensure_dir
+from streamer.io.atomic import atomic_write, ensure_dir, refuse_overwrite
 from streamer.io.clips import expand_clip_paths
 from streamer.io.splits import select_clips, split_from_args
 from streamer.recognise.evaluation import UnitScore, format_confusion, format_summary, match_units
@@ -57,7 +57,9 @@ def _num(x: float) -> float | None:
 
 def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
-    sel = select_clips(expand_clip_paths(args.clips), split_from_args(args, "test"))
+    paths = expand_clip_paths(args.clips)
+    refuse_overwrite(args.json, [args.model, *paths], "--json")
+    sel = select_clips(paths, split_from_args(args, "test"))
     plots = ensure_dir(args.plots) if args.plots else None
     stems: set[str] = set()
     total = UnitScore()
@@ -101,9 +103,8 @@ def run(args: argparse.Namespace) -> int:
         _plots.confusion(plots / "confusion.png", conf, classes,
                          title=f"{len(sel.clips)} clips, {total.n} units: accuracy {total.accuracy:.3f}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({**{k: _num(v) for k, v in total.summary().items()}, "classes": classes,
-                       "per_class": per_class, "confusion": conf.tolist(), "clips": per_clip,
-                       "skipped": sel.skipped, "score": total.to_dict()}, f, indent=1)
+        atomic_write(args.json, json.dumps({**{k: _num(v) for k, v in total.summary().items()}, "classes": classes,
+                                            "per_class": per_class, "confusion": conf.tolist(), "clips": per_clip,
+                                            "skipped": sel.skipped, "score": total.to_dict()}, indent=1))
     print(f"accuracy: {total.accuracy:.4f} f1_50: {total.f1_score(0.5):.4f}")
     return 0

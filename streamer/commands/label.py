@@ -12,6 +12,7 @@ last stages).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -23,7 +24,7 @@ from streamer.commands._common import Progress
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
 from streamer.export.session import RecordCollector
-from streamer.io.atomic import ensure_dir
+from streamer.io.atomic import atomic_path, ensure_dir, refuse_overwrite
 from streamer.io.recording import RecordingReader, RecordingWriter
 from streamer.io.replay import recording_channels, recording_message_count
 from streamer.messages import ActionLabel, BehaviourLabel
@@ -88,34 +89,41 @@ def run(args: argparse.Namespace) -> int:
                           f"its topics ({', '.join(sorted(recorded))}) feed none of the config's inputs")
     wanted = wanted_topics(plan, ids)
     produced = {f"{i}/{o}" for i in ids for o in plan.node(i).outputs}
+    for out, flag in ((args.out, "--out"), (args.timeline, "--timeline")):
+        refuse_overwrite(out, [args.recording, args.config], flag)
+    if args.out and not args.out.endswith((".jsonl", ".mcap")):
+        raise ConfigError(f"--out {args.out!r}: unknown format", "use a .jsonl or .mcap file name")
     timeline = RecordCollector(args.recording) if args.timeline else None
     if args.timeline:                          # fail before the work, not after it
         ensure_dir(Path(args.timeline).resolve().parent)
-    sink = _Sink(args.out, plan)
     reader = RecordingReader(args.recording)
     warm = Progress("opening stages (numba warm-up)", len(ids), "nodes")
     bar = None
-    try:                                       # an error mid-way still leaves a complete --out file
-        with InlineGraph(plan, ids, on_open=lambda nid: warm.update(note=nid)) as g:
-            warm.close()
-            bar = Progress(f"labelling {Path(args.recording).name}", recording_message_count(args.recording),
-                           "messages", every=1000)
-            for m in reader:
-                bar.update()
-                out = g.feed(m.topic, m.record) if m.topic in feed else []
+    # written under a temporary name, renamed when done; an error mid-way still leaves a
+    # complete --out file of everything before it
+    with atomic_path(args.out, keep_partial=True) if args.out else contextlib.nullcontext() as tmp:
+        sink = _Sink(tmp, args.out, plan)
+        try:
+            with InlineGraph(plan, ids, on_open=lambda nid: warm.update(note=nid)) as g:
+                warm.close()
+                bar = Progress(f"labelling {Path(args.recording).name}", recording_message_count(args.recording),
+                               "messages", every=1000)
+                for m in reader:
+                    bar.update()
+                    out = g.feed(m.topic, m.record) if m.topic in feed else []
+                    sink.write([o for o in out if o[0] in wanted])
+                    if timeline is not None:
+                        for t, r in ([] if m.topic in produced else [(m.topic, m.record)]) + out:
+                            timeline.add(t, r)
+                out = g.flush()
                 sink.write([o for o in out if o[0] in wanted])
-                if timeline is not None:
-                    for t, r in ([] if m.topic in produced else [(m.topic, m.record)]) + out:
-                        timeline.add(t, r)
-            out = g.flush()
-            sink.write([o for o in out if o[0] in wanted])
-            for t, r in out if timeline is not None else ():
-                timeline.add(t, r)
-    finally:
-        warm.close()
-        if bar is not None:
-            bar.close()
-        sink.close()
+                for t, r in out if timeline is not None else ():
+                    timeline.add(t, r)
+        finally:
+            warm.close()
+            if bar is not None:
+                bar.close()
+            sink.close()
     if timeline is not None:
         session = timeline.session()
         print(f"timeline -> {_plots.session_timeline(args.timeline, session, title=Path(args.recording).name)}",
@@ -127,16 +135,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 class _Sink:
-    def __init__(self, out: str | None, plan: Plan):
+    def __init__(self, path: Path | None, out: str | None, plan: Plan):
+        """Write to ``path`` (None: stdout) in the format of the name ``out``."""
         self.n = 0
-        self.mcap = RecordingWriter(out) if out and out.endswith(".mcap") else None
+        self.mcap = RecordingWriter(path) if out and out.endswith(".mcap") else None
         if self.mcap is not None:
             self.mcap.attach("pipeline.toml", plan.pipeline.text.encode(), "application/toml")
             self.f = None
         else:
-            if out and not out.endswith(".jsonl"):
-                raise ConfigError(f"--out {out!r}: unknown format", "use a .jsonl or .mcap file name")
-            self.f = open(out, "w") if out else sys.stdout
+            self.f = open(path, "w") if path else sys.stdout
 
     def write(self, items) -> None:
         for topic, rec in items:

@@ -15,6 +15,7 @@ import numpy as np
 
 from streamer.commands._common import Progress
 from streamer.errors import ConfigError
+from streamer.io.atomic import atomic_path, refuse_overwrite
 from streamer.skeleton import JOINT_INDEX, JOINT_NAMES
 from streamer.synth.motion import ACTIONS, Motion, generate_session, random_performer, random_script
 from streamer.synth.render import DEFAULT_MARKER_M, MARKER_LAYOUTS, marker_sizes
@@ -166,6 +167,10 @@ def joint_marker_sizes(default: float, layout: str, overrides: list[str]) -> flo
 
 def run(args: argparse.Namespace) -> int:
     check_options(args)
+    refuse_overwrite(args.out, [], "out")
+    if not Path(args.out).resolve().parent.is_dir():
+        raise ConfigError(f"cannot write {args.out!r}: directory {str(Path(args.out).resolve().parent)!r} does not exist",
+                          "create it first, or choose another path")
     rng = np.random.default_rng(args.seed)
     msize = joint_marker_sizes(args.marker_m, args.marker_layout, args.joint_marker_m)
     script = [s.strip() for s in args.script.split(",") if s.strip()] if args.script else None
@@ -189,8 +194,8 @@ def run(args: argparse.Namespace) -> int:
             bar.set_total(n)
         bar.update()
 
-    with bar:
-        s = write_session(args.out, m.joints, args.fps, cams, rng, units=m.units, jpeg_quality=args.jpeg_quality,
+    with bar, atomic_path(args.out) as tmp:
+        s = write_session(tmp, m.joints, args.fps, cams, rng, units=m.units, jpeg_quality=args.jpeg_quality,
                           noise=args.noise, blur=args.blur, dropout=args.dropout, brightness=args.brightness,
                           occluders=args.occluders, marker_m=msize, max_tilt_deg=args.max_tilt,
                           draw_body=not args.no_body, clock_offset_ms=args.clock_offset_ms,
@@ -198,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
                           params=params,
                           per_camera=args.streams != "synced", synced=args.streams != "per-camera",
                           progress=show)
-    print(f"wrote {s.path}: {s.n_frames} frames at {s.fps:g} fps ({s.n_frames / s.fps:.1f} s), "
+    print(f"wrote {args.out}: {s.n_frames} frames at {s.fps:g} fps ({s.n_frames / s.fps:.1f} s), "
           f"{len(cams)} cameras {cams[0].size[0]}x{cams[0].size[1]}, {s.bytes / 1e6:.1f} MB")
     print(f"  performer {perf.name} {perf.height:.2f} m; {s.units_written} units: "
           + " ".join(lab for _, _, lab in m.units))
@@ -225,8 +230,10 @@ def run(args: argparse.Namespace) -> int:
         from streamer.synth.calibseq import write_calibration_session
         out = Path(args.calibration_out or Path(args.out).with_name(Path(args.out).stem + "_calib.mcap"))
         out.parent.mkdir(parents=True, exist_ok=True)
-        n = write_calibration_session(out, cams, args.calibration_sequence, rng, fps=args.fps, seed=args.seed,
-                                      params={"command": "streamer synth --calibration-sequence"})
+        refuse_overwrite(out, [args.out], "--calibration-out")
+        with atomic_path(out) as tmp:
+            n = write_calibration_session(tmp, cams, args.calibration_sequence, rng, fps=args.fps, seed=args.seed,
+                                          params={"command": "streamer synth --calibration-sequence"})
         print(f"wrote {out}: {n} views of a ChArUco board, {B.columns}x{B.rows} squares of {100 * B.square_m:g} cm, "
               f"markers {100 * B.marker_m:g} cm, {B.dictionary} (true rig in its calibration.toml attachment)")
         print(f"  calibrate from it: streamer calibrate --recording {out} {board} --world camera0-level "

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from streamer.errors import ConfigError
+from streamer.io.atomic import atomic_write
 from streamer.io.clips import save_clip
 
 HELP = "generate synthetic skeleton clips (the seed's eight actions) with ground truth"
@@ -142,7 +143,7 @@ def run(args) -> int:
                 "behaviours": truth,
                 "performers": [{"name": p.name, "height": round(p.height, 4), "dominant": p.dominant,
                                 "bone_lengths": [round(float(x), 5) for x in p.bone_lengths]} for p in perfs]}
-    (out / "synth_manifest.json").write_text(json.dumps(manifest, indent=1))
+    atomic_write(out / "synth_manifest.json", json.dumps(manifest, indent=1))
     log.info("wrote %d clips to %s in %.2f s", n, out, dt)
     print(f"wrote {n} clips to {out} in {dt:.2f} s")
     return 0

@@ -15,6 +15,7 @@ import time
 
 from streamer.commands._common import Progress, add_split, warm_numba
 from streamer.errors import ConfigError, SchemaError
+from streamer.io.atomic import refuse_overwrite
 from streamer.io.clips import expand_clip_paths
 from streamer.io.splits import select_clips, split_from_args
 from streamer.recognise.hmm_train import TOPOLOGIES, TrainParams
@@ -62,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--states {args.states}, --iters {args.iters}, --lambda {args.lam} out of range",
                           "use --states ≥ 1, --iters ≥ 0, --lambda ≥ 1")
     paths = expand_clip_paths(args.clips)
+    refuse_overwrite(args.out, paths)
     t0 = time.time()
     sel = select_clips(paths, split_from_args(args, "train"))
     clips = sel.clips

@@ -200,4 +200,5 @@ def dumps_calibration(cams: list[Camera], metadata: dict[str, Any] | None = None
 
 
 def save_calibration(path: str | Path, cams: list[Camera], metadata: dict[str, Any] | None = None) -> None:
-    Path(path).write_text(dumps_calibration(cams, metadata))
+    from streamer.io.atomic import atomic_write
+    atomic_write(path, dumps_calibration(cams, metadata))

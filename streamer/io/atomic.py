@@ -3,11 +3,18 @@
 A reader never sees a half-written export, and a failure (disk full, a bug mid-way) leaves the
 previous file, if any, in place. Errors the user can fix (a missing or unwritable directory, a
 path through a file) become one-line :class:`~streamer.errors.ConfigError`\\ s.
+
+Every command writes its outputs so (:func:`atomic_write` for bytes in memory,
+:func:`atomic_path` for writers that want a path) after :func:`refuse_overwrite` checked that an
+output is none of the command's inputs — ``streamer label S.mcap --out S.mcap`` used to
+truncate the recording it was reading.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from streamer.errors import ConfigError
@@ -28,28 +35,83 @@ def ensure_dir(path: str | Path) -> Path:
     return p
 
 
-def atomic_write(path: str | Path, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` atomically (text as UTF-8); → the path."""
-    p = Path(path)
-    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """Whether ``a`` and ``b`` name the same file (links and ``..`` resolved; False if either is missing)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def refuse_overwrite(out: str | Path | None, inputs: Iterable[str | Path], flag: str = "--out") -> None:
+    """ConfigError when output ``out`` is one of ``inputs`` (or a directory)."""
+    if out is None:
+        return
+    for i in inputs:
+        if same_file(out, i):
+            raise ConfigError(f"{flag} {str(out)!r} is also an input ({str(i)!r}): writing it would destroy it",
+                              f"choose another {flag} file name")
+    if Path(out).is_dir():
+        raise ConfigError(f"{flag} {str(out)!r} is a directory", "give a file name")
+
+
+def _temp(p: Path) -> Path:
+    if not p.parent.is_dir():
+        raise ConfigError(f"cannot write {str(p)!r}: directory {str(p.parent)!r} does not exist",
+                          "create it first, or choose another path")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     except OSError as e:
         raise ConfigError(f"cannot write {str(p)!r} ({e.strerror or e})", _REMEDY) from None
+    os.close(fd)
+    return Path(tmp)
+
+
+def _place(tmp: Path, p: Path) -> None:
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, p)
     except OSError as e:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
+        raise ConfigError(f"cannot write {str(p)!r} ({e.strerror or e})", _REMEDY) from None
+
+
+def atomic_write(path: str | Path, data: bytes | str) -> Path:
+    """Write ``data`` to ``path`` atomically (text as UTF-8); → the path."""
+    p = Path(path)
+    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    tmp = _temp(p)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(raw)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
         raise ConfigError(f"cannot write {str(p)!r} ({e.strerror or e})", _REMEDY) from None
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+    _place(tmp, p)
     return p
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, *, keep_partial: bool = False) -> Iterator[Path]:
+    """Yield a temporary path (an empty file) to write ``path`` through; renamed to ``path``
+    when the block ends normally. On an exception it is removed (``keep_partial``: renamed
+    anyway, for outputs valid up to where they stopped, like an MCAP recording)."""
+    p = Path(path)
+    tmp = _temp(p)
+    try:
+        yield tmp
+    except BaseException:
+        if keep_partial and tmp.exists():
+            _place(tmp, p)
+        else:
+            tmp.unlink(missing_ok=True)
+        raise
+    _place(tmp, p)
 
 
 def _umask() -> int:

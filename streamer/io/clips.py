@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from streamer.errors import SchemaError
+from streamer.io.atomic import atomic_path
 from streamer.skeleton import JOINT_NAMES, N_JOINTS
 
 
@@ -51,7 +52,8 @@ def save_clip(path: str | Path, clip: Clip) -> None:
         d["label"] = np.array(clip.label or "")
     if clip.primitive_bounds is not None:
         d["primitive_bounds"] = np.asarray(clip.primitive_bounds, np.int64).reshape(-1, 2)
-    np.savez_compressed(path, **d)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:   # open(): savez would append ".npz" to a name
+        np.savez_compressed(f, **d)
 
 
 def load_clip(path: str | Path) -> Clip:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from streamer.errors import ConfigError, ModelError
+from streamer.io.atomic import atomic_path
 from streamer.recognise.hmm import MFSHMM, ModelBank
 from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import LimbPrimitives, PrimitiveModel
@@ -72,11 +73,8 @@ def save_model(path: str | Path, m: Model) -> None:
         d[f"prim_{name}_counts"] = np.array([len(a) for a in lp.ar_centroids], np.int64)
         d[f"prim_{name}_weights"] = np.asarray(lp.weights, np.float64)
         d[f"prim_{name}_feature_set"] = np.array(lp.feature_set)
-    path = str(path)
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **d)
-    os.replace(tmp, path)
 
 
 def load_model(path: str | Path) -> Model:

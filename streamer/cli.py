@@ -1,7 +1,9 @@
 """``streamer`` command line. Each sub-command is a module in :mod:`streamer.commands`
 defining ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
 
-Errors the user can fix (:class:`~streamer.errors.StreamerError`) print one line and exit 2.
+Errors the user can fix (:class:`~streamer.errors.StreamerError`) print one line and exit 2; so
+do a file system refusal (OSError: permission, full disk …) and running out of memory (``-vv``
+keeps their traceback). A closed stdout (``streamer plan X | head``) ends the command quietly.
 """
 from __future__ import annotations
 
@@ -47,12 +49,24 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args._run(args) or 0)
+        rc = int(args._run(args) or 0)
+        sys.stdout.flush()              # here, where a closed pipe is caught (not at exit)
+        return rc
     except StreamerError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:             # `streamer plan X | head`: the reader has all it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except (OSError, MemoryError) as e:  # the file system or the machine refused: one line, no traceback
+        if args.verbose >= 2:
+            raise
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"error: {getattr(e, 'strerror', None) or type(e).__name__}{where} — check the path, free space "
+              "and permissions (-vv shows the traceback)", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

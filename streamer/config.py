@@ -30,6 +30,7 @@ from typing import Any
 from streamer.errors import ConfigError
 
 RESTART_POLICIES = ("never", "on-failure", "always")
+MAX_CONFIG_BYTES = 1 << 20
 
 
 @dataclass
@@ -74,11 +75,20 @@ def load_pipeline(path: str | Path) -> Pipeline:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file {str(path)!r} not found", "pass the path of a pipeline TOML file")
-    text = path.read_text()
+    data = path.read_bytes()
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{path}: {len(data)} bytes is too big for a pipeline config", "is it the right file?")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start})",
+                          "save the config as UTF-8 (TOML files are UTF-8)") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: invalid TOML: {e}", "fix the syntax at the line shown") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deeply to be a pipeline config", "flatten the arrays/tables") from None
     settings = raw.get("pipeline", {})
     if not isinstance(settings, dict):
         raise ConfigError(f"{path}: [pipeline] must be a table")
@@ -102,8 +112,9 @@ def load_pipeline(path: str | Path) -> Pipeline:
             host=nr.get("host", "localhost"), restart=nr.get("restart", "on-failure"),
             max_restarts=nr.get("max_restarts", 5),
             extra={k: v for k, v in nr.items() if k not in _NODE_KEYS}))
-    name = settings.get("name", path.stem)
-    return Pipeline(name=str(name), path=path.resolve(), text=text, nodes=nodes, settings=settings, raw=raw)
+    name = settings.get("name", path.stem)      # a non-string name is refused by `plan`
+    return Pipeline(name=name if isinstance(name, str) else path.stem, path=path.resolve(), text=text, nodes=nodes,
+                    settings=settings, raw=raw)
 
 
 def dataclass_from_dict(cls, d: Any, what: str, ranges: dict[str, tuple[float, float]] | None = None):

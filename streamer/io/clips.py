@@ -9,9 +9,12 @@ limb primitive boundaries (frames), int (M, 2) rows of (limb index, frame), for 
 from __future__ import annotations
 
 import glob
+import math
+import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -56,45 +59,105 @@ def save_clip(path: str | Path, clip: Clip) -> None:
         np.savez_compressed(f, **d)
 
 
+#: largest array a clip may hold (bytes); a header declaring more is refused before any allocation
+MAX_ARRAY_BYTES = 1 << 30
+
+
+def _member(z: Any, key: str, path: str) -> np.ndarray:
+    """Array ``key`` of the open npz ``z``, its .npy header checked against the bytes it holds
+    (a header may declare any shape: numpy would allocate it before reading)."""
+    name = key + ".npy"
+    try:
+        info = z.zip.getinfo(name)
+        with z.zip.open(name) as f:
+            version = np.lib.format.read_magic(f)
+            read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, _fortran, dtype = read(f)
+            head = f.tell()
+    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile, SyntaxError) as e:
+        raise SchemaError(f"clip {path}: {key!r} is not a readable array ({e})",
+                          "clips are .npz files written by save_clip") from None
+    if dtype.hasobject:
+        raise SchemaError(f"clip {path}: {key!r} holds Python objects", "clips hold plain arrays only")
+    nbytes = math.prod(shape) * dtype.itemsize
+    if nbytes > MAX_ARRAY_BYTES or nbytes != info.file_size - head:
+        raise SchemaError(f"clip {path}: {key!r} declares {shape} {dtype} ({nbytes} bytes) but holds "
+                          f"{info.file_size - head} bytes", "the file is damaged or not a clip: write it again")
+    try:
+        return z[key]
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+        raise SchemaError(f"clip {path}: cannot read {key!r} ({e})", "the file is damaged: write it again") from None
+
+
+def _text(a: np.ndarray, key: str, path: str) -> str:
+    if a.shape != () or a.dtype.kind not in "US":
+        raise SchemaError(f"clip {path}: {key!r} must be one string, got {a.dtype} {a.shape}")
+    return str(a)
+
+
 def load_clip(path: str | Path) -> Clip:
     """Read and validate one clip; SchemaError names the file, the key and the fix."""
     path = str(path)
+    if not Path(path).is_file():
+        raise SchemaError(f"clip {path}: not a file", "pass .npz clip files (or a directory of them)")
+    f = open(path, "rb")                    # ours to close, whatever np.load makes of it
     try:
-        z = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as e:
+        z = np.load(f, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise SchemaError(f"clip {path}: a single array, not a clip (.npz of named arrays)",
+                              "clips are .npz files written by save_clip")
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        f.close()
         raise SchemaError(f"clip {path}: cannot read ({e})", "clips are .npz files written by save_clip") from None
-    with z:
+    except BaseException:
+        f.close()
+        raise
+    with f, z:
         keys = set(z.files)
         for k in ("joints", "fps"):
             if k not in keys:
                 raise SchemaError(f"clip {path}: missing key {k!r}", "see streamer/io/clips.py for the layout")
-        joints = z["joints"]
+        joints = _member(z, "joints", path)
         if joints.ndim != 3 or joints.shape[1:] != (N_JOINTS, 3) or joints.dtype.kind != "f":
             raise SchemaError(f"clip {path}: 'joints' must be float (T, {N_JOINTS}, 3), got "
                               f"{joints.dtype} {joints.shape}", "convert with an importer in streamer/io")
-        if "joint_names" in keys and tuple(str(x) for x in z["joint_names"]) != JOINT_NAMES:
-            raise SchemaError(f"clip {path}: 'joint_names' differ from the streamer skeleton order",
-                              f"reorder joints to {', '.join(JOINT_NAMES)}")
-        fps = float(z["fps"])
-        if not np.isfinite(fps) or fps <= 0:
-            raise SchemaError(f"clip {path}: fps = {fps} must be > 0")
+        if len(joints) < 2:
+            raise SchemaError(f"clip {path}: {len(joints)} frame(s)", "a clip needs at least 2 frames")
+        if "joint_names" in keys:
+            names = _member(z, "joint_names", path)
+            if names.dtype.kind not in "US" or tuple(str(x) for x in names.ravel()) != JOINT_NAMES:
+                raise SchemaError(f"clip {path}: 'joint_names' differ from the streamer skeleton order",
+                                  f"reorder joints to {', '.join(JOINT_NAMES)}")
+        fps_a = _member(z, "fps", path)
+        if fps_a.shape != () or fps_a.dtype.kind not in "iuf":
+            raise SchemaError(f"clip {path}: 'fps' must be one number, got {fps_a.dtype} {fps_a.shape}",
+                              "store fps as a float scalar, e.g. np.float64(30.0)")
+        fps = float(fps_a)
+        if not np.isfinite(fps) or not 0 < fps <= 10_000:
+            raise SchemaError(f"clip {path}: fps = {fps} must be in (0, 10000]")
         clip = Clip(joints=joints.astype(np.float32), fps=fps, path=path,
-                    subject=str(z["subject"]) if "subject" in keys else "")
+                    subject=_text(_member(z, "subject", path), "subject", path) if "subject" in keys else "")
         if "segments" in keys:
-            seg = z["segments"]
-            labels = tuple(str(x) for x in z["segment_labels"]) if "segment_labels" in keys else ()
-            if seg.ndim != 2 or seg.shape[1] != 2 or len(labels) != len(seg):
-                raise SchemaError(f"clip {path}: 'segments' must be (K, 2) with K 'segment_labels', got "
-                                  f"{seg.shape} and {len(labels)} labels")
+            seg = _member(z, "segments", path)
+            labels = _member(z, "segment_labels", path) if "segment_labels" in keys else np.array([], str)
+            if labels.dtype.kind not in "US" or labels.ndim != 1:
+                raise SchemaError(f"clip {path}: 'segment_labels' must be (K,) strings")
+            labels = tuple(str(x) for x in labels)
+            if seg.ndim != 2 or seg.shape[1] != 2 or seg.dtype.kind not in "iu" or len(labels) != len(seg):
+                raise SchemaError(f"clip {path}: 'segments' must be int (K, 2) with K 'segment_labels', got "
+                                  f"{seg.dtype} {seg.shape} and {len(labels)} labels")
             if np.any(seg[:, 0] >= seg[:, 1]) or seg.min(initial=0) < 0 or seg.max(initial=0) > len(joints):
                 raise SchemaError(f"clip {path}: 'segments' rows must be 0 <= start < end <= {len(joints)}")
             clip.segments, clip.segment_labels = seg.astype(np.int64), labels
-        elif "label" in keys and str(z["label"]):
+        elif "label" in keys and _text(_member(z, "label", path), "label", path):
             clip.label = str(z["label"])
         else:
             raise SchemaError(f"clip {path}: neither 'label' nor 'segments'", "add the action label(s)")
         if "primitive_bounds" in keys:
-            clip.primitive_bounds = z["primitive_bounds"].astype(np.int64)
+            pb = _member(z, "primitive_bounds", path)
+            if pb.dtype.kind not in "iu":
+                raise SchemaError(f"clip {path}: 'primitive_bounds' must be integers")
+            clip.primitive_bounds = pb.astype(np.int64)
     return clip
 
 

@@ -159,7 +159,12 @@ def read_utkinect_labels(path: str | Path) -> dict[str, list[tuple[str, int, int
     numbers (inclusive); entries with NaN are dropped."""
     out: dict[str, list[tuple[str, int, int]]] = {}
     cur = None
-    for line in Path(path).read_text().splitlines():
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise SchemaError(f"UTKinect labels {path}: not a readable text file ({e})",
+                          "use the data set's actionLabel.txt (plain text)") from None
+    for line in text.splitlines():
         line = line.strip()
         if re.fullmatch(r"s\d+_e\d+", line):
             cur = line

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from streamer.errors import SchemaError
 from streamer.io.clips import Clip, clip_units, resample
 from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.hmm_train import TrainParams, fit
@@ -94,11 +95,17 @@ def train_model(clips: list[SegmentedClip], clusters, fps: float, units: UnitPar
     params = params or TrainParams(seed=seed)
     from streamer.recognise.primitives import default_plane_fraction
     pf = default_plane_fraction(feature_set) if plane_fraction is None else float(plane_fraction)
-    prims = PrimitiveModel.fit(limb_features(clips), clusters, seed=seed, plane_fraction=pf,
+    data = limb_features(clips)
+    for name, (p, f, _d) in data.items():   # all-NaN or 0/1-frame clips segment into nothing
+        if not np.any(np.all(np.isfinite(p), 1) & np.all(np.isfinite(f), 1)):
+            raise SchemaError(f"the training clips hold no usable segment of limb {name}",
+                              "train on clips with motion of every limb (all-NaN or very short clips give none)")
+    prims = PrimitiveModel.fit(data, clusters, seed=seed, plane_fraction=pf,
                                feature_set=feature_set, weights=weights)
     seqs = sequences(clips, prims, units.lam)
     if not seqs:
-        raise ValueError("no training units")
+        raise SchemaError("the training clips hold no labelled unit with observations",
+                          "train on labelled clips longer than a few λ frames")
     classes = tuple(sorted(seqs))
     ks = prims.n_labels()
     hmms = []

@@ -39,7 +39,7 @@ class Param:
     required : bool
         The key must be given.
     path : bool
-        An input file (relative to the config's directory); it must exist.
+        An input file (relative to the config's directory); it must exist and be a file.
     output : bool
         An output file; its directory must exist or be creatable, and be writable.
     min, max : float, optional
@@ -144,7 +144,7 @@ def check_value(spec: Param, v: Any) -> Any:
                     raise TypeError("nested lists/tables are not allowed here")
                 _scalar(x, spec)
             except (TypeError, ValueError) as e:
-                raise type(e)(f"item {k} ({x!r:.40}) {e}") from None
+                raise type(e)(f"item {k} ({_short(x, 40)}) {e}") from None
             out.append(x)
         v = out
     elif isinstance(v, dict):
@@ -155,7 +155,7 @@ def check_value(spec: Param, v: Any) -> Any:
                 if spec.items is not None:
                     _scalar(x, spec)
             except (TypeError, ValueError) as e:
-                raise type(e)(f"key {k!r:.40} {e}") from None
+                raise type(e)(f"key {_short(k, 40)} {e}") from None
             out_d[k] = x
         v = out_d
     else:
@@ -183,6 +183,8 @@ def check_param(where: str, spec: Param, v: Any, config_dir: Path | str,
                 raise ConfigError(f"{where}: file {str(p)!r} does not exist",
                                   (missing_remedy and missing_remedy(p)) or spec.help
                                   or "fix the path (relative paths are relative to the config file)")
+            if not p.is_file():
+                raise ConfigError(f"{where}: {str(p)!r} is a directory, not a file", spec.help or "name the file")
         else:
             problem = unwritable(p)
             if problem:
@@ -211,6 +213,9 @@ def unwritable(path: Path) -> str | None:
     return None
 
 
-def _short(v: Any) -> str:
-    r = repr(v)
-    return r if len(r) <= 60 else r[:57] + "..."
+def _short(v: Any, n: int = 60) -> str:
+    try:
+        r = repr(v)
+    except RecursionError:
+        return f"<deeply nested {type(v).__name__}>"
+    return r if len(r) <= n else r[:n - 3] + "..."

@@ -1,0 +1,112 @@
+"""Issue 10 case 7: no config, clip or command-line input gives a Python traceback — each is one
+``error:`` line naming the problem and the fix, exit 2. (The fuzzers in tests/test_fuzz.py and
+tools/fuzz.py throw random inputs at the same paths.)"""
+from __future__ import annotations
+
+import io
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from streamer.cli import main
+from streamer.skeleton import JOINT_NAMES
+
+REPO = Path(__file__).resolve().parents[1]
+MODEL = REPO / "configs" / "model-default.npz"
+
+
+def one_error_line(capsys, argv, *parts):
+    rc = main([str(a) for a in argv])
+    out = capsys.readouterr().err.strip()
+    err = out.splitlines()[-1] if out else ""          # after any progress lines
+    assert rc == 2, (argv, out)
+    assert err.startswith("error: ") and "Traceback" not in out, out
+    for p in parts:
+        assert p in err, (p, err)
+    return err
+
+
+def test_bad_config_files(tmp_path, capsys):
+    (tmp_path / "latin1.toml").write_bytes(b'[pipeline]\nname = "caf\xe9"\n')
+    one_error_line(capsys, ["plan", tmp_path / "latin1.toml"], "not UTF-8", "save the config as UTF-8")
+    (tmp_path / "deep.toml").write_text("a = " + "[" * 5000 + "]" * 5000 + "\n")
+    one_error_line(capsys, ["plan", tmp_path / "deep.toml"], "nested too deeply")
+    (tmp_path / "inline.toml").write_text("a = " + "{b = " * 2000 + "1" + "}" * 2000 + "\n")
+    one_error_line(capsys, ["plan", tmp_path / "inline.toml"], "nested too deeply")
+    (tmp_path / "rec.mcap").mkdir()
+    (tmp_path / "dir.toml").write_text('[[nodes]]\nid = "camera"\nkind = "replayer"\nparams = { path = "rec.mcap" }\n')
+    one_error_line(capsys, ["plan", tmp_path / "dir.toml"], "is a directory, not a file")
+    one_error_line(capsys, ["label", tmp_path / "rec.mcap", "--config", REPO / "configs" / "examples" / "replay.toml"])
+
+
+def _clip(path: Path, **kw) -> Path:
+    d = {"joints": np.zeros((60, 16, 3), np.float32), "joint_names": np.array(JOINT_NAMES), "fps": np.float64(30.0),
+         "label": np.array("bend")}
+    d.update(kw)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **d)
+    return path
+
+
+def _huge_header_clip(path: Path) -> Path:
+    """A clip whose joints.npy declares (10¹¹, 16, 3) float32 but holds 64 bytes."""
+    hdr = "{'descr': '<f4', 'fortran_order': False, 'shape': (100000000000, 16, 3), }"
+    hdr = hdr + " " * (118 - len(hdr)) + "\n"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("joints.npy", b"\x93NUMPY\x01\x00" + len(hdr).to_bytes(2, "little") + hdr.encode() + b"\0" * 64)
+        for k, v in {"fps": np.float64(30.0), "label": np.array("bend")}.items():
+            b = io.BytesIO()
+            np.save(b, v)
+            z.writestr(k + ".npy", b.getvalue())
+    return path
+
+
+@pytest.mark.parametrize("case,make,parts", [
+    ("all_nan", lambda p: _clip(p, joints=np.full((60, 16, 3), np.nan, np.float32)), ["no usable segment"]),
+    ("zero_frames", lambda p: _clip(p, joints=np.zeros((0, 16, 3), np.float32)), ["0 frame(s)"]),
+    ("one_frame", lambda p: _clip(p, joints=np.zeros((1, 16, 3), np.float32)), ["1 frame(s)"]),
+    ("fps_string", lambda p: _clip(p, fps=np.array("30")), ["'fps' must be one number"]),
+    ("fps_array", lambda p: _clip(p, fps=np.array([30.0, 25.0])), ["'fps' must be one number"]),
+    ("huge_header", _huge_header_clip, ["declares (100000000000, 16, 3)"]),
+    ("not_a_zip", lambda p: (p.parent.mkdir(parents=True, exist_ok=True), p.write_bytes(b"PK\x03\x04junk"), p)[2],
+     ["cannot read"]),
+    ("object_array", lambda p: _clip(p, label=np.array(["a", 1], dtype=object)), ["holds Python objects"]),
+])
+def test_bad_clips_for_train_and_evaluate(tmp_path, capsys, case, make, parts):
+    clip = make(tmp_path / "clips" / "a.npz")
+    one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz"], *parts)
+    assert not (tmp_path / "m.npz").exists()
+    if case != "all_nan":      # an all-NaN clip is a valid clip to score (nothing is recognised)
+        one_error_line(capsys, ["evaluate", "--model", MODEL, "--clips", clip], *parts)
+
+
+def test_binary_utkinect_labels_and_synth_into_a_missing_folder(tmp_path, capsys):
+    src = tmp_path / "utk"
+    src.mkdir()
+    rows = "\n".join(f"{k} " + " ".join(["0.1"] * 60) for k in range(10))
+    (src / "joints_s01_e01.txt").write_text(rows + "\n")
+    (src / "actionLabel.txt").write_bytes(bytes(range(256)) * 4)
+    rc = main(["import-clips", "utkinect", str(src), str(tmp_path / "out")])
+    out = capsys.readouterr()
+    assert rc == 2 and "not a readable text file" in out.out and "Traceback" not in out.out + out.err
+    one_error_line(capsys, ["synth", tmp_path / "missing" / "s.mcap", "--seconds", "1"], "does not exist",
+                   "create it first")
+
+
+def test_a_closed_stdout_ends_a_command_quietly(tmp_path):
+    """`streamer plan X | head` died of BrokenPipeError with a traceback."""
+    lines = ["[[nodes]]", 'id = "t"', 'kind = "ticker"']
+    for i in range(400):
+        lines += ["[[nodes]]", f'id = "r{i}"', 'kind = "relay"', 'inputs = { in = "t/out" }']
+    (tmp_path / "big.toml").write_text("\n".join(lines) + "\n")
+    with subprocess.Popen([sys.executable, "-m", "streamer.cli", "plan", str(tmp_path / "big.toml"), "--run-dir",
+                           str(tmp_path / "run")], stdout=subprocess.PIPE, stderr=subprocess.PIPE) as p:
+        p.stdout.read(10)
+        p.stdout.close()
+        err = p.stderr.read().decode()
+        assert p.wait(60) == 0 and err == "", err

@@ -3,6 +3,6 @@ launcher starts every child process this way)."""
 import sys
 
 from nodes import KINDS
-from streamer.runtime.runner import main
+from streamer.runtime.entry import main
 
 sys.exit(main(None, KINDS))

@@ -35,7 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from nodes.ticker import make_record
 from streamer import codec
 from streamer.runtime import transport
-from streamer.runtime.inputs import Binding, InputSet
+from streamer.runtime.bindings import Binding
+from streamer.runtime.inputs import InputSet
 from streamer.runtime.publisher import Publisher
 
 KINDS = {"frame": ("bench/frames", "frames"), "joints": ("bench/joints", "joints")}

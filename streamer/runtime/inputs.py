@@ -15,7 +15,6 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
-from dataclasses import dataclass, field
 from typing import Any
 
 import zmq
@@ -24,50 +23,11 @@ from streamer.codec import DEFAULT_LIMITS, DecodeError, Limits, decode_body, dec
 from streamer.codec_gen import INT64_MAX
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import transport
+from streamer.runtime.bindings import HEARTBEAT, Binding, Upstream, latest_topic
 from streamer.runtime.linkwatch import LinkWatch
 from streamer.runtime.ratelog import RateLimitedLog
 
-HEARTBEAT = "heartbeat"
-LATEST_PREFIX = "~"
-
-
-def latest_topic(topic: str) -> str:
-    """The lossy copy of a lossless topic that its ``latest`` consumers read instead (see
-    :mod:`.wiring`); a consumer that reads only such copies from a producer reads the copy of
-    its heartbeats too, so that it never holds back a ``done`` meant for the lossless ones."""
-    return LATEST_PREFIX + topic
 _BIG_BODY = 65536  # bodies of at least this size are received without a copy
-
-
-@dataclass(frozen=True)
-class Binding:
-    """One subscribed input: ``name`` (input name), exact ``topic``, policy, expected type
-    (None = any), the producing node id ``upstream`` and the ``wire`` topic subscribed
-    (default ``topic``; a ``latest`` input of a lossless topic reads its lossy copy
-    :func:`.wiring.latest_topic`)."""
-
-    name: str
-    topic: str
-    policy: str
-    record: type[Record] | None
-    upstream: str
-    wire: str = ""
-
-    @property
-    def wire_topic(self) -> str:
-        return self.wire or self.topic
-
-
-@dataclass
-class Upstream:
-    id: str
-    endpoint: str
-    pid: int | None = None
-    state: str = "unknown"
-    stats: dict[str, int] = field(default_factory=dict)
-    last_seen: float = 0.0
-    done: bool = False
-    pid_reset: bool = False
 
 
 class InputSet:
@@ -319,16 +279,12 @@ class InputSet:
         self.log.warning("upstream %r of input %r restarted (%s)", b.upstream, b.name, why)
 
     def _on_heartbeat(self, up: Upstream, hb: Heartbeat) -> None:
-        if up.pid is not None and hb.pid != up.pid:
-            if up.pid_reset:
-                up.pid_reset = False
-            else:
-                for b in self.bindings:
-                    if b.upstream == up.id and not b.topic.endswith("/" + HEARTBEAT):
-                        self._last[b.name] = -1
-                        self._restart(b, f"pid {up.pid} → {hb.pid}")
-        elif up.pid_reset:
-            up.pid_reset = False
+        if up.pid is not None and hb.pid != up.pid and not up.pid_reset:   # (a seq reset already told us)
+            for b in self.bindings:
+                if b.upstream == up.id and not b.topic.endswith("/" + HEARTBEAT):
+                    self._last[b.name] = -1
+                    self._restart(b, f"pid {up.pid} → {hb.pid}")
+        up.pid_reset = False
         up.pid, up.state, up.stats = hb.pid, hb.state, dict(hb.stats)
         up.last_seen = time.monotonic()
         up.done = hb.state == "done"

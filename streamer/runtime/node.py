@@ -212,7 +212,7 @@ class NodeKinds:
     ``resolve(kind)`` returns the :class:`Node` subclass of a kind (ConfigError naming the known
     kinds if there is none); every child process of a launched pipeline runs
     ``python -m <entry> CONFIG NODE_ID --run-dir DIR`` (``entry`` calls
-    :func:`streamer.runtime.runner.main` with these kinds).
+    :func:`streamer.runtime.entry.main` with these kinds).
     """
 
     resolve: Callable[[str], type[Node]]

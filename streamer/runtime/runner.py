@@ -1,4 +1,4 @@
-"""Run ONE node of a pipeline in this process (``python -m nodes CONFIG NODE_ID``, see :func:`main`).
+"""Run ONE node of a pipeline in this process (``python -m nodes CONFIG NODE_ID``: :mod:`.entry`).
 
 Lifecycle (states published on ``<id>/heartbeat`` every ``heartbeat_s``, default 0.5 s, each
 carrying the node's stats counters):
@@ -21,12 +21,9 @@ sockets or ``open()``; one line), 128 + signal number when stopped by a signal (
 """
 from __future__ import annotations
 
-import argparse
-import faulthandler
 import logging
 import os
 import signal
-import sys
 import threading
 import time
 from collections import Counter
@@ -36,15 +33,16 @@ from pathlib import Path
 import zmq
 
 from streamer.codec_gen import INT64_MAX
-from streamer.config import Pipeline, load_pipeline
-from streamer.errors import ConfigError, StreamerError
+from streamer.config import Pipeline
+from streamer.errors import StreamerError
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import settings, transport
-from streamer.runtime.inputs import HEARTBEAT, InputSet, latest_topic
+from streamer.runtime.bindings import HEARTBEAT, latest_topic
+from streamer.runtime.inputs import InputSet
 from streamer.runtime.node import Node, NodeContext, NodeKinds
 from streamer.runtime.publisher import Publisher
 from streamer.runtime.ratelog import RateLimitedLog
-from streamer.runtime.wiring import wiring
+from streamer.runtime.wiring import open_publisher, wiring
 
 EXIT_DONE, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2
 
@@ -173,23 +171,8 @@ class NodeRunner:
         w = wiring(p, self.id, cls, self.node.p, self.run_dir, self.kinds)
         self.out_specs = w.outputs
         curve = transport.security_settings(p) if w.needs_curve else None
-        auth = None
-        if not transport.is_loopback(w.endpoint):
-            if curve is None:
-                raise ConfigError(f"node {self.id!r} binds {w.endpoint!r}, reachable from other machines, "
-                                  "but [pipeline.security] is not configured",
-                                  "bind 127.0.0.1/ipc, or configure CurveZMQ keys")
-            auth = transport.Authenticator(ctx, curve)
-        if any(Path(ep[6:]).parent == self.run_dir for ep in [w.endpoint, *w.upstream_endpoints.values()]
-               if ep.startswith("ipc://")):
-            transport.secure_run_dir(self.run_dir)   # ours and closed, before binding or connecting there
-        nodrop = bool(w.lossless_topics)
-        small = not nodrop and w.expected and len(w.expected) == len(w.outputs)
-        sock = transport.bind_xpub(ctx, w.endpoint, lossless=nodrop,
-                                   hwm=self.latest_hwm if small else self.hwm, curve=curve)
-        self.pub = Publisher(sock, nodrop=nodrop, lossless_topics=w.lossless_topics, stats=self.stats,
-                             log=self.log, latest_topics={t: latest_topic(t) for t in w.latest_topics
-                                                          | ({self._hb_topic} if w.latest_topics else set())})
+        self.pub, auth = open_publisher(ctx, self.id, w, self.run_dir, curve, hwm=self.hwm, latest_hwm=self.latest_hwm,
+                                        stats=self.stats, log=self.log)
         self.expected = w.expected
         self.lossless_topics = w.lossless_topics
         self._set_state("starting")
@@ -313,24 +296,3 @@ def run_node(pipeline: Pipeline, node_id: str, run_dir: Path | str | None = None
         log.error("cannot start node %r: %s", node_id, e)
         return EXIT_CONFIG
     return runner.run()
-
-
-def main(argv: list[str] | None, kinds: NodeKinds) -> int:
-    """Command line of one child process: ``python -m <kinds.entry> CONFIG NODE_ID [--run-dir D]``."""
-    ap = argparse.ArgumentParser(prog=f"python -m {kinds.entry}", description=__doc__.split("\n")[0])
-    ap.add_argument("config", help="pipeline TOML file")
-    ap.add_argument("node_id", help="id of the node to run")
-    ap.add_argument("--run-dir", default=None, help="directory for ipc sockets (default /tmp/streamer-<uid>/<name>)")
-    ap.add_argument("-v", "--verbose", action="count", default=0)
-    args = ap.parse_args(argv)
-    os.environ.setdefault("DEPTHAI_TELEMETRY", "0")
-    faulthandler.register(signal.SIGUSR1)  # `kill -USR1 <pid>` dumps every thread's stack
-    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2), stream=sys.stderr,
-                        format=f"%(asctime)s %(levelname)s [{args.node_id}] %(name)s: %(message)s")
-    try:
-        pipeline = load_pipeline(args.config)
-        run_dir = Path(args.run_dir) if args.run_dir else transport.default_run_dir(pipeline)
-    except StreamerError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return EXIT_CONFIG
-    return run_node(pipeline, args.node_id, run_dir, kinds=kinds)

@@ -28,7 +28,8 @@ from streamer.config import Pipeline, load_pipeline
 from streamer.errors import ConfigError
 from streamer.messages import Record
 from streamer.runtime import transport
-from streamer.runtime.inputs import Binding, InputSet
+from streamer.runtime.bindings import Binding
+from streamer.runtime.inputs import InputSet
 from streamer.runtime.wiring import producer_of
 
 log = logging.getLogger("streamer.subscribe")
@@ -109,7 +110,7 @@ class Subscription:
 
     @property
     def upstreams(self):
-        """Producer node id → :class:`~streamer.runtime.inputs.Upstream` (state, pid, stats)."""
+        """Producer node id → :class:`~streamer.runtime.bindings.Upstream` (state, pid, stats)."""
         return self._inputs.upstreams
 
     def __iter__(self) -> Subscription:

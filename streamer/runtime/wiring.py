@@ -12,17 +12,21 @@ the producer back: its copies are dropped (counted ``dropped_latest_<out>``) ins
 from __future__ import annotations
 
 import logging
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
+import zmq
+
 from streamer.config import Pipeline
 from streamer.errors import ConfigError
 from streamer.messages import Record
 from streamer.runtime import transport
-from streamer.runtime.inputs import HEARTBEAT, Binding, latest_topic
+from streamer.runtime.bindings import HEARTBEAT, Binding, latest_topic
 from streamer.runtime.node import Node, NodeKinds
+from streamer.runtime.publisher import Publisher
 
 log = logging.getLogger("streamer.wiring")
 
@@ -154,3 +158,32 @@ def topic_readers(pipeline: Pipeline, topics: set[str], kinds: NodeKinds,
             if t in topics:
                 out.setdefault(t, {}).setdefault(n.id, set()).add(pol)
     return out
+
+
+def open_publisher(ctx: zmq.Context, node_id: str, w: Wiring, run_dir: Path, curve: transport.CurveSettings | None,
+                   *, hwm: int, latest_hwm: int, stats: Counter, log: logging.Logger
+                   ) -> tuple[Publisher, transport.Authenticator | None]:
+    """The node's bound XPUB as a :class:`Publisher` (and its CurveZMQ authenticator, if it
+    listens beyond this machine), the run dir checked first. Raises ConfigError/TransportError."""
+    auth = None
+    if not transport.is_loopback(w.endpoint):
+        if curve is None:
+            raise ConfigError(f"node {node_id!r} binds {w.endpoint!r}, reachable from other machines, "
+                              "but [pipeline.security] is not configured",
+                              "bind 127.0.0.1/ipc, or configure CurveZMQ keys")
+        auth = transport.Authenticator(ctx, curve)
+    if any(Path(ep[6:]).parent == Path(run_dir) for ep in [w.endpoint, *w.upstream_endpoints.values()]
+           if ep.startswith("ipc://")):
+        transport.secure_run_dir(run_dir)   # ours and closed, before binding or connecting there
+    nodrop = bool(w.lossless_topics)
+    small = not nodrop and w.expected and len(w.expected) == len(w.outputs)
+    try:
+        sock = transport.bind_xpub(ctx, w.endpoint, lossless=nodrop, hwm=latest_hwm if small else hwm, curve=curve)
+    except BaseException:
+        if auth is not None:
+            auth.stop()
+        raise
+    hb = f"{node_id}/{HEARTBEAT}"
+    latest = {t: latest_topic(t) for t in w.latest_topics | ({hb} if w.latest_topics else set())}
+    return Publisher(sock, nodrop=nodrop, lossless_topics=w.lossless_topics, stats=stats, log=log,
+                     latest_topics=latest), auth

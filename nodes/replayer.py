@@ -21,7 +21,7 @@ import time
 
 from streamer.config import recording_remedy
 from streamer.io.recording import RecordingReader
-from streamer.io.replay import Pacer, replay_outputs
+from streamer.io.replay import LoopShift, Pacer, replay_outputs
 from streamer.runtime.node import Node, Param
 
 
@@ -54,6 +54,7 @@ class Replayer(Node):
         self._pacer = Pacer(self.p["speed"])
 
     def produce(self):
+        shift, loop = LoopShift(), 0
         while True:
             self._pacer.reset()
             reader = RecordingReader(self.p["path"])  # logs one warning line if truncated
@@ -66,8 +67,12 @@ class Replayer(Node):
                     time.sleep(w)
                 n += 1
                 self.count("replayed")
-                yield out, m.record
+                if loop == 0:
+                    shift.observe(m.record)
+                yield out, shift.apply(m.record, loop)
             if reader.truncated:
                 self.count("truncated")
             if not self.p["loop"] or n == 0:
                 return
+            loop += 1
+            self.count("loops")

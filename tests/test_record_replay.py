@@ -271,8 +271,13 @@ def test_replayer_loops(tmp_path):
             w.write("pose/joints", joints(i))
     node = Replayer("pose", {"path": "in.mcap", "speed": 0.0, "loop": True}, _ctx(tmp_path))
     node.open()
-    got = [(o, r.frame_index) for o, r in itertools.islice(node.produce(), 10)]
-    assert got == [("joints", i % 4) for i in range(10)]
+    recs = [(o, r) for o, r in itertools.islice(node.produce(), 10)]
+    # each loop continues the frame numbers and stamps: consumers see one stream, not time going back
+    assert [(o, r.frame_index) for o, r in recs] == [("joints", i) for i in range(10)]
+    stamps = [r.stamp_ns for _, r in recs]
+    assert stamps == sorted(stamps) and len(set(np.diff(stamps))) == 1
+    assert all(np.array_equal(a.joints, b.joints) for (_, a), (_, b) in zip(recs, recs[4:]))
+    assert node.stats["loops"] == 2
 
 
 @pytest.mark.parametrize("name", ["record.toml", "replay.toml"])

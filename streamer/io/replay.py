@@ -8,12 +8,14 @@ consumers keep their ``camera/frames`` inputs unchanged.
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 import struct
 import time
 import tomllib
 from pathlib import Path
 
+import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Schema
@@ -159,3 +161,49 @@ class Pacer:
             return 0.0
         due = self._t0 + (int(log_time_ns) - self._log0) / 1e9 / self.speed
         return max(0.0, due - now)
+
+
+_FRAME_FIELDS = ("frame_index", "start_frame", "end_frame")
+_NS_FIELDS = ("stamp_ns", "start_ns", "end_ns")
+
+
+class LoopShift:
+    """Continue frame numbers and stamps across the loops of a looping replay, so stateful
+    consumers (IK, segmenter, recogniser) see one stream instead of time going back.
+
+    :meth:`observe` every record of the first pass; then :meth:`apply` (record, loop k) adds
+    k × the recording's span to ``frame_index``/``start_frame``/``end_frame`` and to
+    ``stamp_ns``/``start_ns``/``end_ns``/``stamps_ns``.
+    """
+
+    def __init__(self) -> None:
+        self.lo_f = self.hi_f = self.lo_ns = self.hi_ns = None
+
+    def observe(self, rec: Record) -> None:
+        d = rec.__dict__
+        for k in _FRAME_FIELDS:
+            if isinstance(d.get(k), int):
+                self.lo_f = d[k] if self.lo_f is None else min(self.lo_f, d[k])
+                self.hi_f = d[k] if self.hi_f is None else max(self.hi_f, d[k])
+        if isinstance(d.get("stamp_ns"), int):
+            self.lo_ns = d["stamp_ns"] if self.lo_ns is None else min(self.lo_ns, d["stamp_ns"])
+            self.hi_ns = d["stamp_ns"] if self.hi_ns is None else max(self.hi_ns, d["stamp_ns"])
+
+    def span(self) -> tuple[int, int]:
+        """(frames, ns) one loop advances: the frame range + 1, at the recording's frame period."""
+        if self.lo_f is None:
+            return 0, (self.hi_ns - self.lo_ns + 1) if self.lo_ns is not None else 0
+        frames = self.hi_f - self.lo_f + 1
+        period = (self.hi_ns - self.lo_ns) / max(frames - 1, 1) if self.lo_ns is not None else 1e9 / 30
+        return frames, int(round(frames * max(period, 1.0)))
+
+    def apply(self, rec: Record, loop: int) -> Record:
+        if loop == 0:
+            return rec
+        frames, ns = self.span()
+        d = rec.__dict__
+        change = {k: d[k] + loop * frames for k in _FRAME_FIELDS if isinstance(d.get(k), int)}
+        change.update({k: d[k] + loop * ns for k in _NS_FIELDS if isinstance(d.get(k), int)})
+        if isinstance(d.get("stamps_ns"), np.ndarray):
+            change["stamps_ns"] = d["stamps_ns"] + np.int64(loop * ns)
+        return dataclasses.replace(rec, **change) if change else rec

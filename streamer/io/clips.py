@@ -11,6 +11,7 @@ from __future__ import annotations
 import glob
 import math
 import zipfile
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,6 +60,8 @@ def save_clip(path: str | Path, clip: Clip) -> None:
         np.savez_compressed(f, **d)
 
 
+#: what a damaged .npz can raise while read (a bad zip, a bad deflate stream, a bad .npy)
+_ZIP_ERRORS = (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error, NotImplementedError)
 #: largest array a clip may hold (bytes); a header declaring more is refused before any allocation
 MAX_ARRAY_BYTES = 1 << 30
 
@@ -74,7 +77,9 @@ def _member(z: Any, key: str, path: str) -> np.ndarray:
             read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
             shape, _fortran, dtype = read(f)
             head = f.tell()
-    except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile, SyntaxError) as e:
+    except Exception as e:   # numpy parses the header with tokenize/ast: a damaged one can raise anything
+        if isinstance(e, MemoryError):
+            raise
         raise SchemaError(f"clip {path}: {key!r} is not a readable array ({e})",
                           "clips are .npz files written by save_clip") from None
     if dtype.hasobject:
@@ -85,7 +90,7 @@ def _member(z: Any, key: str, path: str) -> np.ndarray:
                           f"{info.file_size - head} bytes", "the file is damaged or not a clip: write it again")
     try:
         return z[key]
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as e:
+    except _ZIP_ERRORS as e:
         raise SchemaError(f"clip {path}: cannot read {key!r} ({e})", "the file is damaged: write it again") from None
 
 
@@ -106,7 +111,7 @@ def load_clip(path: str | Path) -> Clip:
         if not isinstance(z, np.lib.npyio.NpzFile):
             raise SchemaError(f"clip {path}: a single array, not a clip (.npz of named arrays)",
                               "clips are .npz files written by save_clip")
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+    except _ZIP_ERRORS as e:
         f.close()
         raise SchemaError(f"clip {path}: cannot read ({e})", "clips are .npz files written by save_clip") from None
     except BaseException:
@@ -133,8 +138,8 @@ def load_clip(path: str | Path) -> Clip:
             raise SchemaError(f"clip {path}: 'fps' must be one number, got {fps_a.dtype} {fps_a.shape}",
                               "store fps as a float scalar, e.g. np.float64(30.0)")
         fps = float(fps_a)
-        if not np.isfinite(fps) or not 0 < fps <= 10_000:
-            raise SchemaError(f"clip {path}: fps = {fps} must be in (0, 10000]")
+        if not np.isfinite(fps) or not 1.0 <= fps <= 1000.0:
+            raise SchemaError(f"clip {path}: fps = {fps} must be in [1, 1000]", "store the clip's frame rate (Hz)")
         clip = Clip(joints=joints.astype(np.float32), fps=fps, path=path,
                     subject=_text(_member(z, "subject", path), "subject", path) if "subject" in keys else "")
         if "segments" in keys:

@@ -76,7 +76,8 @@ class RecordingWriter:
         cid = self._channel(topic, type(record))
         s = self._seq.get(topic, 0) if seq is None else seq
         self._seq[topic] = s + 1
-        self._w.add_message(cid, log_time=int(record.stamp_ns), publish_time=sent_ns or time.time_ns(),
+        # MCAP times are uint64: a (bogus) negative stamp is logged at 0, the record keeps its own
+        self._w.add_message(cid, log_time=max(0, int(record.stamp_ns)), publish_time=max(0, sent_ns or time.time_ns()),
                             data=encode_body(record) if body is None else body, sequence=s & 0xFFFFFFFF)
         self._n += 1
         if self._n % self._flush_every == 0:

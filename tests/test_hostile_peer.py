@@ -116,7 +116,7 @@ def test_a_message_over_the_limit_is_counted_and_the_stream_goes_on(run_dir):
         peer.close()
     assert [r.frame_index for r in got["relay/out"]] == [0, *range(2, 12)]
     st = got["relay/heartbeat"][-1].stats
-    assert st["bad_oversize"] == 1 and st["recv_in"] == 11 and st["gap_in"] == 1, st
+    assert st["bad_cut_oversize"] == 1 and st["recv_in"] == 11 and st["gap_in"] == 1, st
     assert log.count("was cut by libzmq: a message over the 67108864-byte limit") == 1
 
 
@@ -157,17 +157,14 @@ def test_a_stopped_latest_consumer_never_holds_back_a_recorded_stream(run_dir):
         while not any(h.stats.get("recv_in") for h in got["slow/heartbeat"]) and time.monotonic() < deadline:
             time.sleep(0.01)
         slow.signal(signal.SIGSTOP)                  # connected, reading, then not at all
-        try:
-            assert src.wait(60) == 0, src.output()[-2000:]
-            assert ns["rec"].wait(30) == 0, ns["rec"].output()[-2000:]
+        try:                                         # the whole stream reaches the `all` reader
+            assert ns["rec"].wait(60) == 0, ns["rec"].output()[-2000:] + src.output()[-2000:]
         finally:
             slow.signal(signal.SIGCONT)
-        # a reader frozen past done_linger_s at the end misses `done` (a lossy edge may drop
-        # anything): it runs on until stopped, and stops cleanly
-        time.sleep(0.5)
-        assert slow.proc.poll() is None, slow.output()[-2000:]
-        slow.signal(signal.SIGINT)
-        assert slow.wait(30) == 130, slow.output()[-2000:]
+        # the producer repeats `done` until the thawed reader has seen it (its copies of the
+        # heartbeat may have been dropped while it was frozen), then both end normally
+        assert slow.wait(30) == 0, slow.output()[-2000:]
+        assert src.wait(30) == 0, src.output()[-2000:]
         frames = json.loads((run_dir / "rec.json").read_text())["frames"]
         st = src.exit_stats()
     assert frames == list(range(n))

@@ -84,7 +84,8 @@ class Fixtures:
         self.segments = segment(self.clip, 30.0).segments
         self.params = {"pose": {"calibration": "calibration.toml"}, "recognise": {"model": "model-default.npz"},
                        "recorder": {"path": "out/rec.mcap", "topics": ["src/out"]},
-                       "replayer": {"path": "recordings/example.mcap"}, "segment": {"model": "model-default.npz"}}
+                       "replayer": {"path": "recordings/example.mcap"}, "segment": {"model": "model-default.npz"},
+                       "camera": {"source": "recording", "path": "recordings/session.mcap"}}
 
     def valid(self, rtype: type[Record], rng: random.Random) -> Record:
         """A realistic record of ``rtype`` (from the session) or a generic one."""
@@ -231,7 +232,7 @@ def fuzz_nodes(cases: int, seed: int, fx: Fixtures, slow_ms: float, log=print) -
             n_done += 1
         with contextlib.suppress(Exception):
             node.close()
-        log(f"  {kind}: {cases} cases in {time.monotonic() - t_kind:.1f} s")
+        log(f"  {kind}: {cases} cases in {time.monotonic() - t_kind:.1f} s (slowest so far {slowest:.0f} ms)")
     return n_done, findings, slowest
 
 
@@ -402,7 +403,7 @@ def fuzz_plan(cases: int, seed: int, fx: Fixtures, slow_ms: float, log=print) ->
         except Exception as e:
             findings.append(Finding("plan", i, path.read_bytes()[:2000].decode("utf-8", "replace"), _tb(e)))
         slowest = max(slowest, (time.perf_counter() - t0) * 1000)
-    log(f"  plan: {cases} configs")
+    log(f"  plan: {cases} configs (slowest {slowest:.0f} ms)")
     return cases, findings, slowest
 
 
@@ -443,7 +444,7 @@ def fuzz_clips(cases: int, seed: int, fx: Fixtures, slow_ms: float, log=print) -
         except Exception as e:
             findings.append(Finding("clips", i, f"clip keys {sorted(arrays)} mutated", _tb(e)))
         slowest = max(slowest, (time.perf_counter() - t0) * 1000)
-    log(f"  clips: {cases} files")
+    log(f"  clips: {cases} files (slowest {slowest:.0f} ms)")
     return cases, findings, slowest
 
 
@@ -479,8 +480,8 @@ def fuzz_cli(cases: int, seed: int, fx: Fixtures, slow_ms: float, log=print) -> 
                 argv[rng.randrange(1, len(argv))] = rng.choice(tokens)
         out, err = io.StringIO(), io.StringIO()
         t0 = time.perf_counter()
-        try:
-            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:                             # relative paths among the tokens land in the fixture dir
+            with contextlib.chdir(d), contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
                 rc = main(argv)
         except SystemExit as e:          # argparse: a usage line, exit 2
             rc = e.code
@@ -490,7 +491,7 @@ def fuzz_cli(cases: int, seed: int, fx: Fixtures, slow_ms: float, log=print) -> 
         slowest = max(slowest, (time.perf_counter() - t0) * 1000)
         if rc not in (0, 2) or "Traceback" in err.getvalue():
             findings.append(Finding("cli", i, " ".join(argv)[:300], f"exit {rc}: {err.getvalue()[-600:]}"))
-    log(f"  cli: {cases} command lines")
+    log(f"  cli: {cases} command lines (slowest {slowest:.0f} ms)")
     return cases, findings, slowest
 
 

@@ -134,6 +134,7 @@ def _announce_view(url: str) -> None:
 def run(args: argparse.Namespace) -> int:
     from streamer.commands import synth
     from streamer.config import load_pipeline
+    from streamer.runtime import transport
     from streamer.runtime.launch import Launcher
     from streamer.runtime.plan import format_plan, validate
 
@@ -163,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
     print(format_plan(plan), flush=True)
     if args.view:
         _announce_view(f"http://127.0.0.1:{args.view_port}/")
-    plan.run_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
+    transport.secure_run_dir(plan.run_dir)
     logging.getLogger("streamer.launch").setLevel(logging.INFO)
     print(f"starting {len(plan.nodes)} processes; each warms up before its producer starts (the first run "
           "compiles numba kernels: ~1-2 min; later runs start in seconds). Ctrl-C stops.", flush=True)

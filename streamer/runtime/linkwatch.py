@@ -33,7 +33,7 @@ class LinkWatch:
     """Watch the connection of ``sock`` (a SUB connected to ``endpoint`` of upstream ``name``).
 
     Call :meth:`check` now and then (it costs one socket-option read when nothing happened).
-    Counts ``bad_oversize`` per reconnect after a cut and ``refused_<name>`` per refused
+    Counts ``bad_cut_oversize`` per reconnect after a cut and ``refused_<name>`` per refused
     handshake in ``stats``.
     """
 
@@ -70,7 +70,7 @@ class LinkWatch:
             self.sock.disconnect(self.endpoint)
         self.sock.connect(self.endpoint)
         self.reconnects += 1
-        self.stats["bad_oversize"] += 1
+        self.stats["bad_cut_oversize"] += 1
         self.log.warning("the connection to %r (%s) was cut by libzmq: a message over the %d-byte limit "
                          "(or another protocol error); reconnected, messages queued behind it are lost "
                          "(counted as seq gaps)", self.name, self.endpoint, self.max_msg_bytes)

@@ -257,7 +257,10 @@ class NodeRunner:
         return False
 
     def _linger(self) -> None:
-        """Repeat ``done`` until our consumers have left (they leave after seeing it)."""
+        """Repeat ``done`` until our consumers have left (they leave after seeing it): lossless
+        ones and the pipeline's ``latest`` ones (readers of the lossy copy of our heartbeats,
+        whose ``done`` may have been dropped while they were slow) for ≤ ``drain_timeout_s``,
+        anyone else watching our heartbeats for ≤ ``done_linger_s``."""
         hb = self._hb_topic
         t0 = time.monotonic()
         last_log = t0
@@ -265,8 +268,9 @@ class NodeRunner:
             self.pub.service()
             now = time.monotonic()
             busy = [t for t in self.lossless_topics if self.pub.subscribers(t)]
-            watchers = self.pub.subscribers(hb) + self.pub.subscribers(latest_topic(hb))
-            if not busy and (watchers == 0 or now - t0 >= self.done_linger_s):
+            if self.pub.subscribers(latest_topic(hb)):
+                busy.append(latest_topic(hb))
+            if not busy and (self.pub.subscribers(hb) == 0 or now - t0 >= self.done_linger_s):
                 return
             if busy and now - t0 >= self.drain_timeout_s:
                 self.log.warning("consumers of %s still connected after %.0f s; exiting", busy, now - t0)

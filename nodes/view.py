@@ -44,11 +44,11 @@ class View(Node):
     dynamic_io = True
     params = {
         "host": Param(str, "127.0.0.1", "address to serve on (not loopback: needs [pipeline.security] and token_file)"),
-        "port": Param(int, 8765, "TCP port of the page (0 = any free port)"),
-        "nodes": Param(list, [], "ids of the nodes whose heartbeat states the page shows"),
-        "frames_hz": Param(float, 5.0, "camera pictures per second on the page (0 = none)"),
-        "window": Param(int, 2, "states a page may have unacknowledged (keep-latest beyond that)"),
-        "max_pages": Param(int, 8, "pages open at once"),
+        "port": Param(int, 8765, "TCP port of the page (0 = any free port)", min=0, max=65535),
+        "nodes": Param(list, [], "ids of the nodes whose heartbeat states the page shows", items=str),
+        "frames_hz": Param(float, 5.0, "camera pictures per second on the page (0 = none)", min=0.0, max=60.0),
+        "window": Param(int, 2, "states a page may have unacknowledged (keep-latest beyond that)", min=1, max=1000),
+        "max_pages": Param(int, 8, "pages open at once", min=1, max=1000),
         "token_file": Param(str, "", "file holding the access token (required off loopback)", path=True),
         "tls_cert_file": Param(str, "", "PEM certificate: serve https", path=True),
         "tls_key_file": Param(str, "", "PEM private key of tls_cert_file", path=True),

@@ -178,7 +178,7 @@ def test_every_setting_and_param_has_a_type_and_range(tmp_path, case, text, part
 
 
 def test_pose_ik_and_marker_params_are_checked_by_plan(tmp_path):
-    from _posekit import make_cams
+    from _kit import make_cams
 
     from streamer.geometry.camera import save_calibration
     save_calibration(tmp_path / "calib.toml", make_cams(2))

@@ -85,7 +85,10 @@ class Fixtures:
         self.params = {"pose": {"calibration": "calibration.toml"}, "recognise": {"model": "model-default.npz"},
                        "recorder": {"path": "out/rec.mcap", "topics": ["src/out"]},
                        "replayer": {"path": "recordings/example.mcap"}, "segment": {"model": "model-default.npz"},
-                       "camera": {"source": "recording", "path": "recordings/session.mcap"}}
+                       "camera": {"source": "recording", "path": "recordings/session.mcap"},
+                       "behaviours": {"behaviours": str(REPO / "configs" / "behaviours-seed.toml"),
+                                      "model": "model-default.npz"},
+                       "view": {"port": 0, "frames_hz": 60.0}}
 
     def valid(self, rtype: type[Record], rng: random.Random) -> Record:
         """A realistic record of ``rtype`` (from the session) or a generic one."""

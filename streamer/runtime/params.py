@@ -106,9 +106,10 @@ def _number(v: Any, spec: Param) -> None:
         raise ValueError(f"is not a finite number (use {spec.describe()})")
     if type(v) in (int, float):
         if spec.min is not None and v < spec.min:
-            raise ValueError(f"is {'negative' if spec.min == 0 else f'below {spec.min:g}'} (use {spec.describe()})")
+            why = "negative" if spec.min == 0 else f"below {spec.min:g}"
+            raise ValueError(f"is out of range: {why} (use {spec.describe()})")
         if spec.max is not None and v > spec.max:
-            raise ValueError(f"is above {spec.max:g} (use {spec.describe()})")
+            raise ValueError(f"is out of range: above {spec.max:g} (use {spec.describe()})")
 
 
 def _scalar(v: Any, spec: Param) -> None:

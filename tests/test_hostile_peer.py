@@ -45,6 +45,16 @@ def _watch(cfg, run_dir, topics):
     return got, t
 
 
+def _relay_running(ns, cfg, run_dir, peer):
+    """Start the relay behind ``peer``; return once it reads the peer and we read the relay."""
+    relay = ns.start("relay")
+    got, t = _watch(cfg, run_dir, ["relay/out", "relay/heartbeat"])
+    peer.wait_subscribed("src/out")
+    while not got["relay/heartbeat"]:   # our own subscriber is connected
+        time.sleep(0.01)
+    return relay, got, t
+
+
 def test_crafted_sequence_numbers_are_counted_and_never_crash(run_dir):
     """Case 2: header seq 2⁶⁴−1, 0, 2⁶⁴−1 … overflowed the gap counter, the heartbeat failed to
     encode and the node exited 1 (a crash loop). Now a seq outside int64 is a bad header and
@@ -53,11 +63,7 @@ def test_crafted_sequence_numbers_are_counted_and_never_crash(run_dir):
     peer = RawPeer(run_dir)
     try:
         with Nodes(cfg, run_dir) as ns:
-            relay = ns.start("relay")
-            got, t = _watch(cfg, run_dir, ["relay/out", "relay/heartbeat"])
-            peer.wait_subscribed("src/out")
-            while not got["relay/heartbeat"]:
-                time.sleep(0.01)
+            relay, got, t = _relay_running(ns, cfg, run_dir, peer)
             k = 0
             for _ in range(3):
                 for seq in (2**64 - 1, 0, 2**64 - 1):            # not an int64: refused
@@ -92,11 +98,7 @@ def test_a_message_over_the_limit_is_counted_and_the_stream_goes_on(run_dir):
     peer = RawPeer(run_dir)
     try:
         with Nodes(cfg, run_dir) as ns:
-            relay = ns.start("relay")
-            got, t = _watch(cfg, run_dir, ["relay/out", "relay/heartbeat"])
-            peer.wait_subscribed("src/out")
-            while not got["relay/heartbeat"]:   # our own subscriber is connected
-                time.sleep(0.01)
+            relay, got, t = _relay_running(ns, cfg, run_dir, peer)
             peer.send_record("out", make_record("joints", 0, time.time_ns()), 0)
             big = make_record("joints", 1, time.time_ns())
             from streamer import codec

@@ -34,10 +34,13 @@ class ClipsSource(Node):
     kind = "clips"
     outputs = {"joints": Joints3D, "units": TruthUnit}
     params = {
-        "paths": Param(list, required=True, help="clip files, directories or globs, relative to the config file"),
-        "fps": Param(float, None, "resample every clip to this rate (the model's); default: the clips' own"),
-        "speed": Param(float, 1.0, "1.0 = real time, N = N× faster, 0 = as fast as possible"),
-        "gap_s": Param(float, 1.0, "seconds with no performer (all joints missing) between clips"),
+        "paths": Param(list, required=True, help="clip files, directories or globs, relative to the config file",
+                       items=str, length=(1, 4096)),
+        "fps": Param(float, None, "resample every clip to this rate (the model's); default: the clips' own",
+                     min=1.0, max=1000.0),
+        "speed": Param(float, 1.0, "1.0 = real time, N = N× faster, 0 = as fast as possible", min=0.0, max=1000.0),
+        "gap_s": Param(float, 1.0, "seconds with no performer (all joints missing) between clips", min=0.0,
+                       max=3600.0),
         "loop": Param(bool, False, "start again after the last clip"),
         "subjects": Param(str, None, "only clips of these subjects (1,3,5 / s01,s03 / odd / even)"),
         "exclude_subjects": Param(str, None, "leave out clips of these subjects"),

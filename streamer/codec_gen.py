@@ -22,6 +22,11 @@ ENVELOPE_VERSION = 1
 EXT_NDARRAY = 1
 #: every int on the wire (header seq and sent_ns, record fields) is an int64; seq is also ≥ 0
 INT64_MIN, INT64_MAX = -(1 << 63), (1 << 63) - 1
+
+
+def clamp_int64(v: float) -> int:
+    """``v`` as the int64 the wire can carry (saturated; NaN → 0): heartbeat stats counters."""
+    return 0 if v != v else int(max(INT64_MIN, min(INT64_MAX, v)))
 ALLOWED_DTYPES = frozenset(np.dtype(t).str for t in (
     "bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64", "int64",
     "float32", "float64"))

@@ -67,9 +67,9 @@ def _huge_header_clip(path: Path) -> Path:
 
 
 @pytest.mark.parametrize("case,make,parts", [
-    ("all_nan", lambda p: _clip(p, joints=np.full((60, 16, 3), np.nan, np.float32)), ["no usable segment"]),
-    ("zero_frames", lambda p: _clip(p, joints=np.zeros((0, 16, 3), np.float32)), ["0 frame(s)"]),
-    ("one_frame", lambda p: _clip(p, joints=np.zeros((1, 16, 3), np.float32)), ["1 frame(s)"]),
+    ("all_nan", lambda p: _clip(p, joints=np.full((60, 16, 3), np.nan, np.float32)), ["no joint data (all NaN)"]),
+    ("zero_frames", lambda p: _clip(p, joints=np.zeros((0, 16, 3), np.float32)), ["no usable clips"]),
+    ("one_frame", lambda p: _clip(p, joints=np.ones((1, 16, 3), np.float32)), ["1 frame with joints"]),
     ("fps_string", lambda p: _clip(p, fps=np.array("30")), ["'fps' must be one number"]),
     ("fps_array", lambda p: _clip(p, fps=np.array([30.0, 25.0])), ["'fps' must be one number"]),
     ("huge_header", _huge_header_clip, ["declares (100000000000, 16, 3)"]),
@@ -81,8 +81,7 @@ def test_bad_clips_for_train_and_evaluate(tmp_path, capsys, case, make, parts):
     clip = make(tmp_path / "clips" / "a.npz")
     one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz"], *parts)
     assert not (tmp_path / "m.npz").exists()
-    if case != "all_nan":      # an all-NaN clip is a valid clip to score (nothing is recognised)
-        one_error_line(capsys, ["evaluate", "--model", MODEL, "--clips", clip], *parts)
+    one_error_line(capsys, ["evaluate", "--model", MODEL, "--clips", clip], *parts)
 
 
 def test_binary_utkinect_labels_and_synth_into_a_missing_folder(tmp_path, capsys):
@@ -94,8 +93,8 @@ def test_binary_utkinect_labels_and_synth_into_a_missing_folder(tmp_path, capsys
     rc = main(["import-clips", "utkinect", str(src), str(tmp_path / "out")])
     out = capsys.readouterr()
     assert rc == 2 and "not a readable text file" in out.out and "Traceback" not in out.out + out.err
-    one_error_line(capsys, ["synth", tmp_path / "missing" / "s.mcap", "--seconds", "1"], "does not exist",
-                   "create it first")
+    (tmp_path / "file").write_text("")
+    one_error_line(capsys, ["synth", tmp_path / "file" / "s.mcap", "--seconds", "1"], "cannot create directory")
 
 
 def test_a_closed_stdout_ends_a_command_quietly(tmp_path):

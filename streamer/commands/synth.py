@@ -15,7 +15,7 @@ import numpy as np
 
 from streamer.commands._common import Progress
 from streamer.errors import ConfigError
-from streamer.io.atomic import atomic_path, refuse_overwrite
+from streamer.io.atomic import atomic_path, ensure_dir, refuse_overwrite
 from streamer.skeleton import JOINT_INDEX, JOINT_NAMES
 from streamer.synth.motion import ACTIONS, Motion, generate_session, random_performer, random_script
 from streamer.synth.render import DEFAULT_MARKER_M, MARKER_LAYOUTS, marker_sizes
@@ -168,9 +168,7 @@ def joint_marker_sizes(default: float, layout: str, overrides: list[str]) -> flo
 def run(args: argparse.Namespace) -> int:
     check_options(args)
     refuse_overwrite(args.out, [], "out")
-    if not Path(args.out).resolve().parent.is_dir():
-        raise ConfigError(f"cannot write {args.out!r}: directory {str(Path(args.out).resolve().parent)!r} does not exist",
-                          "create it first, or choose another path")
+    ensure_dir(Path(args.out).resolve().parent)        # before the rendering, not after it
     rng = np.random.default_rng(args.seed)
     msize = joint_marker_sizes(args.marker_m, args.marker_layout, args.joint_marker_m)
     script = [s.strip() for s in args.script.split(",") if s.strip()] if args.script else None

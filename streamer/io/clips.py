@@ -126,8 +126,6 @@ def load_clip(path: str | Path) -> Clip:
         if joints.ndim != 3 or joints.shape[1:] != (N_JOINTS, 3) or joints.dtype.kind != "f":
             raise SchemaError(f"clip {path}: 'joints' must be float (T, {N_JOINTS}, 3), got "
                               f"{joints.dtype} {joints.shape}", "convert with an importer in streamer/io")
-        if len(joints) < 2:
-            raise SchemaError(f"clip {path}: {len(joints)} frame(s)", "a clip needs at least 2 frames")
         if "joint_names" in keys:
             names = _member(z, "joint_names", path)
             if names.dtype.kind not in "US" or tuple(str(x) for x in names.ravel()) != JOINT_NAMES:

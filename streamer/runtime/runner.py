@@ -32,7 +32,7 @@ from pathlib import Path
 
 import zmq
 
-from streamer.codec_gen import INT64_MAX
+from streamer.codec_gen import clamp_int64
 from streamer.config import Pipeline
 from streamer.errors import StreamerError
 from streamer.messages import Heartbeat, Record
@@ -45,13 +45,6 @@ from streamer.runtime.ratelog import RateLimitedLog
 from streamer.runtime.wiring import open_publisher, wiring
 
 EXIT_DONE, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2
-
-
-def _int64(v: float) -> int:
-    """A stats counter as the int64 a Heartbeat carries (saturated; NaN → 0)."""
-    if v != v:
-        return 0
-    return int(max(-INT64_MAX - 1, min(INT64_MAX, v)))
 
 
 class NodeRunner:
@@ -100,7 +93,7 @@ class NodeRunner:
             return
         self._next_hb = now + self.heartbeat_s
         self.pub.service()
-        stats = {str(k): _int64(v) for k, v in self.stats.items() if isinstance(v, (int, float))}
+        stats = {str(k): clamp_int64(v) for k, v in self.stats.items() if isinstance(v, (int, float))}
         hb = Heartbeat(stamp_ns=time.time_ns(), node=self.id, state=self.state, pid=os.getpid(), stats=stats)
         self.pub.send(self._hb_topic, hb, lossless=lossless, abort=self._abort_send)
 

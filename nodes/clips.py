@@ -35,7 +35,7 @@ class ClipsSource(Node):
     outputs = {"joints": Joints3D, "units": TruthUnit}
     params = {
         "paths": Param(list, required=True, help="clip files, directories or globs, relative to the config file",
-                       items=str, length=(1, 4096)),
+                       items=str),
         "fps": Param(float, None, "resample every clip to this rate (the model's); default: the clips' own",
                      min=1.0, max=1000.0),
         "speed": Param(float, 1.0, "1.0 = real time, N = N× faster, 0 = as fast as possible", min=0.0, max=1000.0),

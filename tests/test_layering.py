@@ -77,3 +77,9 @@ def test_top_level_holds_only_shared_modules():
     flat = {p.stem for p in PKG.glob("*.py")}
     assert flat <= TOP_LEVEL, f"modules at the top of streamer/ that belong to a stage: {sorted(flat - TOP_LEVEL)}"
 
+
+
+def test_modules_stay_readable():
+    long = {str(p.relative_to(ROOT)): n for p in MODULES + sorted((ROOT / "nodes").glob("*.py"))
+            if (n := len(p.read_text().splitlines())) > (120 if p.parent.name == "nodes" else 300)}
+    assert not long, f"modules over 300 lines (node files over 120): {long}"

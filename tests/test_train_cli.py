@@ -61,6 +61,7 @@ def test_resample_and_concat():
     assert r.shape == (31, 16, 3)
     np.testing.assert_allclose(r[:, 1, 0], t[::2])            # linear in time
     assert np.isnan(r[15:17, 0]).any() and not np.isnan(r[:, 1]).any()
+    assert resample(j[:0], 60.0, 30.0).shape == (0, 16, 3)    # an empty clip (found by tools/fuzz.py)
     seg = LimbSegment(stamp_ns=0, limb="left_arm", seg_index=0, start_frame=0, end_frame=10, start_ns=0,
                       end_ns=0, primitive=-1, residual=0.0, plane=np.zeros(4, np.float32),
                       features=np.zeros(4, np.float32), descriptor=np.zeros(0, np.float32))

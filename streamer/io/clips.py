@@ -170,6 +170,8 @@ def resample(joints: np.ndarray, fps: float, target: float) -> np.ndarray:
         return np.asarray(joints, np.float64)
     j = np.asarray(joints, np.float64)
     T = j.shape[0]
+    if T == 0:
+        return j
     n = max(1, int(np.floor((T - 1) * target / fps)) + 1)
     x = np.arange(n) * fps / target
     i0 = np.clip(np.floor(x).astype(int), 0, T - 1)

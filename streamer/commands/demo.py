@@ -115,7 +115,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="replay speed (1 = real time)")
     p.add_argument("--model", help="model file (default: configs/model-default.npz)")
     p.add_argument("--provisional", action="store_true", help="also print provisional labels")
-    p.add_argument("--seconds", type=float, help="stop after this many seconds")
+    p.add_argument("--seconds", type=float, help="stop this many seconds after every node is started and ready (warm-up excluded)")
     p.add_argument("--fresh", action="store_true", help="render the session again even if it exists")
     p.add_argument("--view", action="store_true",
                    help="also serve the live view (skeleton, labels, timeline) on http://127.0.0.1:PORT/")

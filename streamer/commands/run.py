@@ -18,7 +18,7 @@ HELP = "run a pipeline: one process per node, restarts on crash, Ctrl-C stops ev
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_config(p)
-    p.add_argument("--seconds", type=float, help="stop after this many seconds")
+    p.add_argument("--seconds", type=float, help="stop this many seconds after every node is started and ready (warm-up excluded)")
     add_run_dir(p)
     p.add_argument("--only", help="comma-separated node ids to start (the others are assumed running)")
     p.add_argument("--host", help="this machine's name in the config's host keys (split pipelines); "

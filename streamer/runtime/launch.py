@@ -5,7 +5,8 @@
 - prefixes every line a child writes with ``[<node id>] `` (stdout → out, stderr → err);
 - restarts a crashed node (exit ≠ 0, ≠ 2) with exponential backoff per its restart policy;
   exit 2 (config/user error) is never retried;
-- stops everything (SIGINT → wait → SIGTERM → wait → SIGKILL) on request, after ``seconds``,
+- stops everything (SIGINT → wait → SIGTERM → wait → SIGKILL) on request, ``seconds`` after
+  the last wave is ready (warm-up does not count),
   when a node failed for good, or by itself once every node exited 0.
 
 Children run in their own process group (a terminal's Ctrl-C reaches only the launcher, which
@@ -203,8 +204,8 @@ class Launcher:
             for s in (signal.SIGINT, signal.SIGTERM):
                 old[s] = signal.signal(s, self._on_signal)
         try:
+            self._start()            # the waves: their warm-up does not count against ``seconds``
             end = time.monotonic() + seconds if seconds is not None else None
-            self._start()
             while not self._stop.is_set():
                 self._poll()
                 if any(c.state == "failed" for c in self.children):

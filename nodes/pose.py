@@ -10,7 +10,8 @@ delivered nothing), ``unknown_camera`` (name not in the calibration), ``unknown_
     calibration = "calibration.toml"          # or calibration_from_recording = "session.mcap"
     marker_ids = [0, 1, 2, ...]               # one per joint, JOINT_NAMES order
     ik = { hinge_max_deg = 160.0 }            # streamer.pose.ik.IKParams overrides
-    policy = "latest"                        # or "all": every frame (replays matching offline runs)
+    policy = "fresh"                         # every frame unless it waited > max_lag_ms (live default),
+    max_lag_ms = 200.0                       #   or "latest" (newest only), or "all" (replays matching offline runs)
 
 ``calibration = "device"``: the factory calibration the DepthAI camera node feeding ``frames``
 read from its device (:mod:`streamer.capture.oak_calibration`), loaded when the first frame
@@ -46,13 +47,16 @@ class Pose(Node):
         "marker_ids": Param(list, list(DEFAULT_MARKER_IDS), "marker id per joint, in JOINT_NAMES order",
                             items=int, min=0, max=100_000, check=lambda ids: marker_lookup(ids, N_JOINTS)),
         "ik": Param(dict, {}, "IK parameter overrides (streamer.pose.ik.IKParams fields)", check=IKParams.from_dict),
-        "policy": Param(str, "latest", "frames input: latest (live: skip frames pose is too slow for) or all "
-                        "(every frame, in order: replays that must match offline results)", choices=POLICIES),
+        "policy": Param(str, "fresh", "frames input: fresh (live: every frame unless it waited longer than "
+                        "max_lag_ms; never slows the camera), latest (only the newest frame) or all (every frame, "
+                        "in order, with backpressure: replays that must match offline results)", choices=POLICIES),
+        "max_lag_ms": Param(float, 200.0, "policy fresh: frames that waited longer than this (ms) are dropped "
+                            "(counted dropped_stale_frames)", min=1.0, max=60_000.0),
     }
 
     @classmethod
     def input_specs(cls, params):
-        return {"frames": Input(FrameSet, params.get("policy") or "latest")}
+        return {"frames": Input(FrameSet, params.get("policy") or "fresh", max_lag_ms=params.get("max_lag_ms") or 200.0)}
 
     @classmethod
     def check_params(cls, params) -> None:

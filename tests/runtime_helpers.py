@@ -165,7 +165,9 @@ def rss_kb(pid: int) -> int:
 
 class RawPeer:
     """A raw pyzmq XPUB bound where node ``node_id`` of a pipeline would bind: it plays that
-    producer and can send anything (well-formed or not) to the pipeline's consumers of it."""
+    producer and can send anything (well-formed or not) to the pipeline's consumers of it.
+    Topics are given as the pipeline names them; an ``all`` consumer reads them (and the
+    heartbeats) on their lossless wire names, ``wire(topic)`` = ``"=" + topic``."""
 
     def __init__(self, run_dir: Path, node_id: str = "src"):
         import zmq
@@ -178,10 +180,15 @@ class RawPeer:
         self.sock.bind(f"ipc://{run_dir}/{node_id}.sock")
         self.subs: list[bytes] = []
 
+    @staticmethod
+    def wire(topic: str) -> str:
+        from streamer.runtime.bindings import lossless_topic
+        return lossless_topic(topic)
+
     def wait_subscribed(self, topic: str, n: int = 1, timeout: float = 15.0) -> None:
         """Until ``topic`` has been subscribed ``n`` times in all (a reconnect subscribes again)."""
         deadline = time.monotonic() + timeout
-        want = b"\x01" + topic.encode()
+        want = b"\x01" + self.wire(topic).encode()
         while self.subs.count(want) < n:
             assert time.monotonic() < deadline, f"{topic!r} subscribed {self.subs.count(want)} of {n} times"
             if self.sock.poll(50):
@@ -192,7 +199,7 @@ class RawPeer:
 
     def send_record(self, output: str, record: Any, seq: int) -> None:
         from streamer import codec
-        self.send(codec.encode_message(f"{self.node_id}/{output}", record, seq=seq))
+        self.send(codec.encode_message(self.wire(f"{self.node_id}/{output}"), record, seq=seq))
 
     def done(self) -> None:
         """The producer's ``done`` heartbeat: its consumers finish."""

@@ -102,7 +102,7 @@ def test_a_message_over_the_limit_is_counted_and_the_stream_goes_on(run_dir):
             peer.send_record("out", make_record("joints", 0, time.time_ns()), 0)
             big = make_record("joints", 1, time.time_ns())
             from streamer import codec
-            frames = codec.encode_message("src/out", big, seq=1)
+            frames = codec.encode_message(peer.wire("src/out"), big, seq=1)
             peer.send([frames[0], frames[1], frames[2] + b"\0" * (70_000_000 - len(frames[2]))])
             peer.wait_subscribed("src/out", n=2, timeout=20)      # the consumer came back by itself
             for i in range(2, 12):
@@ -170,4 +170,4 @@ def test_a_stopped_latest_consumer_never_holds_back_a_recorded_stream(run_dir):
         frames = json.loads((run_dir / "rec.json").read_text())["frames"]
         st = src.exit_stats()
     assert frames == list(range(n))
-    assert st["sent_out"] == n and st["dropped_latest_out"] > 0, st   # the stopped reader's copies were dropped
+    assert st["sent_out"] == n and st["dropped_public_out"] > 0, st   # the stopped reader's public copies were dropped

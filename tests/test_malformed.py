@@ -17,11 +17,11 @@ from nodes.ticker import make_record, ticker_joints
 from streamer import codec, subscribe
 from streamer.messages import Heartbeat, LimbSegment
 
-TOPIC = b"src/out"
+TOPIC = b"=src/out"   # the relay reads the lossless wire name of src/out (bindings.lossless_topic)
 
 
 def _good(i: int) -> list[bytes]:
-    return codec.encode_message("src/out", make_record("joints", i, time.time_ns()), seq=i)
+    return codec.encode_message("=src/out", make_record("joints", i, time.time_ns()), seq=i)
 
 
 def _bad_messages(rng: random.Random, n: int) -> list[tuple[str, list[bytes]]]:
@@ -56,7 +56,7 @@ def _bad_messages(rng: random.Random, n: int) -> list[tuple[str, list[bytes]]]:
         "dtype": lambda: [TOPIC, h(), b(joints=ext("|O", (16, 3), b"\0" * 48))],
         "ndarray": lambda: [TOPIC, h(), b(joints=ext("<f4", (16, 3), b"\0" * 7))],
         "body": lambda: [TOPIC, h(), msgpack.packb([1, 2])],
-        "wrongtype": lambda: codec.encode_message("src/out", seg, seq=10**6),
+        "wrongtype": lambda: codec.encode_message("=src/out", seg, seq=10**6),
         "random": lambda: [TOPIC, rng.randbytes(rng.randint(1, 64)), rng.randbytes(rng.randint(0, 256))],
     }
     names = sorted(makers)
@@ -91,10 +91,10 @@ def test_malformed_inputs_are_counted_and_never_crash():
             t.start()
             deadline = time.monotonic() + 10
             subs = set()
-            while b"\x01src/out" not in subs and time.monotonic() < deadline:
+            while b"\x01=src/out" not in subs and time.monotonic() < deadline:
                 if peer.poll(100):
                     subs.add(peer.recv())
-            assert b"\x01src/out" in subs, "relay never subscribed"
+            assert b"\x01=src/out" in subs, "relay never subscribed"
             while not hbs and time.monotonic() < deadline:  # our subscriber is connected
                 time.sleep(0.01)
             time.sleep(0.1)
@@ -109,13 +109,13 @@ def test_malformed_inputs_are_counted_and_never_crash():
                     peer.send_multipart(bad[i_bad][1])
                     i_bad += 1
                 if k % 500 == 0:
-                    peer.send_multipart([b"src/outX", b"junk", b"ignored: longer topic"])
+                    peer.send_multipart([b"=src/outX", b"junk", b"ignored: longer topic"])
                     assert relay.proc.poll() is None, relay.output()[-2000:]
-            peer.send_multipart([b"src/heartbeat", b"\x93", b""])  # a bad heartbeat is counted too
+            peer.send_multipart([b"=src/heartbeat", b"\x93", b""])  # a bad heartbeat is counted too
             time.sleep(0.3)
             rss1 = rss_kb(relay.pid)
             done = Heartbeat(stamp_ns=time.time_ns(), node="src", state="done", pid=1, stats={})
-            peer.send_multipart(codec.encode_message("src/heartbeat", done, seq=0))
+            peer.send_multipart(codec.encode_message("=src/heartbeat", done, seq=0))
             assert relay.wait(10) == 0, relay.output()[-3000:]
             t.join(10)
             log = relay.output()

@@ -1,5 +1,14 @@
 """What a consumer subscribes: :class:`Binding` (one input), :class:`Upstream` (one producer's
-last heartbeat), and the topic names of heartbeats and of the lossy copies ``latest`` inputs read."""
+last heartbeat), and the wire names a pipeline uses besides the public topics.
+
+* ``"<id>/<output>"`` (public): what anyone may subscribe — always lossy, so no subscriber
+  outside the pipeline (a user's program, ``streamer echo``) can slow its producer;
+* ``"=<id>/<output>"`` (:func:`lossless_topic`): the same messages, lossless, for the
+  in-pipeline consumers that read the topic with policy ``all`` (only they subscribe it);
+* ``"\\0<consumer id>\\0<topic>"`` (:func:`ready_topic`): a subscription that matches no
+  message, made by an in-pipeline consumer after its data subscriptions: a producer waits for
+  its declared consumers by these, so an outside subscriber never counts as one.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -7,22 +16,26 @@ from dataclasses import dataclass, field
 from streamer.messages import Record
 
 HEARTBEAT = "heartbeat"
-LATEST_PREFIX = "~"
+LOSSLESS_PREFIX = "="
+READY_PREFIX = "\0"
 
 
-def latest_topic(topic: str) -> str:
-    """The lossy copy of a lossless topic that its ``latest`` consumers read instead (see
-    :mod:`.wiring`); a consumer that reads only such copies from a producer reads the copy of
-    its heartbeats too, so that it never holds back a ``done`` meant for the lossless ones."""
-    return LATEST_PREFIX + topic
+def lossless_topic(topic: str) -> str:
+    """The wire topic of ``topic``'s lossless delivery to in-pipeline ``all`` consumers."""
+    return LOSSLESS_PREFIX + topic
+
+
+def ready_topic(topic: str, consumer: str) -> str:
+    """The ready marker in-pipeline consumer ``consumer`` subscribes for its input ``topic``."""
+    return f"{READY_PREFIX}{consumer}{READY_PREFIX}{topic}"
 
 
 @dataclass(frozen=True)
 class Binding:
     """One subscribed input: ``name`` (input name), exact ``topic``, policy, expected type
-    (None = any), the producing node id ``upstream`` and the ``wire`` topic subscribed
-    (default ``topic``; a ``latest`` input of a lossless topic reads its lossy copy
-    :func:`.wiring.latest_topic`)."""
+    (None = any), the producing node id ``upstream``, the ``wire`` topic subscribed (default
+    ``topic``; an ``all`` input of a pipeline node reads :func:`lossless_topic`) and, for policy
+    ``fresh``, the freshness budget ``max_lag_ms``."""
 
     name: str
     topic: str
@@ -30,10 +43,15 @@ class Binding:
     record: type[Record] | None
     upstream: str
     wire: str = ""
+    max_lag_ms: float = 0.0
 
     @property
     def wire_topic(self) -> str:
         return self.wire or self.topic
+
+    @property
+    def is_heartbeat(self) -> bool:
+        return self.topic == f"{self.upstream}/{HEARTBEAT}"
 
 
 @dataclass

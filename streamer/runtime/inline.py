@@ -2,8 +2,8 @@
 
 Deterministic and as fast as possible (``streamer label``, ``streamer evaluate``, tests): a
 record fed on a topic is delivered to every consumer input that references it, depth-first, in
-the plan's topological order; ``latest`` inputs get every message (offline there is no
-overload). Source nodes, when included, are drained one after another by :meth:`run`.
+the plan's topological order; ``latest`` and ``fresh`` inputs get every message (offline there
+is no overload). Source nodes, when included, are drained one after another by :meth:`run`.
 """
 from __future__ import annotations
 

@@ -4,6 +4,12 @@
 * ``latest`` inputs: the socket is drained, only the newest message per input is decoded and
   delivered; lost messages (superseded here or dropped upstream) are counted from the seq
   numbers (``dropped_<input>``).
+* ``fresh`` inputs: every message in order through a :class:`.fresh.FreshQueue`, one per poll,
+  except those that waited longer than the input's ``max_lag_ms`` (``dropped_stale_<input>``);
+  messages lost before they arrived (seq gaps) or to a full queue count ``dropped_<input>``.
+* ``all`` inputs of a pipeline node read the lossless wire copy (``=<topic>``) and its
+  producer's ``=<id>/heartbeat``; after its data subscriptions a pipeline node subscribes one
+  ready marker per input (:func:`.bindings.ready_topic`), which its producer waits for.
 * Upstream heartbeats (``<up>/heartbeat``) are always subscribed: they give upstream state
   (``done`` ends the stream) and pid; a pid change or a seq going back means the upstream
   restarted → a restart event for each affected input (``restart_<input>``).
@@ -15,6 +21,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
 import zmq
@@ -23,7 +30,8 @@ from streamer.codec import DEFAULT_LIMITS, DecodeError, Limits, decode_body, dec
 from streamer.codec_gen import INT64_MAX
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import transport
-from streamer.runtime.bindings import HEARTBEAT, Binding, Upstream, latest_topic
+from streamer.runtime.bindings import HEARTBEAT, LOSSLESS_PREFIX, Binding, Upstream, lossless_topic, ready_topic
+from streamer.runtime.fresh import FreshQueue
 from streamer.runtime.linkwatch import LinkWatch
 from streamer.runtime.ratelog import RateLimitedLog
 
@@ -35,6 +43,9 @@ class InputSet:
 
     ``endpoints`` maps upstream node id → endpoint to connect; ``secure`` is the set of
     upstream ids that are CURVE servers (None: those whose endpoint is not loopback).
+    ``consumer``: this pipeline node's id (its ready markers); None for a subscriber from
+    outside the pipeline. ``hwm_fresh``: queue length of ``fresh`` inputs; ``clock_ns``: the
+    wall clock their ages are taken on (tests pass their own).
     """
 
     def __init__(self, ctx: zmq.Context, bindings: list[Binding], endpoints: dict[str, str], *,
@@ -42,9 +53,13 @@ class InputSet:
                  limits: Limits = DEFAULT_LIMITS, hwm_all: int = 1000, hwm_latest: int = 4,
                  curve: transport.CurveSettings | None = None, server_public: bytes | None = None,
                  client_public: bytes | None = None, client_secret: bytes | None = None,
-                 secure: set[str] | None = None):
+                 secure: set[str] | None = None, consumer: str | None = None, hwm_fresh: int = 64,
+                 clock_ns: Callable[[], int] = time.time_ns):
         self.bindings = list(bindings)
+        self.consumer, self._clock = consumer, clock_ns
         self.stats = stats if stats is not None else Counter()
+        self._fresh = {b.name: FreshQueue(b.name, b.max_lag_ms, hwm_fresh, self.stats)
+                       for b in bindings if b.policy == "fresh"}
         self.log = log or logging.getLogger("streamer.inputs")
         self.rlog = RateLimitedLog(self.log)
         self.limits = limits
@@ -68,18 +83,21 @@ class InputSet:
             ep = endpoints[up_id]
             mine = [b for b in bindings if b.upstream == up_id]
             lossless = any(b.policy == "all" for b in mine)
+            fresh = any(b.policy == "fresh" for b in mine)
             sock = transport.connect_sub(
-                ctx, ep, hwm=hwm_all if lossless else hwm_latest,
+                ctx, ep, hwm=hwm_all if lossless else hwm_fresh if fresh else hwm_latest,
                 max_msg_bytes=limits.max_message_bytes, curve=curve, server_public=server_public,
                 client_public=client_public, client_secret=client_secret,
                 secure=None if secure is None else up_id in secure)
             up = self.upstreams[up_id] = Upstream(up_id, ep)
             hb = f"{up_id}/{HEARTBEAT}"
-            if all(b.wire_topic != b.topic for b in mine):   # only lossy copies from it: its heartbeats too
-                hb = latest_topic(hb)
+            if any(b.wire_topic.startswith(LOSSLESS_PREFIX) for b in mine if not b.is_heartbeat):
+                hb = lossless_topic(hb)   # a lossless reader: the heartbeats whose `done` never drops
             self._hb[hb.encode()] = up
             sock.setsockopt(zmq.SUBSCRIBE, hb.encode())
-            self._socks.append((sock, 256 if lossless else 8192, not lossless))
+            # a socket of latest inputs only spins ≤ 2 ms per poll to reach the newest message
+            spin = not lossless and not fresh
+            self._socks.append((sock, 256 if lossless else 8192, spin))
             self._caps[sock] = self._socks[-1][1:]
             if all(b.policy == "all" for b in mine):
                 self._all_only.add(sock)
@@ -95,8 +113,12 @@ class InputSet:
             return
         self._data_subscribed = True
         for b in self.bindings:
-            if not b.topic.endswith("/" + HEARTBEAT) or b.topic.encode() not in self._hb:
+            if not b.is_heartbeat or b.wire_topic.encode() not in self._hb:
                 self._sock_of[b.upstream].setsockopt(zmq.SUBSCRIBE, b.wire_topic.encode())
+        if self.consumer is not None:   # after the data: the producer sees them in this order
+            for b in self.bindings:
+                if not b.is_heartbeat:
+                    self._sock_of[b.upstream].setsockopt(zmq.SUBSCRIBE, ready_topic(b.topic, self.consumer).encode())
 
     def all_done(self) -> bool:
         """True when every upstream has reported state ``done``."""
@@ -116,7 +138,7 @@ class InputSet:
     def poll(self, timeout_ms: int) -> list[tuple[Binding, dict[str, Any], Record]]:
         out: list[tuple[Binding, dict[str, Any], Record]] = []
         pending: dict[str, tuple[Binding, dict[str, Any], Any]] = {}
-        timeout_ms = max(0, int(timeout_ms))
+        timeout_ms = 0 if any(self._fresh.values()) else max(0, int(timeout_ms))
         if (now := time.monotonic()) >= self._next_watch:   # connections cut by libzmq (linkwatch)
             self._next_watch = now + 0.05
             for w in self._watches:
@@ -143,6 +165,13 @@ class InputSet:
                 self._account(b, header["seq"], "dropped_")
                 self.stats[self._recv_key[b.name]] += 1
                 out.append((b, header, rec))
+        for name, q in self._fresh.items():   # one per poll: its age is checked when its turn comes
+            if q and (item := q.pop(self._clock())) is not None:
+                b, header, body = item
+                rec = self._decode_body(b.topic, header, body)
+                if rec is not None and self._typed(b, rec):
+                    self.stats[self._recv_key[name]] += 1
+                    out.append((b, header, rec))
         return out
 
     def _drain(self, sock: zmq.Socket, cap: int, latest_only: bool, out: list, pending: dict) -> None:
@@ -244,6 +273,10 @@ class InputSet:
                 return
             self._on_heartbeat(up, rec)
         for b in bs or ():
+            if b.policy == "fresh":   # lost before arriving: counted now, from the seq numbers
+                self._account(b, header["seq"], "dropped_")
+                self._fresh[b.name].push(max(0, header["sent_ns"]), (b, header, body))
+                continue
             if b.policy == "latest":
                 if b.name in pending:
                     self.stats[f"superseded_{b.name}"] += 1

@@ -28,15 +28,18 @@ __all__ = ["POLICIES", "Input", "Node", "NodeContext", "NodeKinds", "Output", "P
 
 Output = tuple[str, Record]
 
-POLICIES = ("latest", "all")
+POLICIES = ("latest", "fresh", "all")
 
 
 @dataclass(frozen=True)
 class Input:
     """A declared input: record type and delivery policy.
 
-    ``latest`` — drain the socket and keep only the newest message (frames);
-    ``all`` — every message in order, seq gaps counted (segments, labels).
+    ``latest`` — drain the socket and keep only the newest message;
+    ``fresh`` — every message in order unless it waited longer than ``max_lag_ms`` (ms, since
+    its producer published it): those are dropped, counted ``dropped_stale_<input>`` (live
+    frames: a consumer descheduled for a moment catches up instead of skipping sets);
+    ``all`` — every message in order, seq gaps counted (segments, labels); lossless.
     ``record = None`` accepts any record type (the recorder). ``optional`` inputs may be left
     unconnected (the node then never receives anything on them).
     """
@@ -44,6 +47,7 @@ class Input:
     record: type[Record] | None
     policy: str = "all"
     optional: bool = False
+    max_lag_ms: float = 200.0
 
 
 @dataclass

@@ -145,7 +145,7 @@ def validate(pipeline: Pipeline, run_dir: str | Path | None = None, *, kinds: No
                 raise fail(pl, where, f"input {name!r} of kind {nc.kind!r} is not connected",
                             f"add {name} = \"<node id>/<output>\" under [nodes.inputs]")
             if spec.policy not in POLICIES:
-                raise fail(pl, where, f"policy {spec.policy!r} of kind {nc.kind!r}", "use latest or all")
+                raise fail(pl, where, f"policy {spec.policy!r} of kind {nc.kind!r}", "use latest, fresh or all")
             prod, output, rtype = _resolve_topic(pl, where, wiring[name], out_specs)
             if spec.record is not None and rtype is not spec.record:
                 raise fail(pl, where, f"{wiring[name]!r} carries {rtype.TYPE} but input {name!r} of kind "

@@ -5,12 +5,13 @@ carrying the node's stats counters):
 
 ``starting``  socket bound, upstream heartbeats subscribed, ``node.open()`` running (warm-up);
 ``ready``     opened; now waiting (≤ ``ready_timeout_s``, default 10 s) until every in-pipeline
-              consumer of our outputs has subscribed, so nothing is lost to slow joiners;
+              consumer of our outputs has subscribed (its ready marker, :func:`.bindings.ready_topic`:
+              a subscriber from outside never counts), so nothing is lost to slow joiners;
 ``running``   data topics subscribed (a stage) / ``produce()`` pulled (a source);
 ``done``      end of stream: a source's ``produce()`` is exhausted, or every upstream of a
               stage reported ``done``; ``flush()`` outputs are published, then ``done`` is repeated
-              until the consumers have left (≤ ``drain_timeout_s``, default 30 s, for lossless
-              topics; ≤ ``done_linger_s``, default 2 s, otherwise);
+              until the in-pipeline consumers have left (≤ ``drain_timeout_s``, default 30 s), and
+              for other heartbeat subscribers ≤ ``done_linger_s`` (default 2 s);
 ``stopping``  SIGINT/SIGTERM (or ``stop_event``): ``flush()`` is published (≤ 2 s), then exit.
 
 Exit codes: 0 done (or stopped via ``stop_event``), 1 crashed (unexpected exception, traceback
@@ -37,7 +38,7 @@ from streamer.config import Pipeline
 from streamer.errors import StreamerError
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import settings, transport
-from streamer.runtime.bindings import HEARTBEAT, latest_topic
+from streamer.runtime.bindings import HEARTBEAT, READY_PREFIX
 from streamer.runtime.inputs import InputSet
 from streamer.runtime.node import Node, NodeContext, NodeKinds
 from streamer.runtime.publisher import Publisher
@@ -67,7 +68,7 @@ class NodeRunner:
         s = lambda k: settings.get(pipeline, k)  # noqa: E731
         self.heartbeat_s, self.ready_timeout_s = s("heartbeat_s"), s("ready_timeout_s")
         self.done_linger_s, self.drain_timeout_s = s("done_linger_s"), s("drain_timeout_s")
-        self.hwm, self.latest_hwm = s("hwm"), s("latest_hwm")
+        self.hwm, self.latest_hwm, self.fresh_hwm = s("hwm"), s("latest_hwm"), s("fresh_hwm")
         self.node: Node | None = None
         self.pub: Publisher | None = None
         self.inputs: InputSet | None = None
@@ -165,14 +166,14 @@ class NodeRunner:
         self.out_specs = w.outputs
         curve = transport.security_settings(p) if w.needs_curve else None
         self.pub, auth = open_publisher(ctx, self.id, w, self.run_dir, curve, hwm=self.hwm, latest_hwm=self.latest_hwm,
-                                        stats=self.stats, log=self.log)
+                                        fresh_hwm=self.fresh_hwm, stats=self.stats, log=self.log)
         self.expected = w.expected
         self.lossless_topics = w.lossless_topics
         self._set_state("starting")
         if w.bindings:
             self.inputs = InputSet(ctx, w.bindings, w.upstream_endpoints, stats=self.stats, log=self.log,
                                    hwm_all=self.hwm, hwm_latest=self.latest_hwm, curve=curve,
-                                   secure=w.upstream_secure)
+                                   secure=w.upstream_secure, consumer=self.id, hwm_fresh=self.fresh_hwm)
         self.node.open()
         return auth
 
@@ -182,8 +183,8 @@ class NodeRunner:
             short = self.pub.wait_for(self.expected, self.ready_timeout_s, idle=self.heartbeat,
                                       abort=lambda: self.stopping)
             if short and not self.stopping:
-                self.log.warning("consumers of %s have not subscribed after %.0f s; starting anyway "
-                                 "(they will miss the first messages)", ", ".join(short), self.ready_timeout_s)
+                self.log.warning("consumers %s have not subscribed after %.0f s; starting anyway "
+                                 "(they will miss the first messages)", _who(short), self.ready_timeout_s)
         if self.inputs is not None:
             self.inputs.subscribe_data()
         if not self.stopping:
@@ -250,29 +251,31 @@ class NodeRunner:
         return False
 
     def _linger(self) -> None:
-        """Repeat ``done`` until our consumers have left (they leave after seeing it): lossless
-        ones and the pipeline's ``latest`` ones (readers of the lossy copy of our heartbeats,
-        whose ``done`` may have been dropped while they were slow) for ≤ ``drain_timeout_s``,
-        anyone else watching our heartbeats for ≤ ``done_linger_s``."""
+        """Repeat ``done`` until our in-pipeline consumers have left (they leave after seeing it;
+        a ``latest`` one may have lost its copies of our heartbeat while it was slow or frozen)
+        for ≤ ``drain_timeout_s``, anyone else watching our heartbeats for ≤ ``done_linger_s``."""
         hb = self._hb_topic
         t0 = time.monotonic()
         last_log = t0
         while not self.stopping:
             self.pub.service()
             now = time.monotonic()
-            busy = [t for t in self.lossless_topics if self.pub.subscribers(t)]
-            if self.pub.subscribers(latest_topic(hb)):
-                busy.append(latest_topic(hb))
+            busy = [m for m in self.expected if self.pub.subscribers(m)]
             if not busy and (self.pub.subscribers(hb) == 0 or now - t0 >= self.done_linger_s):
                 return
             if busy and now - t0 >= self.drain_timeout_s:
-                self.log.warning("consumers of %s still connected after %.0f s; exiting", busy, now - t0)
+                self.log.warning("consumers %s still connected after %.0f s; exiting", _who(busy), now - t0)
                 return
             if busy and now - last_log >= 5.0:
                 last_log = now
-                self.log.info("waiting for consumers of %s to finish", ", ".join(busy))
+                self.log.info("waiting for consumers %s to finish", _who(busy))
             self.heartbeat(force=now - t0 < 1.0 or not busy)
             time.sleep(0.05)
+
+
+def _who(markers) -> str:
+    """"pose (camera/frames), …" from ready markers (:func:`.bindings.ready_topic`)."""
+    return ", ".join(m.lstrip(READY_PREFIX).replace(READY_PREFIX, " (", 1) + ")" for m in markers)
 
 
 def run_node(pipeline: Pipeline, node_id: str, run_dir: Path | str | None = None,

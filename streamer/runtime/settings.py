@@ -39,6 +39,8 @@ SETTINGS: dict[str, Param] = {
                              min=0.0, max=86400.0),
     "hwm": Param(int, 1000, "messages queued per lossless subscriber before backpressure", min=1, max=100_000),
     "latest_hwm": Param(int, 4, "messages queued per subscriber of a lossy topic", min=1, max=10_000),
+    "fresh_hwm": Param(int, 64, "messages queued per `fresh` input (each side) while within its max_lag_ms",
+                       min=1, max=10_000),
 }
 
 

@@ -161,8 +161,9 @@ def connect_endpoint(node: NodeConfig, bind_endpoint: str) -> str:
 
 # ---- sockets ---------------------------------------------------------------------------------
 def bind_xpub(ctx: zmq.Context, endpoint: str, *, lossless: bool, hwm: int,
-              curve: CurveSettings | None) -> zmq.Socket:
-    """An XPUB bound at ``endpoint``: verbose subscriptions, NODROP when ``lossless``."""
+              curve: CurveSettings | None, manual: bool = False) -> zmq.Socket:
+    """An XPUB bound at ``endpoint``: verbose subscriptions, NODROP when ``lossless``, and
+    XPUB_MANUAL when ``manual`` (the owner applies every subscription: :mod:`.publisher`)."""
     if not is_loopback(endpoint) and curve is None:
         raise ConfigError(f"endpoint {endpoint!r} is reachable from other machines but "
                           "[pipeline.security] is not configured",
@@ -173,6 +174,8 @@ def bind_xpub(ctx: zmq.Context, endpoint: str, *, lossless: bool, hwm: int,
     s.setsockopt(zmq.XPUB_VERBOSER, 1)
     if lossless:
         s.setsockopt(zmq.XPUB_NODROP, 1)
+    if manual:
+        s.setsockopt(zmq.XPUB_MANUAL, 1)
     if not is_loopback(endpoint):
         apply_curve_server(s, curve)  # type: ignore[arg-type]
     if endpoint.startswith("ipc://"):

@@ -4,10 +4,12 @@ Used by the runner (and by anything that needs the same answers, e.g. a launcher
 topic ``"<id>/<output>"`` belongs to the node whose id is its longest matching prefix; a topic
 is *lossless* when some in-pipeline consumer reads it with policy ``all``.
 
-A lossless topic that ``latest`` consumers read too goes out twice: losslessly on the topic for
-the ``all`` consumers and lossily on :func:`latest_topic` (``"~<topic>"``) for the ``latest``
-ones, so a slow ``latest`` consumer (pose behind a camera that is also recorded) never holds
-the producer back: its copies are dropped (counted ``dropped_latest_<out>``) instead.
+A lossless topic goes out twice: losslessly on its private name :func:`lossless_topic`
+(``"=<topic>"``), subscribed by the ``all`` consumers only, and lossily on the public topic for
+the ``latest``/``fresh`` consumers and anyone outside the pipeline, so neither a slow ``latest``
+consumer (pose behind a camera that is also recorded) nor a slow outside program ever holds the
+producer back: their copies are dropped (counted ``dropped_public_<out>``) instead. A producer
+waits, before producing, for the ready marker (:func:`ready_topic`) of each in-pipeline consumer.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from streamer.config import Pipeline
 from streamer.errors import ConfigError
 from streamer.messages import Record
 from streamer.runtime import transport
-from streamer.runtime.bindings import HEARTBEAT, Binding, latest_topic
+from streamer.runtime.bindings import HEARTBEAT, Binding, lossless_topic, ready_topic
 from streamer.runtime.node import Node, NodeKinds
 from streamer.runtime.publisher import Publisher
 
@@ -38,10 +40,11 @@ class Wiring:
     bindings: list[Binding]                     # its inputs
     upstream_endpoints: dict[str, str]          # upstream node id -> endpoint to connect
     upstream_secure: set[str]                   # upstream ids that are CURVE servers
-    expected: dict[str, int]                    # own topic -> number of in-pipeline consumer nodes
+    expected: dict[str, int]                    # ready marker of each in-pipeline consumer of each own topic -> 1
     lossless_topics: set[str]                   # own topics with an `all` consumer
     needs_curve: bool
-    latest_topics: set[str] = frozenset()       # lossless own topics also read by `latest` consumers
+    consumed: set[str] = frozenset()            # own topics with an in-pipeline consumer
+    fresh_read: bool = False                    # some own topic is read with policy `fresh`
 
 
 def producer_of(pipeline: Pipeline, topic: str) -> str:
@@ -118,33 +121,22 @@ def wiring(pipeline: Pipeline, node_id: str, cls: type[Node], params: dict[str, 
     if missing:
         raise ConfigError(f"input {missing[0]!r} of node {node_id!r} is not connected",
                           f'add {missing[0]} = "<node id>/<output>" under [nodes.inputs]')
-    latest_in = {t for k, t in cfg_inputs.items() if in_specs[k].policy == "latest"}
-    readers = topic_readers(pipeline, latest_in, kinds) if latest_in else {}   # is a latest input shadowed?
     bindings, ups = [], {}
     for name, topic in cfg_inputs.items():
         up = producer_of(pipeline, topic)
         spec = in_specs[name]
-        lossless_topic = any("all" in pols for pols in readers.get(topic, {}).values())
-        wire = latest_topic(topic) if spec.policy == "latest" and lossless_topic else topic
-        bindings.append(Binding(name, topic, spec.policy, spec.record, up, wire))
+        wire = lossless_topic(topic) if spec.policy == "all" and topic != f"{up}/{HEARTBEAT}" else topic
+        bindings.append(Binding(name, topic, spec.policy, spec.record, up, wire, spec.max_lag_ms))
         ups[up] = transport.connect_endpoint(pipeline.node(up), eps[up])
     mine = {f"{node_id}/{o}" for o in outputs}
-    expected: dict[str, int] = {}
-    lossless: set[str] = set()
-    shadowed: set[str] = set()
-    for t, by_node in topic_readers(pipeline, mine, kinds, exclude=node_id).items():
-        if any("all" in pols for pols in by_node.values()):
-            lossless.add(t)
-        for pols in by_node.values():
-            if "all" in pols or t not in lossless:
-                expected[t] = expected.get(t, 0) + 1
-            if "latest" in pols and t in lossless:
-                shadowed.add(t)
-                expected[latest_topic(t)] = expected.get(latest_topic(t), 0) + 1
+    readers = topic_readers(pipeline, mine, kinds, exclude=node_id)
+    lossless = {t for t, by_node in readers.items() if any("all" in pols for pols in by_node.values())}
+    expected = {ready_topic(t, c): 1 for t, by_node in readers.items() for c in by_node}
+    fresh = any("fresh" in pols for by_node in readers.values() for pols in by_node.values())
     check_served(pipeline, node_id, cls, params)
     secure = {u for u in ups if not transport.is_loopback(eps[u])}
     needs_curve = not transport.is_loopback(eps[node_id]) or bool(secure)
-    return Wiring(eps[node_id], outputs, bindings, ups, secure, expected, lossless, needs_curve, shadowed)
+    return Wiring(eps[node_id], outputs, bindings, ups, secure, expected, lossless, needs_curve, set(readers), fresh)
 
 
 def topic_readers(pipeline: Pipeline, topics: set[str], kinds: NodeKinds,
@@ -161,7 +153,7 @@ def topic_readers(pipeline: Pipeline, topics: set[str], kinds: NodeKinds,
 
 
 def open_publisher(ctx: zmq.Context, node_id: str, w: Wiring, run_dir: Path, curve: transport.CurveSettings | None,
-                   *, hwm: int, latest_hwm: int, stats: Counter, log: logging.Logger
+                   *, hwm: int, latest_hwm: int, stats: Counter, log: logging.Logger, fresh_hwm: int = 64
                    ) -> tuple[Publisher, transport.Authenticator | None]:
     """The node's bound XPUB as a :class:`Publisher` (and its CurveZMQ authenticator, if it
     listens beyond this machine), the run dir checked first. Raises ConfigError/TransportError."""
@@ -176,14 +168,15 @@ def open_publisher(ctx: zmq.Context, node_id: str, w: Wiring, run_dir: Path, cur
            if ep.startswith("ipc://")):
         transport.secure_run_dir(run_dir)   # ours and closed, before binding or connecting there
     nodrop = bool(w.lossless_topics)
-    small = not nodrop and w.expected and len(w.expected) == len(w.outputs)
+    small = not nodrop and w.consumed and len(w.consumed) == len(w.outputs)   # every reader lossy
+    size = max(latest_hwm, fresh_hwm if w.fresh_read else 0) if small else hwm
     try:
-        sock = transport.bind_xpub(ctx, w.endpoint, lossless=nodrop, hwm=latest_hwm if small else hwm, curve=curve)
+        sock = transport.bind_xpub(ctx, w.endpoint, lossless=nodrop, hwm=size, curve=curve, manual=nodrop)
     except BaseException:
         if auth is not None:
             auth.stop()
         raise
     hb = f"{node_id}/{HEARTBEAT}"
-    latest = {t: latest_topic(t) for t in w.latest_topics | ({hb} if w.latest_topics else set())}
+    private = w.lossless_topics | {hb} if nodrop else set()
     return Publisher(sock, nodrop=nodrop, lossless_topics=w.lossless_topics, stats=stats, log=log,
-                     latest_topics=latest), auth
+                     private=private, public=[f"{node_id}/{o}" for o in w.outputs] + [hb]), auth

@@ -18,7 +18,7 @@ from streamer.geometry.camera import Camera
 from streamer.messages import FLAG_MISSING, FLAG_ONE_VIEW, FLAG_PREDICTED, FLAG_TRIANGULATED, Joints3D
 from streamer.pose.bones import ANCHORS, AnchorRatios, BoneLengths, constraint_pairs
 from streamer.pose.ik import IKParams, correct, limb_arrays, mobility
-from streamer.pose.ikfill import BODY, THORAX, RigidFitParams, body_frame, fit_rigid, pelvis_body, thorax_body
+from streamer.pose.ikfill import BODY, THORAX, RigidFitParams, body_frame, pelvis_body, thorax_body
 from streamer.pose.markers import ArucoJointDetector, JointDetector, joints_from_detections, marker_lookup
 from streamer.pose.oneview import init_one_view
 from streamer.pose.triangulate import camera_arrays, triangulate, undistort_views, view_rays
@@ -219,6 +219,7 @@ class PoseEstimator:
 
 def warm_up() -> None:
     """Compile/load every numba kernel of the pose stage (call from a node's ``open()``)."""
+    from streamer.pose.ikfill import warm_up as rigid_warm
     from streamer.pose.triangulate import warm_up as tri_warm
 
     tri_warm()
@@ -234,6 +235,4 @@ def warm_up() -> None:
                 np.array(ANCHORS, np.int64).reshape(-1, 6), np.full(len(ANCHORS), 0.1), 2.8, 2, np.ones(J), 0.005,
                 0.03, placed)
     init_one_view(P, kind, np.zeros((J, 3)), ray, np.full(len(pairs), 0.3), pairs, P.copy(), 0.005, 0.03)
-    n, z3 = 3, np.zeros((3, 3))
-    fit_rigid(np.eye(3), np.eye(3), np.zeros(3), np.zeros(3), z3, np.ones(n), z3, ray[:n], np.zeros(n), z3,
-              np.zeros(n), np.zeros(n), 1.0, 1.0, 1.0, 2)
+    rigid_warm()

@@ -27,18 +27,18 @@ from typing import Any
 import zmq
 
 from streamer.codec import DEFAULT_LIMITS, DecodeError, Limits, decode_body, decode_header
-from streamer.codec_gen import INT64_MAX
 from streamer.messages import Heartbeat, Record
 from streamer.runtime import transport
 from streamer.runtime.bindings import HEARTBEAT, LOSSLESS_PREFIX, Binding, Upstream, lossless_topic, ready_topic
 from streamer.runtime.fresh import FreshQueue
 from streamer.runtime.linkwatch import LinkWatch
 from streamer.runtime.ratelog import RateLimitedLog
+from streamer.runtime.upstreams import UpstreamBook
 
 _BIG_BODY = 65536  # bodies of at least this size are received without a copy
 
 
-class InputSet:
+class InputSet(UpstreamBook):
     """SUB sockets of one consumer. :meth:`poll` returns ``[(binding, header, record)]``.
 
     ``endpoints`` maps upstream node id → endpoint to connect; ``secure`` is the set of
@@ -121,12 +121,8 @@ class InputSet:
                     self._sock_of[b.upstream].setsockopt(zmq.SUBSCRIBE, ready_topic(b.topic, self.consumer).encode())
 
     def all_done(self) -> bool:
-        """True when every upstream has reported state ``done``."""
-        return bool(self.upstreams) and all(u.done for u in self.upstreams.values())
-
-    def take_restarts(self) -> list[str]:
-        out, self.restarts = self.restarts, []
-        return out
+        """True when every upstream has reported state ``done`` (and no ``fresh`` message waits)."""
+        return bool(self.upstreams) and all(u.done for u in self.upstreams.values()) and not any(self._fresh.values())
 
     # ---- receiving -------------------------------------------------------------------------
     # Per message: the topic frame is read first (a whole multipart message is in the pipe once
@@ -151,10 +147,11 @@ class InputSet:
             try:
                 topic = sock.recv()
             except zmq.Again:
-                return out
-            self._take(sock, topic, out, pending)
-            if sock not in self._all_only:
-                self._drain(sock, cap - 1, latest_only, out, pending)
+                topic = None
+            if topic is not None:
+                self._take(sock, topic, out, pending)
+                if sock not in self._all_only:
+                    self._drain(sock, cap - 1, latest_only, out, pending)
         else:
             for sock, _ in self._poller.poll(timeout_ms):
                 cap, latest_only = self._caps[sock]
@@ -290,37 +287,6 @@ class InputSet:
                 self._account(b, header["seq"], "gap_")
                 self.stats[self._recv_key[b.name]] += 1
                 out.append((b, header, rec))
-
-    def _account(self, b: Binding, seq: int, lost_key: str) -> None:
-        last = self._last[b.name]
-        self._last[b.name] = seq
-        if last >= 0 and seq != last + 1:
-            self._seq_jump(b, last, seq, lost_key)
-
-    def _seq_jump(self, b: Binding, last: int, seq: int, lost_key: str) -> None:
-        if seq > last + 1:   # a crafted seq may jump by 2⁶³: counters saturate, never overflow
-            key = f"{lost_key}{b.name}"
-            self.stats[key] = min(self.stats[key] + seq - last - 1, INT64_MAX)
-        elif seq <= last:
-            self.upstreams[b.upstream].pid_reset = True
-            self.upstreams[b.upstream].done = False
-            self._restart(b, f"seq went back from {last} to {seq}")
-
-    def _restart(self, b: Binding, why: str) -> None:
-        self.stats[f"restart_{b.name}"] += 1
-        self.restarts.append(b.name)
-        self.log.warning("upstream %r of input %r restarted (%s)", b.upstream, b.name, why)
-
-    def _on_heartbeat(self, up: Upstream, hb: Heartbeat) -> None:
-        if up.pid is not None and hb.pid != up.pid and not up.pid_reset:   # (a seq reset already told us)
-            for b in self.bindings:
-                if b.upstream == up.id and not b.topic.endswith("/" + HEARTBEAT):
-                    self._last[b.name] = -1
-                    self._restart(b, f"pid {up.pid} → {hb.pid}")
-        up.pid_reset = False
-        up.pid, up.state, up.stats = hb.pid, hb.state, dict(hb.stats)
-        up.last_seen = time.monotonic()
-        up.done = hb.state == "done"
 
     def close(self) -> None:
         for w in self._watches:

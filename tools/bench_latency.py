@@ -14,7 +14,9 @@ IK; segment/labels: from the capture of the frame that closed the segment/decide
 camera/frames is taken from the recording: capture → the recorder's write, because a subscriber
 here to the frames, a lossless topic, would slow the camera when this process lags).
 Frame sets lost: frames the session holds that never became joints (unpaired by the camera, or
-superseded on pose's ``latest`` input), and camera sets the recorder missed; also printed: the
+dropped on pose's ``fresh`` input: older than its 200 ms budget, or lost before reaching it),
+and camera sets the recorder missed — for live labelling a set without joints is lost even
+though it is recorded (and can be labelled again offline); also printed: the
 camera's ``late_framesets`` (left > 133 ms after capture) and the load average. Final-label latency
 after each unit's true end: the publish time of the final label that overlaps a true unit most,
 minus the capture stamp (replay clock) of the unit's last frame.
@@ -59,7 +61,7 @@ params = {{ source = "recording", path = "{rec}", speed = 1.0, slop_ms = 15.0, c
 [[nodes]]
 id = "pose"
 kind = "pose"
-params = {{ calibration_from_recording = "{rec}" }}
+params = {{ calibration_from_recording = "{rec}", policy = "fresh", max_lag_ms = 200.0 }}
 inputs = {{ frames = "camera/frames" }}
 
 [[nodes]]
@@ -121,7 +123,8 @@ def session(base: Path, seed: int, units: int, model: Path) -> dict:
     pose = live.last_stats("pose")
     return {"seed": seed, "frames": n_frames, "sets": sent, "joints": len(joints), "recorded": recorded,
             "lost": (n_frames - len(joints)) + (sent - recorded), "unpaired": n_frames - sent,
-            "pose_dropped": pose.get("dropped_frames", 0), "late": cam.get("late_framesets", 0),
+            "pose_dropped": pose.get("dropped_frames", 0), "pose_stale": pose.get("dropped_stale_frames", 0),
+            "late": cam.get("late_framesets", 0),
             "lag_max": cam.get("lag_ms_max", 0), "load": os.getloadavg()[0], "lat": lat, "final": final_lat, "units": len(truth),
             "matched": len(final_lat), "rc": live.rc}
 
@@ -144,7 +147,8 @@ def main(argv=None) -> int:
     for r in res:
         print(f"session seed {r['seed']}: {r['frames']} frame pairs -> {r['sets']} sets -> {r['joints']} joints, "
               f"{r['recorded']} sets recorded; lost {r['lost']} (unpaired {r['unpaired']}, pose dropped "
-              f"{r['pose_dropped']}); camera: {r['late']} sets late > 133 ms, largest lag {r['lag_max']} ms; final "
+              f"{r['pose_stale']} older than 200 ms + {r['pose_dropped']} lost on the way, not recorded "
+              f"{r['sets'] - r['recorded']}); camera: {r['late']} sets late > 133 ms, largest lag {r['lag_max']} ms; final "
               f"labels for {r['matched']}/{r['units']} units; exit {r['rc']}; load average {r['load']:.1f} "
               f"({os.cpu_count()} cores)")
     print(f"{'stage':<18}{'n':>7}{'p50 ms':>9}{'p99 ms':>9}{'max ms':>9}   (capture stamp -> publish; camera/frames: "

@@ -290,7 +290,7 @@ def _soak(a, rng, launcher: Launcher, injector: Injector, stats: Stats, log, wor
     return _report(a, injector, stats, rss, t_ref - t0, kills, stops, restarts, work)
 
 
-EDGES = [("camera", "frames", "pose", "frames", "latest"), ("pose", "joints", "segment", "joints", "all"),
+EDGES = [("camera", "frames", "pose", "frames", "fresh"), ("pose", "joints", "segment", "joints", "all"),
          ("segment", "segments", "recognise", "segments", "all"), ("recognise", "labels", "monitor", "labels", "all"),
          ("camera", "units", "monitor", "truth", "all"), ("pose", "joints", "rec", "pose/joints", "all"),
          ("segment", "segments", "rec", "segment/segments", "all"),
@@ -306,9 +306,10 @@ def _report(a, injector, stats, rss, t_ref, kills, stops, restarts, work) -> int
     print(f"  {'edge':44s} {'policy':6s} {'out':>8s} {'in':>8s} {'lost':>6s}")
     for p, o, c, i, pol in EDGES:
         out = injector.sent if p == "inject" else stats.total(p, f"sent_{o}")
-        gone = stats.total(c, f"gap_{i}") if pol == "all" else stats.total(c, f"dropped_{i}")
+        gone = stats.total(c, f"gap_{i}") if pol == "all" else \
+            stats.total(c, f"dropped_{i}") + stats.total(c, f"dropped_stale_{i}")
         print(f"  {p + '/' + o + ' -> ' + c + '.' + i:44s} {pol:6s} {out:8d} {stats.total(c, f'recv_{i}'):8d} "
-              f"{gone:6d}{'' if pol == 'all' else ' (dropped: latest)'}")
+              f"{gone:6d}{'' if pol == 'all' else f' (dropped: {pol})'}")
     print(f"\nfaults: {kills} kills, {stops} stops, {restarts} restarts; injected {injector.bad} malformed + "
           f"{injector.big} oversized, counted by rec: {stats.keys('rec', 'bad_') - stats.total('rec', 'bad_cut_oversize')} "
           f"malformed + {stats.total('rec', 'bad_cut_oversize')} oversized")

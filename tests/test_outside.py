@@ -1,0 +1,111 @@
+"""Subscribers from outside the pipeline (a user's program, ``streamer echo``, a monitor) are
+not part of its contract: a producer never takes one for its in-pipeline consumer (issue: it
+started before the real one was connected and that one lost its first messages), and a slow
+or stopped one never slows the producer down, even on a lossless topic (it gets the lossy
+public copy, its drops counted ``dropped_public_<output>``)."""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import threading
+import time
+
+import pytest
+import zmq
+from runtime_helpers import REPO, HeartbeatLog, Nodes, short_run_dir, write_pipeline
+
+from streamer import subscribe
+
+SINK = [sys.executable, str(REPO / "tests" / "check_sink.py")]
+pytestmark = pytest.mark.slow   # real processes
+
+
+@pytest.fixture
+def run_dir():
+    d = short_run_dir()
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+def test_an_outside_subscriber_does_not_stand_in_for_the_real_consumer(run_dir):
+    """An outside program subscribes src/out first; the pipeline's `all` consumer starts well
+    after src is ready. src must wait for *it*: every message reaches it (main: src counted the
+    outside subscriber, started at once and the consumer lost the first messages)."""
+    n = 200
+    cfg = write_pipeline(run_dir / "p.toml", "outside1", [
+        {"id": "src", "kind": "ticker", "params": {"count": n, "rate_hz": 2000.0}},
+        {"id": "sink", "kind": "relay", "inputs": {"in": "src/out"}},
+    ], done_linger_s=0.3, ready_timeout_s=60.0)
+    outside = subscribe(["src/out"], config=cfg, run_dir=run_dir, timeout_s=60, stop_on_done=False)
+    try:
+        with Nodes(cfg, run_dir) as ns:
+            hb = HeartbeatLog(cfg, run_dir, ["src"])
+            ns.start("src")
+            deadline = time.monotonic() + 30        # src warmed up (ready, or on main already running)
+            while getattr(hb.latest.get("src"), "state", "starting") == "starting":
+                assert time.monotonic() < deadline, hb.states
+                time.sleep(0.02)
+            time.sleep(1.0)
+            ns.start("sink", SINK)
+            codes = ns.wait_all(60)
+            hb.close()
+            assert codes == {"src": 0, "sink": 0}, {k: p.output()[-2000:] for k, p in ns.procs.items()}
+            frames = json.loads((run_dir / "sink.json").read_text())["frames"]
+    finally:
+        outside.close()
+    assert frames == list(range(n))
+
+
+def test_a_stalled_outside_subscriber_never_slows_a_lossless_topic(run_dir):
+    """Two outside programs that never read — one subscribed to the recorded (lossless) topic,
+    one to everything ("") — and one that reads everything: the producer still finishes, its
+    `all` consumer gets every message, the stalled ones' copies are dropped and counted, and
+    the reading one sees the public topics but never the pipeline's private lossless copies."""
+    n = 3000
+    cfg = write_pipeline(run_dir / "p.toml", "outside2", [
+        {"id": "src", "kind": "ticker", "params": {"count": n, "rate_hz": 0}},
+        {"id": "sink", "kind": "relay", "inputs": {"in": "src/out"}},          # all: lossless
+    ], hwm=50, latest_hwm=4, done_linger_s=0.3, ready_timeout_s=30.0)
+    ctx = zmq.Context()
+    ep = f"ipc://{run_dir}/src.sock"
+    stalled = []
+    for prefix in (b"src/out", b""):
+        s = ctx.socket(zmq.SUB)
+        s.setsockopt(zmq.RCVHWM, 10)
+        s.setsockopt(zmq.RCVBUF, 4096)
+        s.setsockopt(zmq.LINGER, 0)
+        s.connect(ep)
+        s.setsockopt(zmq.SUBSCRIBE, prefix)
+        stalled.append(s)
+    reader = ctx.socket(zmq.SUB)
+    reader.setsockopt(zmq.LINGER, 0)
+    reader.connect(ep)
+    reader.setsockopt(zmq.SUBSCRIBE, b"")
+    seen: set[bytes] = set()
+    stop = threading.Event()
+
+    def read():
+        while not stop.is_set():
+            if reader.poll(50):
+                seen.add(reader.recv_multipart()[0])
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    try:
+        with Nodes(cfg, run_dir) as ns:
+            ns.start("sink", SINK)
+            src = ns.start("src")
+            assert src.wait(60) == 0, src.output()[-3000:]      # main: blocked for good
+            assert ns["sink"].wait(30) == 0, ns["sink"].output()[-2000:]
+            frames = json.loads((run_dir / "sink.json").read_text())["frames"]
+            st = src.exit_stats()
+    finally:
+        stop.set()
+        t.join(5)
+        for s in [*stalled, reader]:
+            s.close(0)
+        ctx.term()
+    assert frames == list(range(n))
+    assert st["sent_out"] == n and st["dropped_public_out"] > 0, st
+    assert {b"src/out", b"src/heartbeat"} <= seen, seen
+    assert not any(topic.startswith(b"=") for topic in seen), seen

@@ -18,7 +18,8 @@ dropped on pose's ``fresh`` input: older than its 200 ms budget, or lost before 
 and camera sets the recorder missed — for live labelling a set without joints is lost even
 though it is recorded (and can be labelled again offline); also printed: the
 camera's ``late_framesets`` (left > 133 ms after capture) and the load average. Final-label latency
-after each unit's true end: the publish time of the final label that overlaps a true unit most,
+after each unit's true end: the publish time of the final label matched to a true unit one-to-one
+(``streamer.recognise.evaluation.assign``, as ``streamer evaluate`` scores),
 minus the capture stamp (replay clock) of the unit's last frame.
 
 Last line: ``capture_to_joints_p99_ms: A capture_to_label_p50_s: B lost: C`` (B = final-label
@@ -40,10 +41,11 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from eval_live import best_match, run_live, truth_units
+from eval_live import run_live, truth_units
 
 from streamer.commands.demo import default_model
 from streamer.io.recording import RecordingReader
+from streamer.recognise.evaluation import assign
 
 SYNTH = ["--streams", "per-camera", "--marker-layout", "compact", "--jpeg-quality", "85", "--resolution", "640x480",
          "--fps", "30", "--noise", "4"]
@@ -114,7 +116,7 @@ def session(base: Path, seed: int, units: int, model: Path) -> dict:
     frames = {r.frame_index: r.stamp_ns for _, _, r in live.got.get("pose/joints", [])}
     finals = [(h["sent_ns"], r) for _, h, r in live.got.get("recognise/labels", []) if r.final]
     flab = [(r.start_frame, r.end_frame, r.label) for _, r in finals]
-    final_lat = [(finals[k][0] - frames[e - 1]) / 1e9 for (s, e, _), k in zip(truth, best_match(truth, flab))
+    final_lat = [(finals[k][0] - frames[e - 1]) / 1e9 for (s, e, _), k in zip(truth, assign(truth, flab).tolist())
                  if k >= 0 and e - 1 in frames]
     joints = live.got.get("pose/joints", [])
     recorded = sum(1 for m in RecordingReader(out) if m.topic == "camera/frames") if out.is_file() else 0

@@ -6,6 +6,10 @@
     for topic, header, rec in streamer.subscribe(["recognise/labels"], config="live.toml"):
         print(rec.label, rec.posterior.max())
 
+A subscriber is outside the pipeline: it reads the public topics, which are lossy for it (a
+slow reader's copies are dropped by the producer, the gaps counted here as ``gap_<topic>``) and
+never slow the pipeline; it never counts as one of the consumers a producer waits for.
+
 Records are decoded strictly (bad messages are counted in ``.stats`` and skipped). Iteration
 ends when every producer of the topics reports ``done`` (``stop_on_done``), after
 ``timeout_s`` without a record, or after ``duration_s`` in total.

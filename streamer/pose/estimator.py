@@ -219,7 +219,7 @@ class PoseEstimator:
 
 def warm_up() -> None:
     """Compile/load every numba kernel of the pose stage (call from a node's ``open()``)."""
-    from streamer.pose.ikfill import warm_up as rigid_warm
+    from streamer.pose.ikfill import _rodrigues, fit_rigid
     from streamer.pose.triangulate import warm_up as tri_warm
 
     tri_warm()
@@ -235,4 +235,7 @@ def warm_up() -> None:
                 np.array(ANCHORS, np.int64).reshape(-1, 6), np.full(len(ANCHORS), 0.1), 2.8, 2, np.ones(J), 0.005,
                 0.03, placed)
     init_one_view(P, kind, np.zeros((J, 3)), ray, np.full(len(pairs), 0.3), pairs, P.copy(), 0.005, 0.03)
-    rigid_warm()
+    n, z3 = 3, np.zeros((3, 3))      # RigidBody.fit's kernels, with the types it passes
+    fit_rigid(np.eye(3), np.eye(3), np.zeros(3), np.zeros(3), z3, np.ones(n), z3, ray[:n], np.zeros(n), z3,
+              np.zeros(n), np.zeros(n), 1.0, 1.0, 1.0, 2)
+    _rodrigues(np.array([0.0, 0.0, 0.1]))   # a body turning with the other (fit's turn != 0)

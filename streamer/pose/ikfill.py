@@ -296,12 +296,3 @@ def thorax_body(params: RigidFitParams | None = None, velocity_decay: float = 0.
     bone = np.array([_J["chest"], _J["head"], _J["l_elbow"], _J["r_elbow"]], np.int64)
     return RigidBody(THORAX, nb, bone, False, params or THORAX_FIT, velocity_decay)
 
-
-def warm_up() -> None:
-    """Compile/load the kernels :meth:`RigidBody.fit` calls from Python (``fit_rigid``, and
-    ``_rodrigues`` for a body turning with the other), with the argument types it passes."""
-    n, z3 = 3, np.zeros((3, 3))
-    ray = np.tile([0.0, 0.0, 1.0], (n, 1))
-    fit_rigid(np.eye(3), np.eye(3), np.zeros(3), np.zeros(3), z3, np.ones(n), z3, ray, np.zeros(n), z3,
-              np.zeros(n), np.zeros(n), 1.0, 1.0, 1.0, 2)
-    _rodrigues(np.array([0.0, 0.0, 0.1]))

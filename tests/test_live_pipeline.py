@@ -3,8 +3,9 @@ recognise → monitor, run by ``streamer run`` on the demo config, against ``str
 on the same synthetic recording (4 units, fixed seed; ~30 s warm, more on a cold numba cache).
 
 The live and offline runs see the same frames when pose keeps up (the frames input is
-``latest``: a frame pose is too slow for is dropped, and then the segmentation, hence the
-labels, may legitimately differ); that is checked with pose's own heartbeat counters.
+``fresh``: a frame that waited longer than 200 ms for pose is dropped, and then the
+segmentation, hence the labels, may legitimately differ); that is checked with pose's own
+heartbeat counters.
 """
 from __future__ import annotations
 
@@ -62,7 +63,7 @@ def test_labels_reach_a_consumer_provisional_first_then_final(session):
 def test_final_labels_are_ordered_and_cover_the_session(session):
     _ev, truth, live, _offline, a, _n_frames = session
     assert a["ordered"]
-    if a["pose_dropped"] == 0:       # frames dropped on pose's latest input change the segments' bounds
+    if a["pose_dropped"] == 0:       # frames dropped on pose's input change the segments' bounds
         assert a["coverage"] >= 0.9, a
     from streamer.recognise.evaluation import overlaps
     ov = overlaps(truth, [(r.start_frame, r.end_frame, r.label) for _, r in live.finals()])

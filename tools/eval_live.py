@@ -22,9 +22,10 @@ compares. Measured per session:
 - **stage lag**: arrival − expected publish time of the frame a record derives from
   (``pose/joints``, ``segment/segments``, ``recognise/labels`` by ``stamp_ns``; the replayer
   paces frame k at t0 + stamp_k / speed, t0 estimated from the TruthUnit publish times).
-- **pose drops**: from pose's last heartbeat, ``recv_frames`` (frames pose processed) and
-  ``dropped_frames`` (lost: superseded before pose took them, its frames input is ``latest``,
-  or dropped upstream; counted from the sequence numbers).
+- **pose drops**: from pose's last heartbeat, ``recv_frames`` (frames pose processed) and the
+  frames it did not: ``dropped_stale_frames`` (its ``fresh`` input: waited longer than its
+  200 ms budget) + ``dropped_frames`` (lost before reaching it, or superseded with policy
+  ``latest``; counted from the sequence numbers).
 - **offline**: ``streamer label`` on the same recording and config (every frame, deterministic):
   its accuracy, whether its final labels equal the live ones (start, end, class), and the share
   of true units whose matched class agrees live vs offline.
@@ -204,7 +205,7 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
             "units_with_prov": units_with_prov, "latency_s": lat, "lag_ms": lag,
             "offline_accuracy": osc.accuracy, "offline_correct": osc.correct, "same_as_offline": flab == off,
             "agree": sum(a == b for a, b in zip(sc.pred, osc.pred)), "offline_finals": len(off),
-            "pose_recv": pose.get("recv_frames", 0), "pose_dropped": pose.get("dropped_frames", 0),
+            "pose_recv": pose.get("recv_frames", 0), "pose_dropped": pose.get("dropped_frames", 0) + pose.get("dropped_stale_frames", 0),
             "replayed": live.last_stats("camera").get("sent_frames", 0), "rc": live.rc,
             "monitor": m.group(1) if m else "(no monitor summary)",
             "differ": [(x, y) for x, y in zip(flab, off) if x != y][:3]}

@@ -107,5 +107,5 @@ def test_a_stalled_outside_subscriber_never_slows_a_lossless_topic(run_dir):
         ctx.term()
     assert frames == list(range(n))
     assert st["sent_out"] == n and st["dropped_public_out"] > 0, st
-    assert {b"src/out", b"src/heartbeat"} <= seen, seen
-    assert not any(topic.startswith(b"=") for topic in seen), seen
+    # (its heartbeats are lossy and periodic too: a short run may show it none of them)
+    assert b"src/out" in seen and seen <= {b"src/out", b"src/heartbeat"}, seen   # never "=src/…"

@@ -58,8 +58,8 @@ def test_an_outside_subscriber_does_not_stand_in_for_the_real_consumer(run_dir):
 
 
 def test_a_stalled_outside_subscriber_never_slows_a_lossless_topic(run_dir):
-    """Two outside programs that never read — one subscribed to the recorded (lossless) topic,
-    one to everything ("") — and one that reads everything: the producer still finishes, its
+    """Two outside programs that stop reading once connected — one subscribed to the recorded
+    (lossless) topic, one to everything ("") — and one that reads everything: the producer still finishes, its
     `all` consumer gets every message, the stalled ones' copies are dropped and counted, and
     the reading one sees the public topics but never the pipeline's private lossless copies."""
     n = 3000
@@ -70,13 +70,14 @@ def test_a_stalled_outside_subscriber_never_slows_a_lossless_topic(run_dir):
     ctx = zmq.Context()
     ep = f"ipc://{run_dir}/src.sock"
     stalled = []
-    for prefix in (b"src/out", b""):
+    for prefixes in ((b"src/out", b"src/heartbeat"), (b"",)):
         s = ctx.socket(zmq.SUB)
         s.setsockopt(zmq.RCVHWM, 10)
         s.setsockopt(zmq.RCVBUF, 4096)
         s.setsockopt(zmq.LINGER, 0)
         s.connect(ep)
-        s.setsockopt(zmq.SUBSCRIBE, prefix)
+        for p in prefixes:
+            s.setsockopt(zmq.SUBSCRIBE, p)
         stalled.append(s)
     reader = ctx.socket(zmq.SUB)
     reader.setsockopt(zmq.LINGER, 0)
@@ -90,22 +91,29 @@ def test_a_stalled_outside_subscriber_never_slows_a_lossless_topic(run_dir):
             if reader.poll(50):
                 seen.add(reader.recv_multipart()[0])
     t = threading.Thread(target=read, daemon=True)
-    t.start()
     try:
         with Nodes(cfg, run_dir) as ns:
+            src = ns.start("src")                   # waits (ready) for its consumer, sink
+            deadline = time.monotonic() + 30
+            for s in stalled:                       # connected: each reads one heartbeat, then nothing
+                assert s.poll(int(1000 * max(0.0, deadline - time.monotonic()))), "no heartbeat from src"
+                s.recv_multipart()
+            t.start()
+            while b"src/heartbeat" not in seen:
+                assert time.monotonic() < deadline, "the reading subscriber saw no heartbeat"
+                time.sleep(0.02)
             ns.start("sink", SINK)
-            src = ns.start("src")
             assert src.wait(60) == 0, src.output()[-3000:]      # main: blocked for good
             assert ns["sink"].wait(30) == 0, ns["sink"].output()[-2000:]
             frames = json.loads((run_dir / "sink.json").read_text())["frames"]
             st = src.exit_stats()
     finally:
         stop.set()
-        t.join(5)
+        if t.is_alive():
+            t.join(5)
         for s in [*stalled, reader]:
             s.close(0)
         ctx.term()
     assert frames == list(range(n))
     assert st["sent_out"] == n and st["dropped_public_out"] > 0, st
-    # (its heartbeats are lossy and periodic too: a short run may show it none of them)
-    assert b"src/out" in seen and seen <= {b"src/out", b"src/heartbeat"}, seen   # never "=src/…"
+    assert seen == {b"src/out", b"src/heartbeat"}, seen   # the public topics, never "=src/…"

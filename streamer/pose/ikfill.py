@@ -295,4 +295,3 @@ def thorax_body(params: RigidFitParams | None = None, velocity_decay: float = 0.
     nb = np.array([_J["pelvis"], _J["head"], _J["l_elbow"], _J["r_elbow"]], np.int64)
     bone = np.array([_J["chest"], _J["head"], _J["l_elbow"], _J["r_elbow"]], np.int64)
     return RigidBody(THORAX, nb, bone, False, params or THORAX_FIT, velocity_decay)
-

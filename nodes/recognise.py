@@ -1,21 +1,29 @@
-"""``recognise``: LimbSegments → ActionLabels (body action units, HMM/MFS forward scoring).
+"""``recognise``: skeletons or LimbSegments → ActionLabels (HMMs with multiple feature streams,
+incremental forward scoring).
 
-Provisional labels (``final = False``, posterior over the classes) are published as a unit
-grows, the final label when it closes. Segments of unknown limbs are counted
-(``unknown_limb``) and skipped; a limb that stops reporting becomes "unknown" after the
-model's timeout so the others go on::
+The model decides the input: a ``frames`` model (``streamer train``'s default) reads ``joints``
+(Joints3D: ``pose/joints`` or the ``clips`` node's), every frame in order at the model's rate;
+a segment-based model (``--feature-set descriptor|seed``) reads ``segments`` (LimbSegment from
+the segment node). Provisional labels (``final = False``, posterior over the classes) are
+published as a unit grows, the final label when it closes::
 
     [nodes.params]
     model = "configs/model-default.npz"   # from `streamer train` (see streamer/recognise/model.py)
-    decoder = "connected"                 # or "units" (the seed's literal unit rule)
-    rest_final = true                     # final label as soon as every limb rests (model default)
+    decoder = "connected"                 # segments: or "units" (the seed's literal unit rule)
+    rest_final = true                     # segments: final label as soon as every limb rests
+    [nodes.inputs]
+    segments = "segment/segments"         # or joints = "pose/joints" for a frames model
 
-Provisional LimbSegments (a resting limb's open segment) advance time without closing anything.
+Segments of unknown limbs are counted (``unknown_limb``) and skipped. Joints with ``valid =
+False`` count as missing; frame numbers going back start a new stream (``frame_restart``).
 """
 from __future__ import annotations
 
-from streamer.messages import ActionLabel, LimbSegment
-from streamer.recognise.model import load_model
+import numpy as np
+
+from streamer.errors import ConfigError
+from streamer.messages import ActionLabel, Joints3D, LimbSegment
+from streamer.recognise.model import load_model, model_feature_set
 from streamer.recognise.params import DECODERS
 from streamer.recognise.recognizer import Recognizer, warm_up
 from streamer.runtime.node import Input, Node, Param
@@ -24,7 +32,7 @@ from streamer.skeleton import LIMB_INDEX
 
 class Recognise(Node):
     kind = "recognise"
-    inputs = {"segments": Input(LimbSegment, "all")}
+    dynamic_io = True
     outputs = {"labels": ActionLabel}
     params = {
         "model": Param(str, None, "model file from `streamer train`", required=True, path=True),
@@ -35,9 +43,24 @@ class Recognise(Node):
                             "soon as every limb rests (low latency), false = when the next unit begins"),
     }
 
+    @classmethod
+    def input_specs(cls, params):
+        if params.get("model") and model_feature_set(params["model"]) == "frames":
+            return {"joints": Input(Joints3D, "all")}
+        return {"segments": Input(LimbSegment, "all")}
+
     def open(self) -> None:
         dec = self.p["decoder"] or None
         self.model = load_model(self.p["model"])
+        self.frames = getattr(self.model, "feature_set", "") == "frames"
+        if self.frames:
+            from streamer.recognise.frames.recognizer import FramesRecognizer, warm_up as frames_warm_up
+            if dec not in (None, "connected"):
+                raise ConfigError(f"decoder {dec!r}: a frames model decodes with the connected decoder only",
+                                  "leave decoder out, or use a segment-based model")
+            frames_warm_up(self.model)
+            self.rec = FramesRecognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats)
+            return
         warm_up(self.model)
         self.rec = Recognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
                               decoder=dec, rest_final=self.p["rest_final"])
@@ -49,6 +72,9 @@ class Recognise(Node):
 
     def on_input(self, name, record):
         out, self._pending = getattr(self, "_pending", []), []   # labels closed by a restart
+        if self.frames:
+            j = np.where(record.valid[:, None], record.joints, np.nan)
+            return out + list(self._out(self.rec.update(j, record.frame_index, record.stamp_ns)))
         if record.limb not in LIMB_INDEX:
             self.count("unknown_limb")
             return out

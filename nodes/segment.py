@@ -44,9 +44,9 @@ class SegmentNode(Node):
         if self.p["model"]:
             from streamer.recognise.model import load_model
             m = load_model(self.p["model"])
-            primitives, fps = m.primitives, float(m.fps)
+            primitives, fps = getattr(m, "primitives", None), float(m.fps)   # a frames model has none
             names = {f.name for f in dataclasses.fields(SegmentParams)}
-            seg_defaults = {k: v for k, v in (m.segment_params or {}).items() if k in names}
+            seg_defaults = {k: v for k, v in (getattr(m, "segment_params", None) or {}).items() if k in names}
         given = {k: self.p[k] for k in _SEG_PARAMS if self.p.get(k) is not None}
         self.params_used = SegmentParams.from_dict({**seg_defaults, **given})
         self.fps = float(self.p["fps"] or fps)

@@ -29,7 +29,7 @@ def clips(tmp_path_factory):
 def test_train_then_evaluate(clips, tmp_path, capsys):
     out = tmp_path / "m.npz"
     assert main(["train", "--clips", str(clips / "train"), "--out", str(out), "--clusters", "4,4,3,3",
-                 "--states", "3", "--iters", "10", "--restarts", "1"]) == 0
+                 "--states", "3", "--iters", "10", "--restarts", "1", "--feature-set", "descriptor"]) == 0
     m = load_model(out)
     assert m.classes == ("kick", "punch", "squat") and m.primitives.n_labels().tolist() == [4, 4, 3, 3]
     capsys.readouterr()

@@ -43,7 +43,7 @@ kind = "recognise"
 [nodes.params]
 model = "{model}"
 [nodes.inputs]
-segments = "segment/segments"
+{recognise_input}
 
 [[nodes]]
 id = "monitor"
@@ -67,14 +67,25 @@ def write_clips_config(path: Path, clips: list[str], model: Path, *, speed: floa
                        gap_s: float, name: str) -> Path:
     path.write_text(CLIPS_CONFIG.format(name=name, paths="[" + ", ".join(f'"{Path(c).resolve()}"' for c in clips) + "]",
                                         fps=float(fps), speed=float(speed), gap_s=float(gap_s),
-                                        model=Path(model).resolve()))
+                                        model=Path(model).resolve(), recognise_input=recognise_input(model)))
     return path
+
+
+def recognise_input(model_path) -> str:
+    """The recognise node's input line: a frames model reads the skeletons, a segment-based
+    one the segmenter's segments."""
+    from streamer.recognise.model import model_feature_set
+    return 'joints = "clips/joints"' if model_feature_set(model_path) == "frames" else 'segments = "segment/segments"'
 
 
 def offline(clips: list[str], model, gap_s: float):
     """(stream, final ActionLabels) of the clips' timeline segmented and recognised in-process."""
     from streamer.io.clipstream import ClipStream
     from streamer.io.splits import select_clips
+    if getattr(model, "feature_set", "") == "frames":
+        from streamer.recognise.frames.recognizer import recognise_stream
+        stream = ClipStream(select_clips(clips).clips, model.fps, gap_s)
+        return stream, recognise_stream(model, stream.joints())
     from streamer.recognise.training import recognise_labels
     from streamer.segment.params import SegmentParams
     from streamer.segment.segmenter import segment_clip

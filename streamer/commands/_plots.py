@@ -20,7 +20,7 @@ def clip_timeline(path: str | Path, sc, labels: list[tuple[int, int, str]], mode
     from streamer.skeleton import LIMB_NAMES
     fps = float(sc.fps)
     prims: dict[str, list] = {l: [] for l in LIMB_NAMES}
-    for limb, s, e, p in labelled(sc, model.primitives):
+    for limb, s, e, p in (labelled(sc, model.primitives) if getattr(model, "primitives", None) else []):
         prims[LIMB_NAMES[limb]].append((s / fps, e / fps, p))
     png = timeline_png(truth=[(s / fps, e / fps, c) for s, e, c in sc.truth],
                        labels=[(s / fps, e / fps, c) for s, e, c in labels], primitives=prims,

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from streamer.commands import _plots
 from streamer.commands._common import Progress, add_split, warm_numba
+from streamer.errors import ConfigError
 from streamer.io.atomic import atomic_write, ensure_dir, refuse_overwrite
 from streamer.io.clips import expand_clip_paths
 from streamer.io.splits import select_clips, split_from_args
@@ -42,11 +43,31 @@ def score_clip(model, clip, decoder: str | None = None):
     """Segment and recognise one clip at the model's frame rate → (SegmentedClip, its score,
     final labels (start, end, class))."""
     from streamer.recognise.training import recognise_labels, segment
+    if getattr(model, "feature_set", "") == "frames":
+        return _score_frames(model, clip)
     sc = segment(clip, model.fps)     # resampled to the model's fps; NaNs handled by the segmenter
     labs = recognise_labels(model, sc.segments, decoder=decoder)
     intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
     if not sc.continuous:             # single action: the label covering most of the clip
         return sc, match_units(sc.truth, intervals, segmental=False), intervals
+    return sc, match_units(sc.truth, intervals, label_times=[l.stamp_ns / 1e9 for l in labs],
+                           truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth]), intervals
+
+
+def _score_frames(model, clip):
+    """``score_clip`` of a frames model: an isolated clip is classified whole (forward
+    log-likelihoods, argmax); a continuous one streamed frame by frame through the online
+    recogniser (the live node's code)."""
+    from streamer.io.clips import clip_units, resample
+    from streamer.recognise.frames.recognizer import classify, recognise_stream
+    from streamer.recognise.training import SegmentedClip
+    j = resample(clip.joints, clip.fps, model.fps)
+    sc = SegmentedClip([], clip_units(clip, model.fps, len(j)), len(j), model.fps, clip.is_continuous, clip.path)
+    if not clip.is_continuous:
+        intervals = [(0, len(j), classify(model, j)[0])]
+        return sc, match_units(sc.truth, intervals, segmental=False), intervals
+    labs = recognise_stream(model, j)
+    intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
     return sc, match_units(sc.truth, intervals, label_times=[l.stamp_ns / 1e9 for l in labs],
                            truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth]), intervals
 
@@ -64,7 +85,14 @@ def run(args: argparse.Namespace) -> int:
     stems: set[str] = set()
     total = UnitScore()
     per_clip = []
-    warm_numba(model.fps)
+    if getattr(model, "feature_set", "") == "frames":
+        from streamer.recognise.frames.recognizer import warm_up
+        warm_up(model)
+        if args.decoder and args.decoder != "connected":
+            raise ConfigError(f"--decoder {args.decoder}: a frames model has the connected decoder only",
+                              "leave --decoder out, or evaluate a segment-based model")
+    else:
+        warm_numba(model.fps)
     bar = Progress("evaluating", len(sel.clips), "clips")
     for clip in sel.clips:
         sc, s, labels = score_clip(model, clip, args.decoder)

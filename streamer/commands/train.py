@@ -6,6 +6,13 @@ The shipped default model ``configs/model-default.npz`` is made with::
     streamer train --clips /tmp/sd/train --out configs/model-default.npz
 
 (defaults: clusters 10,10,7,7, feature set ``descriptor``, 5 states, λ = 3, connected decoder).
+
+``--feature-set`` picks the recogniser: ``frames`` (the default: per-frame features, per-stream
+LDA, multi-stream Gaussian HMMs with pooled variances and MMI, a background model from the
+unlabelled frames of continuous clips; :mod:`streamer.recognise.frames`), or the discrete
+segment-based HMM/MFS over motion primitives: ``descriptor`` (primitives from the plane, the
+AR features and the kinematic segment descriptor) or ``seed`` (the seed's plane and
+[β1 f1 β2 f2] only).
 """
 from __future__ import annotations
 
@@ -23,7 +30,8 @@ from streamer.recognise.model import save_model
 from streamer.recognise.params import DECODERS, DecoderParams
 from streamer.recognise.units import UnitParams
 
-HELP = "train a recognition model (motion primitives + HMM/MFS per class) from clip files"
+HELP = "train a recognition model (multi-stream HMM per class) from clip files"
+FEATURE_SETS = ("frames", "descriptor", "seed")
 
 
 def _clusters(text: str) -> list[int]:
@@ -41,16 +49,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="MODEL", help="model file to write (.npz)")
     p.add_argument("--clusters", type=_clusters, default=[10, 10, 7, 7],
                    help="primitives per limb LH,RH,LL,RL (default: the seed's best 10,10,7,7)")
-    p.add_argument("--states", type=int, default=5, help="HMM states per class (default 5)")
-    p.add_argument("--iters", type=int, default=50, help="max Baum-Welch iterations (default 50)")
+    p.add_argument("--states", type=int, default=None, help="HMM states per class (default 16 frames, 5 otherwise)")
+    p.add_argument("--iters", type=int, default=None, help="max Baum-Welch iterations (default frames 15, otherwise 50)")
     p.add_argument("--restarts", type=int, default=4, help="Baum-Welch random restarts (default 4)")
     p.add_argument("--topology", choices=TOPOLOGIES, default="left-right")
     p.add_argument("--lambda", dest="lam", type=int, default=3, help="sampling interval λ, frames (default 3)")
     p.add_argument("--fps", type=float, default=None, help="model frame rate (default: the first clip's)")
     p.add_argument("--decoder", choices=DECODERS, default="connected", help="default decoder stored in the model")
-    p.add_argument("--feature-set", choices=("descriptor", "seed"), default="descriptor",
-                   help="primitive features: + the kinematic segment descriptor (default) or the seed's "
-                        "plane and [β1 f1 β2 f2] only")
+    p.add_argument("--feature-set", choices=FEATURE_SETS, default="frames",
+                   help="frames (default): per-frame Gaussian multi-stream HMMs; descriptor / seed: the "
+                        "discrete segment-based HMM/MFS, primitives with the kinematic segment descriptor "
+                        "or the seed's plane and [β1 f1 β2 f2] only")
+    p.add_argument("--mmi-iters", type=int, default=6, help="frames: MMI iterations (0 = maximum likelihood only)")
+    p.add_argument("--lag", type=int, default=None, help="decision lag of the connected decoder, observations "
+                                                         "(default: frames 4, otherwise 2)")
     p.add_argument("--plane-fraction", type=float, default=None,
                    help="share of each limb's primitives given to plane clusters (default: per feature set)")
     p.add_argument("--seed", type=int, default=0)
@@ -59,9 +71,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from streamer.recognise.training import segment, train_model
-    if args.states < 1 or args.iters < 0 or args.lam < 1:
-        raise ConfigError(f"--states {args.states}, --iters {args.iters}, --lambda {args.lam} out of range",
-                          "use --states ≥ 1, --iters ≥ 0, --lambda ≥ 1")
+    frames = args.feature_set == "frames"
+    states = args.states if args.states is not None else (16 if frames else 5)
+    args.iters = args.iters if args.iters is not None else (15 if frames else 50)
+    if not (1 <= states <= 1000 and 0 <= args.iters <= 10_000 and args.lam >= 1 and 0 <= args.mmi_iters <= 1000
+            and (args.lag is None or 0 <= args.lag <= 10_000)):
+        raise ConfigError(f"--states {states}, --iters {args.iters}, --lambda {args.lam}, --mmi-iters "
+                          f"{args.mmi_iters} or --lag {args.lag} out of range",
+                          "use --states 1…1000, --iters 0…10000, --lambda ≥ 1, --mmi-iters 0…1000, --lag 0…10000")
+    if args.fps is not None and not 1 <= args.fps <= 1000:
+        raise ConfigError(f"--fps {args.fps} out of range", "use a frame rate in 1…1000 Hz")
     paths = expand_clip_paths(args.clips)
     refuse_overwrite(args.out, paths)
     t0 = time.time()
@@ -70,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
     if sel.not_selected:
         print(f"training on {len(clips)} clips of the split ({sel.not_selected} others left out)", file=sys.stderr)
     fps = float(args.fps or clips[0].fps)
+    if frames:
+        return _run_frames(args, clips, fps, states, t0)
     warm_numba(fps)
     seg = []
     with Progress("segmenting", len(clips), "clips") as bar:
@@ -79,11 +100,11 @@ def run(args: argparse.Namespace) -> int:
     n_units = sum(len(s.truth) for s in seg)
     if n_units == 0:
         raise SchemaError("no labelled units in the clips", "clips need 'label' or 'segments'")
-    params = TrainParams(n_states=args.states, topology=args.topology, n_iter=args.iters,
+    params = TrainParams(n_states=states, topology=args.topology, n_iter=args.iters,
                          n_restarts=args.restarts, seed=args.seed)
     with Progress("training HMMs", None, "classes", every=1) as bar:
         model = train_model(seg, args.clusters, fps, units=UnitParams(lam=args.lam), params=params, seed=args.seed,
-                            decoder=DecoderParams(decoder=args.decoder),
+                            decoder=DecoderParams(decoder=args.decoder, **({} if args.lag is None else {"lag": args.lag})),
                             progress=lambda m: bar.update(note=m),
                             feature_set=args.feature_set, plane_fraction=args.plane_fraction)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
@@ -91,5 +112,26 @@ def run(args: argparse.Namespace) -> int:
     save_model(args.out, model)
     print(f"wrote {args.out}: {len(model.classes)} classes {', '.join(model.classes)}; {n_units} units from "
           f"{len(clips)} clips; primitives {model.primitives.n_labels().tolist()}; {time.time() - t0:.1f} s",
+          file=sys.stderr)
+    return 0
+
+
+def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
+    from streamer.recognise.frames.recognizer import warm_up
+    from streamer.recognise.frames.train import FramesTrainParams, train_frames
+    if args.decoder != "connected":
+        raise ConfigError(f"--decoder {args.decoder} needs a segment-based model",
+                          "use --feature-set descriptor or seed with --decoder units")
+    warm_up()
+    params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, seed=args.seed)
+    decoder = DecoderParams(lag=4 if args.lag is None else args.lag, min_obs=3)
+    with Progress("training frames HMMs", None, "steps", every=1) as bar:
+        model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))
+    model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
+    model.train_params["n_clips"] = len(clips)
+    save_model(args.out, model)
+    print(f"wrote {args.out}: {len(model.classes)} classes {', '.join(model.classes)}; {len(clips)} clips; "
+          f"frames model, {states} states, {model.means.shape[2]} LDA dims, background "
+          f"{'yes' if model.has_background else 'no (no unlabelled frames)'}; {time.time() - t0:.1f} s",
           file=sys.stderr)
     return 0

@@ -36,9 +36,8 @@ class UnitLabels:
     def __init__(self, model, params: DecoderParams, provisional: bool, stats: Counter | None):
         self.model, self.p, self.provisional = model, params, provisional
         self.stats = stats if stats is not None else Counter()
-        self.bank = model.bank()
         self.classes = tuple(model.classes)
-        self.fs = ForwardState(self.bank)
+        self.fs = self.forward_state()
         self.min_obs = max(1, params.min_obs)
         self.reset()
 
@@ -50,6 +49,12 @@ class UnitLabels:
         self.ref = (0, 0)          # (frame, ns) of the latest segment end
         self.stamp = 0
         self.finalised = False      # the open unit's final label was already published
+
+    def forward_state(self):
+        """The per-unit forward scorer (``update(obs) -> (C,) log-likelihoods``, ``reset()``,
+        ``t``, ``loglik``): the discrete HMM/MFS bank's."""
+        self.bank = self.model.bank()
+        return ForwardState(self.bank)
 
     def ns(self, frame: int) -> int:
         f0, ns0 = self.ref
@@ -120,21 +125,33 @@ class ConnectedDecoder(UnitLabels):
 
     def __init__(self, model, params: DecoderParams, provisional: bool, stats: Counter | None):
         super().__init__(model, params, provisional, stats)
-        self.log_start, self.log_trans = connected_hmm(model, float(params.switch_penalty), params.exit_last)
-        self.n_states = self.bank.startprob.shape[1]
-        N = self.n_states
-        ex = np.concatenate([h.exitprob if h.exitprob is not None else np.full(N, 1.0 / N) for h in model.hmms])
-        with np.errstate(divide="ignore"):
-            self.log_exit = np.log(np.maximum(ex, 1e-12))    # (M,) log P(unit ends | state)
+        self.log_start, self.log_trans, self.log_exit = self.grammar()
+        self.n_class_states = len(self.classes) * self.n_states   # states beyond: background (no unit)
         M = self.log_start.shape[0]
         self.delta, self.logb = np.zeros(M), np.zeros(M)
         self.restart()
+
+    def grammar(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(log start (M,), log transitions (M, M), log P(unit ends | state) (M,)) of the grammar
+        HMM; sets ``n_states`` (states per class)."""
+        model, params = self.model, self.p
+        log_start, log_trans = connected_hmm(model, float(params.switch_penalty), params.exit_last)
+        self.n_states = N = self.bank.startprob.shape[1]
+        ex = np.concatenate([h.exitprob if h.exitprob is not None else np.full(N, 1.0 / N) for h in model.hmms])
+        with np.errstate(divide="ignore"):
+            return log_start, log_trans, np.log(np.maximum(ex, 1e-12))
+
+    def emissions(self, obs: np.ndarray, out: np.ndarray) -> None:
+        """log b_m(obs) of every grammar state → out (M,)."""
+        b = self.bank
+        log_emissions(b.emis, b.n_symbols, np.ascontiguousarray(obs, np.int64), b.floor, out)
 
     def restart(self) -> None:
         """Restart the Viterbi recursion (stream start, after a rest)."""
         self.backs: deque = deque()   # (t, obs, back (M,)) of the last lag+1 steps
         self.vt = 0
         self.prev_state = -1
+        self.decided = -1             # the last decided state (background included)
 
     def reset(self) -> None:
         super().reset()
@@ -147,8 +164,7 @@ class ConnectedDecoder(UnitLabels):
         return super().unit_class(ll)
 
     def obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
-        b = self.bank
-        log_emissions(b.emis, b.n_symbols, np.ascontiguousarray(obs, np.int64), b.floor, self.logb)
+        self.emissions(obs, self.logb)
         back = np.empty(self.delta.shape[0], np.int64)
         viterbi_step(self.delta, self.log_trans, self.log_start, self.logb, self.vt == 0, back)
         self.vt += 1
@@ -172,10 +188,14 @@ class ConnectedDecoder(UnitLabels):
             out += self.decide(final_flush=True)
         return out + self.close(self.last_t + self.model.lam)
 
+    def best_end(self) -> int:
+        """The state whose best path decides the oldest buffered step: the best state now."""
+        return int(np.argmax(self.delta))
+
     def decide(self, final_flush: bool = False, end_state: int | None = None) -> list[ActionLabel]:
         """Trace back from the current best state (or ``end_state``) to the oldest buffered
         step and commit it."""
-        s = int(np.argmax(self.delta)) if end_state is None else end_state
+        s = self.best_end() if end_state is None else end_state
         path = [s]
         for _, _, back in reversed(list(self.backs)[1:]):
             s = int(back[s])
@@ -184,7 +204,13 @@ class ConnectedDecoder(UnitLabels):
         t, obs, _ = self.backs.popleft()
         out: list[ActionLabel] = []
         N, prev = self.n_states, self.prev_state
-        new_unit = prev < 0 or state // N != prev // N or state % N < prev % N
+        self.decided = state
+        if state >= self.n_class_states:      # background: no unit; the open one (if any) ends here
+            if prev >= 0:
+                out += self.close(t)
+            self.prev_state = -1
+            return out
+        new_unit = prev < 0 or state // N != prev // N or (state % N < prev % N and not self.p.repeats_one_unit)
         if new_unit and prev >= 0:
             out += self.close(t)
         self.prev_state = state

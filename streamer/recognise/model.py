@@ -22,13 +22,18 @@ import numpy as np
 
 from streamer.errors import ConfigError, ModelError
 from streamer.io.atomic import atomic_path
+from streamer.recognise.frames.model import FramesModel
 from streamer.recognise.hmm import MFSHMM, ModelBank
 from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import LimbPrimitives, PrimitiveModel
 from streamer.recognise.units import UnitParams
 from streamer.skeleton import JOINT_NAMES, LIMB_NAMES
 
-FORMAT_VERSION = 3  # 2: primitive feature set + level-2 weights; 3: + derived level-2 group "disp"
+#: 2: primitive feature set + level-2 weights; 3: + derived level-2 group "disp"; 4: + "feature_set" in
+#: the metadata ("frames": the per-frame Gaussian recogniser, :mod:`streamer.recognise.frames`)
+FORMAT_VERSION = 4
+#: versions this streamer reads (a version-3 file is a discrete, segment-based model)
+READABLE_VERSIONS = (3, 4)
 
 
 @dataclass
@@ -51,10 +56,13 @@ class Model:
         return ModelBank(self.hmms, **({} if floor is None else {"floor": floor}))
 
 
-def save_model(path: str | Path, m: Model) -> None:
-    """Write ``m`` to ``path`` (an ``.npz``), atomically (temp file + rename)."""
+def save_model(path: str | Path, m: Model | FramesModel) -> None:
+    """Write ``m`` (a discrete :class:`Model` or a :class:`FramesModel`) to ``path`` (an ``.npz``),
+    atomically (temp file + rename)."""
+    if isinstance(m, FramesModel):
+        return _save_frames(path, m)
     d: dict[str, np.ndarray] = {}
-    meta = {"format_version": FORMAT_VERSION, "classes": list(m.classes), "fps": float(m.fps),
+    meta = {"format_version": FORMAT_VERSION, "feature_set": "segments", "classes": list(m.classes), "fps": float(m.fps),
             "units": m.units.to_dict(), "segment_params": m.segment_params,
             "train_params": m.train_params, "decoder": m.decoder.to_dict(),
             "joint_names": list(m.joint_names), "limbs": list(LIMB_NAMES)}
@@ -77,7 +85,27 @@ def save_model(path: str | Path, m: Model) -> None:
         np.savez_compressed(f, **d)
 
 
-def load_model(path: str | Path) -> Model:
+def _save_frames(path: str | Path, m: FramesModel) -> None:
+    meta = {"format_version": FORMAT_VERSION, "feature_set": "frames", "classes": list(m.classes),
+            "fps": float(m.fps), "train_params": m.train_params, "decoder": m.decoder.to_dict(),
+            "joint_names": list(m.joint_names), "frames": m.meta()}
+    d = {"meta": np.array(json.dumps(meta)), "format_version": np.int64(FORMAT_VERSION), **m.to_arrays()}
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, **d)
+
+
+def model_feature_set(path: str | Path) -> str:
+    """``"frames"`` or ``"segments"`` from a model file's metadata alone (cheap: for a node's
+    input declaration at plan time); an unreadable file says ``"segments"`` (loading it later
+    gives the real error)."""
+    try:
+        with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
+            return "frames" if json.loads(str(z["meta"])).get("feature_set") == "frames" else "segments"
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, AttributeError):
+        return "segments"
+
+
+def load_model(path: str | Path) -> Model | FramesModel:
     """Read a model file; :class:`ModelError` names the file, the problem and the fix."""
     path = str(path)
     if not os.path.isfile(path):
@@ -95,9 +123,19 @@ def load_model(path: str | Path) -> Model:
     except (KeyError, ValueError, TypeError) as e:
         raise ModelError(f"model file {path!r} has no readable metadata ({e})",
                          "it is not a streamer model; train one with `streamer train`") from None
-    if version != FORMAT_VERSION:
-        raise ModelError(f"model file {path!r} has format version {version}, this streamer reads "
-                         f"version {FORMAT_VERSION}", "re-train the model with this version of streamer")
+    if version not in READABLE_VERSIONS:
+        raise ModelError(f"model file {path!r} has format version {version}, this streamer reads versions "
+                         f"{', '.join(map(str, READABLE_VERSIONS))}",
+                         "re-train it: `streamer train --clips DIR --out MODEL.npz` (add `--feature-set seed` "
+                         "for the discrete segment-based recogniser)")
+    if meta.get("feature_set") == "frames":
+        try:
+            return FramesModel.from_arrays(arrays, meta, meta["classes"], meta["fps"],
+                                           DecoderParams.from_dict(dict(meta.get("decoder", {}))),
+                                           dict(meta.get("train_params", {})), meta.get("joint_names", JOINT_NAMES))
+        except (KeyError, ValueError, TypeError, IndexError, ConfigError) as e:
+            raise ModelError(f"model file {path!r} is inconsistent ({type(e).__name__}: {e})",
+                             "re-train it with `streamer train`") from None
     try:
         classes = tuple(meta["classes"])
         st, tr, em = arrays["hmm_startprob"], arrays["hmm_transmat"], arrays["hmm_emis"]

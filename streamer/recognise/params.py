@@ -23,6 +23,8 @@ class DecoderParams:
     rest_final: final label as soon as every limb rests for ``rest_obs`` observations (the
     rest itself is no unit).
     min_obs [observations]: shorter units (fragments at boundaries) get no final label.
+    repeats_one_unit: a class that re-enters itself directly (a repeated action: waving on) goes
+    on as the same unit instead of starting a new one (the frames recogniser's default).
     """
 
     decoder: str = "connected"
@@ -33,6 +35,7 @@ class DecoderParams:
     rest_final: bool = True
     rest_obs: int = 1
     min_obs: int = 4
+    repeats_one_unit: bool = False
 
     def __post_init__(self) -> None:
         if self.decoder not in DECODERS:
@@ -41,7 +44,7 @@ class DecoderParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 10_000:
                 raise ConfigError(f"decoder param {name} = {v!r}", "use an integer in 0…10000")
-        for name in ("early_final", "rest_final"):
+        for name in ("early_final", "rest_final", "repeats_one_unit"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"decoder param {name} = {getattr(self, name)!r}", "use true or false")
         if not isinstance(self.switch_penalty, int | float) or not -1e6 <= self.switch_penalty <= 1e6:

@@ -1,0 +1,123 @@
+"""Training of the ``frames`` recogniser: clips → :class:`~streamer.recognise.frames.model.FramesModel`.
+
+1. per-frame features of every clip from its first frame (:func:`clip_observations`: the same
+   causal code as live), one observation every λ frames (``obs_hz``);
+2. per class a left-to-right Gaussian HMM by Baum-Welch with per-state variances, whose mean
+   variance is then tied across all classes and states (pooled) and the HMMs re-fitted with it
+   (broad classes no longer win every odd sequence);
+3. per stream, LDA to ``lda_dims`` dimensions with the (class, state) of each frame in the HMM
+   alignment as target (background frames one more target), and 2. again in the projection;
+4. MMI (extended Baum-Welch) refinement of the means;
+5. the background: a Gaussian mixture (the tied variances) on the frames of continuous clips
+   outside every labelled unit (rest and unlabelled motion), when there are any.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from streamer.errors import SchemaError
+from streamer.io.clips import Clip, clip_units, resample
+from streamer.recognise.frames.baumwelch import fit_class, fit_mixture, pooled_variance
+from streamer.recognise.frames.discriminative import mmi, stream_lda
+from streamer.recognise.frames.features import FeatureParams, clip_features, observation_frames, stream_columns
+from streamer.recognise.frames.model import DEFAULT_WEIGHTS, FramesModel
+from streamer.recognise.params import DecoderParams
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class FramesTrainParams:
+    """n_states per class; lda_dims per stream; n_iter Baum-Welch iterations; var_floor × the
+    global variance; mmi_iters, kappa (posterior scale), tau (I-smoothing, frames), E (EBW
+    constant) of MMI; bg_components of the background mixture; weights per stream."""
+
+    n_states: int = 16
+    lda_dims: int = 10
+    n_iter: int = 15
+    var_floor: float = 0.05
+    mmi_iters: int = 6
+    kappa: float = 0.002
+    tau: float = 10.0
+    E: float = 1.0
+    bg_components: int = 16
+    weights: tuple[float, ...] = DEFAULT_WEIGHTS
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "weights": list(self.weights)}
+
+
+def clip_observations(clip: Clip, fps: float, fp: FeatureParams) -> tuple[np.ndarray, np.ndarray, int]:
+    """(features of the observation frames (n, D), those frames (n,), frames at ``fps``)."""
+    j = resample(clip.joints, clip.fps, fps)
+    f = clip_features(j, fps, fp)
+    frames = observation_frames(len(j), fp.windows(fps)[3])
+    return f[frames], frames, len(j)
+
+
+def training_data(clips: list[Clip], fps: float, fp: FeatureParams):
+    """Observation sequences of every true unit by class, and the background observations."""
+    seqs: dict[str, list[np.ndarray]] = {}
+    bg = []
+    for clip in clips:
+        X, frames, n = clip_observations(clip, fps, fp)
+        inside = np.zeros(len(frames), bool)
+        for s, e, lab in clip_units(clip, fps, n):
+            m = (frames >= s) & (frames < e)
+            inside |= m
+            if m.sum() >= 2:
+                seqs.setdefault(lab, []).append(X[m])
+        if clip.is_continuous:
+            bg.append(X[~inside])
+    return seqs, (np.concatenate(bg) if bg else np.zeros((0, X.shape[1] if clips else 0)))
+
+
+def _fit_all(seqs, p: FramesTrainParams, floor):
+    hmms = {c: fit_class(s, p.n_states, floor, n_iter=p.n_iter) for c, s in seqs.items()}
+    pooled = pooled_variance(list(hmms.values()))
+    return {c: fit_class(s, p.n_states, floor, pooled, n_iter=p.n_iter) for c, s in seqs.items()}, pooled
+
+
+def train_frames(clips: list[Clip], fps: float, params: FramesTrainParams | None = None,
+                 features: FeatureParams | None = None, decoder: DecoderParams | None = None,
+                 progress=None) -> FramesModel:
+    """Fit a :class:`FramesModel` on labelled clips (single-action or continuous) at ``fps``."""
+    p, fp = params or FramesTrainParams(), features or FeatureParams()
+    say = progress or (lambda m: None)
+    say("features")
+    seqs, bg = training_data(clips, fps, fp)
+    if not seqs:
+        raise SchemaError("the training clips hold no labelled unit of ≥ 2 observations",
+                          f"train on labelled clips longer than {2 / fp.obs_hz:.2f} s")
+    classes = tuple(sorted(seqs))
+    X = np.concatenate([x for c in classes for x in seqs[c]])
+    say(f"Baum-Welch, {len(classes)} classes, {sum(map(len, seqs.values()))} units")
+    hmms, _ = _fit_all(seqs, p, p.var_floor * (X.var(0) + 1e-9))
+    say("per-stream LDA")
+    P = stream_lda(seqs, hmms, stream_columns(), p.lda_dims, extra=bg)
+    seqs = {c: [x @ P for x in v] for c, v in seqs.items()}
+    bg = bg @ P
+    Z = X @ P
+    say("Baum-Welch in the projection")
+    hmms, pooled = _fit_all(seqs, p, p.var_floor * (Z.var(0) + 1e-9))
+    widths = [int((np.abs(P[cols]).sum(0) > 0).sum()) for cols in stream_columns()]
+    stream_of = np.repeat(np.arange(len(widths)), widths)
+    weights = np.asarray(p.weights, np.float64)
+    if p.mmi_iters:
+        say(f"MMI, {p.mmi_iters} iterations")
+        mmi(seqs, hmms, pooled, stream_of, weights, p.mmi_iters, p.kappa, p.tau, p.E)
+    if len(bg) >= p.bg_components:
+        bg_means, bg_logw = fit_mixture(bg, p.bg_components, pooled, seed=p.seed)
+    else:
+        bg_means, bg_logw = np.zeros((0, Z.shape[1])), np.zeros(0)
+    hs = [hmms[c] for c in classes]
+    return FramesModel(classes=classes, fps=float(fps), proj=P, stream_of=stream_of, weights=weights,
+                       means=np.stack([h.means for h in hs]), var=pooled,
+                       startprob=np.stack([h.startprob for h in hs]), transmat=np.stack([h.transmat for h in hs]),
+                       exitprob=np.stack([h.exitprob for h in hs]), bg_means=bg_means, bg_logw=bg_logw,
+                       features=fp, decoder=decoder or DecoderParams(lag=4, min_obs=3),
+                       train_params={**p.to_dict(), "feature_set": "frames", "n_bg_obs": int(len(bg))})

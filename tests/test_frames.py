@@ -1,0 +1,234 @@
+"""The ``frames`` recogniser: kernels against hmmlearn, feature invariances, batch == live,
+MMI, the model file, the online decoder."""
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from streamer.errors import ModelError
+from streamer.recognise.frames.baumwelch import fit_class, pooled_variance
+from streamer.recognise.frames.discriminative import mmi
+from streamer.recognise.frames.features import N_FEATURES, FrameFeatures, clip_features
+from streamer.recognise.frames.kernels import (emission_weights, finish, forward_loglik, forward_step, gauss_logb,
+                                               mixture_logb)
+
+
+def _hmm(rng, n, d):
+    A = rng.random((n, n)) + 0.1
+    A /= A.sum(1, keepdims=True)
+    pi = rng.random(n) + 0.1
+    return pi / pi.sum(), A, rng.normal(size=(n, d)), rng.random(d) + 0.3
+
+
+def test_forward_matches_hmmlearn_gaussian_hmm_with_tied_diagonal_variances():
+    from hmmlearn.hmm import GaussianHMM
+    rng = np.random.default_rng(0)
+    n, d, T = 4, 3, 25
+    models = [_hmm(rng, n, d) for _ in range(2)]
+    X = rng.normal(size=(T, d))
+    C = len(models)
+    log_trans = np.log(np.stack([m[1] for m in models]))
+    log_start = np.log(np.stack([m[0] for m in models]))
+    lb = np.empty((T, C * n))
+    for c, (pi, A, mu, var) in enumerate(models):
+        wiv, k = emission_weights(var, np.zeros(d, np.int64), np.ones(1))
+        for t in range(T):
+            gauss_logb(X[t], mu, wiv, k, lb[t, c * n:(c + 1) * n])
+    ours = np.empty(C)
+    forward_loglik(lb.reshape(T, C, n), log_trans, log_start, np.zeros((C, n)), ours)
+    for c, (pi, A, mu, var) in enumerate(models):
+        h = GaussianHMM(n_components=n, covariance_type="diag", init_params="", params="")
+        h.startprob_, h.transmat_, h.means_, h.covars_ = pi, A, mu, np.tile(var, (n, 1))
+        assert ours[c] == pytest.approx(h.score(X), abs=1e-8)
+    # incremental: one forward step per observation gives the same prefix log-likelihoods
+    alpha, ll = np.zeros((C, n)), np.zeros(C)
+    for t in range(T):
+        forward_step(alpha, log_trans, log_start, lb[t].reshape(C, n), t == 0)
+    finish(alpha, np.zeros((C, n)), ll)
+    np.testing.assert_allclose(ll, ours, atol=1e-9)
+
+
+def test_stream_weights_scale_each_stream_log_density():
+    from scipy.stats import norm
+    rng = np.random.default_rng(1)
+    z, mu, var = rng.normal(size=4), rng.normal(size=(2, 4)), rng.random(4) + 0.5
+    stream_of, w = np.array([0, 0, 1, 1]), np.array([1.0, 2.0])
+    wiv, c = emission_weights(var, stream_of, w)
+    out = np.empty(2)
+    gauss_logb(z, mu, wiv, c, out)
+    ref = [sum(w[stream_of[k]] * norm.logpdf(z[k], mu[j, k], np.sqrt(var[k])) for k in range(4)) for j in range(2)]
+    np.testing.assert_allclose(out, ref, atol=1e-10)
+    logw = np.log([0.3, 0.7])
+    tmp = np.empty(2)
+    assert mixture_logb(z, mu, logw, wiv, c, tmp) == pytest.approx(np.log(np.sum(np.exp(np.array(ref) + logw))))
+
+
+def _skeleton_motion(T=90, fps=30.0, seed=0):
+    from streamer.synth.motion import generate_action, random_performer
+    rng = np.random.default_rng(seed)
+    c = generate_action("kick", random_performer(rng), rng).to_clip()
+    return np.asarray(c.joints, np.float64)[:T], float(c.fps)
+
+
+def test_features_invariant_to_yaw_translation_and_scale():
+    j, fps = _skeleton_motion()
+    a = np.deg2rad(130.0)
+    R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    moved = 1.7 * (j @ R.T) + np.array([2.5, -4.0, 0.8])
+    f0, f1 = clip_features(j, fps), clip_features(moved, fps)
+    assert f0.shape == (len(j), N_FEATURES) and np.abs(f0).max() > 0.1
+    np.testing.assert_allclose(f1, f0, atol=1e-6)
+
+
+def test_batch_equals_incremental_with_missing_joints():
+    j, fps = _skeleton_motion(seed=3)
+    j = j.copy()
+    j[10:14, 5] = np.nan          # a joint lost for a few frames
+    j[30] = np.nan                # a whole frame lost
+    j[:3, 9] = np.nan             # a joint not seen at the start
+    live = FrameFeatures(fps)
+    inc = np.array([live.update(x) for x in j])
+    np.testing.assert_array_equal(clip_features(j, fps), inc)
+    half = FrameFeatures(fps)     # a batch continues the stream exactly
+    np.testing.assert_array_equal(np.concatenate([half.batch(j[:40]), half.batch(j[40:])]), inc)
+    assert np.all(np.isfinite(inc))
+
+
+def _toy(rng, n_per=12, T=14, d=3):
+    """Three classes of 2-segment sequences whose means differ slightly (overlapping)."""
+    base = {c: rng.normal(scale=0.35, size=(2, d)) for c in "abc"}
+    out = {}
+    for c, mu in base.items():
+        seqs = []
+        for _ in range(n_per):
+            t1 = rng.integers(4, T - 4)
+            seqs.append(np.concatenate([mu[0] + rng.normal(size=(t1, d)), mu[1] + rng.normal(size=(T - t1, d))]))
+        out[c] = seqs
+    return out
+
+
+def _accuracy(seqs, hmms, var, weights):
+    from streamer.recognise.frames.kernels import gauss_logb_batch
+    wiv, c0 = emission_weights(var, np.zeros(len(var), np.int64), weights)
+    classes = sorted(hmms)
+    ok = n = 0
+    for y, xs in seqs.items():
+        for x in xs:
+            lls = []
+            for c in classes:
+                h = hmms[c]
+                lb = np.empty((len(x), h.n_states))
+                gauss_logb_batch(x, h.means, wiv, c0, lb)
+                la, lpi, lend = h.logs()
+                out = np.empty(1)
+                forward_loglik(lb[:, None], la[None], lpi[None], lend[None], out)
+                lls.append(out[0])
+            ok += classes[int(np.argmax(lls))] == y
+            n += 1
+    return ok / n
+
+
+def test_mmi_does_not_lower_training_accuracy():
+    rng = np.random.default_rng(4)
+    seqs = _toy(rng)
+    floor = 0.05 * np.concatenate([x for v in seqs.values() for x in v]).var(0)
+    hmms = {c: fit_class(s, 3, floor) for c, s in seqs.items()}
+    var = pooled_variance(list(hmms.values()))
+    hmms = {c: fit_class(s, 3, floor, var) for c, s in seqs.items()}
+    w = np.ones(1)
+    before = _accuracy(seqs, hmms, var, w)
+    assert before < 1.0                       # the toy problem leaves room
+    mmi(seqs, hmms, var, np.zeros(len(var), np.int64), w, iters=6, kappa=0.5, tau=2.0, E=1.0)
+    assert _accuracy(seqs, hmms, var, w) >= before
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    """A frames model on a few synthetic clips and one continuous clip (for a background)."""
+    from streamer.io.clips import Clip
+    from streamer.recognise.frames.train import FramesTrainParams, train_frames
+    from streamer.synth.motion import generate_action, random_performer
+    rng = np.random.default_rng(2)
+    clips = []
+    for _ in range(3):
+        perf = random_performer(rng)
+        for a in ("kick", "squat", "punch"):
+            clips.append(generate_action(a, perf, rng).to_clip())
+    j = np.concatenate([clips[0].joints[:1].repeat(40, 0), clips[0].joints, clips[1].joints[:1].repeat(40, 0)])
+    clips.append(Clip(joints=j, fps=clips[0].fps, segments=np.array([[40, 40 + len(clips[0].joints)]]),
+                      segment_labels=["kick"]))
+    return train_frames(clips, 30.0, FramesTrainParams(n_states=4, lda_dims=4, mmi_iters=1, bg_components=2)), clips
+
+
+def test_model_round_trip(tiny_model, tmp_path):
+    from streamer.recognise.frames.recognizer import classify
+    from streamer.recognise.model import load_model, model_feature_set, save_model
+    m, clips = tiny_model
+    assert m.has_background and m.classes == ("kick", "punch", "squat")
+    save_model(tmp_path / "f.npz", m)
+    back = load_model(tmp_path / "f.npz")
+    assert model_feature_set(tmp_path / "f.npz") == "frames" and back.feature_set == "frames"
+    for k in ("proj", "means", "var", "transmat", "exitprob", "bg_means", "bg_logw", "weights"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(m, k))
+    assert back.decoder == m.decoder and back.features == m.features and back.fps == m.fps
+    for c in clips[:3]:
+        np.testing.assert_array_equal(classify(back, c.joints)[1], classify(m, c.joints)[1])
+
+
+def test_old_and_foreign_model_versions(tmp_path):
+    from pathlib import Path
+
+    from streamer.recognise.model import Model, load_model
+    default = Path(__file__).resolve().parents[1] / "configs" / "model-default.npz"
+    assert isinstance(load_model(default), Model)            # a version-3 (segment-based) model still loads
+    with np.load(default) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["meta"]))
+    meta["format_version"] = 2
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "old.npz", **arrays)
+    with pytest.raises(ModelError) as e:
+        load_model(tmp_path / "old.npz")
+    msg = str(e.value)
+    assert "format version 2" in msg and "streamer train" in msg and "\n" not in msg
+    with zipfile.ZipFile(tmp_path / "junk.npz", "w") as z:
+        z.writestr("meta.npy", b"nonsense")
+    with pytest.raises(ModelError):
+        load_model(tmp_path / "junk.npz")
+
+
+def test_online_recogniser_labels_a_continuous_clip(tiny_model):
+    from streamer.recognise.frames.recognizer import FramesRecognizer, recognise_stream
+    m, clips = tiny_model
+    cont = clips[-1]
+    finals = recognise_stream(m, np.asarray(cont.joints, np.float64))
+    assert [f.label for f in finals] == ["kick"]
+    s, e = cont.segments[0]
+    assert finals[0].start_frame < e and finals[0].end_frame > s and finals[0].final
+    rec = FramesRecognizer(m, provisional=True)
+    out = []
+    for t, j in enumerate(cont.joints):
+        out += rec.update(j, t, int(t * 1e9 / 30))
+    out += rec.flush()
+    prov = [x for x in out if not x.final]
+    assert prov and all(x.unit_index == finals[0].unit_index for x in prov)
+    assert np.allclose([x.posterior.sum() for x in out], 1.0)
+    # a frame index going back starts a new stream: counted, nothing raised
+    rec.update(cont.joints[0], 0, 0)
+    assert rec.stats["frame_restart"] == 1
+
+
+def test_bad_frames_do_not_break_the_stream(tiny_model):
+    from streamer.recognise.frames.recognizer import FramesRecognizer
+    m, clips = tiny_model
+    rec = FramesRecognizer(m)
+    for t in range(20):                       # nothing seen yet: features of an empty body, no crash
+        rec.update(np.full((16, 3), np.nan), t)
+    for t, j in enumerate(clips[0].joints, start=20):
+        rec.update(j, t)
+    rec.flush()
+    with pytest.raises(ValueError):
+        rec.update(np.zeros((15, 3)), 999)

@@ -54,7 +54,8 @@ class Recognise(Node):
         self.model = load_model(self.p["model"])
         self.frames = getattr(self.model, "feature_set", "") == "frames"
         if self.frames:
-            from streamer.recognise.frames.recognizer import FramesRecognizer, warm_up as frames_warm_up
+            from streamer.recognise.frames.recognizer import FramesRecognizer
+            from streamer.recognise.frames.recognizer import warm_up as frames_warm_up
             if dec not in (None, "connected"):
                 raise ConfigError(f"decoder {dec!r}: a frames model decodes with the connected decoder only",
                                   "leave decoder out, or use a segment-based model")

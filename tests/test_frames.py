@@ -12,8 +12,7 @@ from streamer.errors import ModelError
 from streamer.recognise.frames.baumwelch import fit_class, pooled_variance
 from streamer.recognise.frames.discriminative import mmi
 from streamer.recognise.frames.features import N_FEATURES, FrameFeatures, clip_features
-from streamer.recognise.frames.kernels import (emission_weights, finish, forward_loglik, forward_step, gauss_logb,
-                                               mixture_logb)
+from streamer.recognise.frames.kernels import emission_weights, finish, forward_loglik, forward_step, gauss_logb, mixture_logb
 
 
 def _hmm(rng, n, d):
@@ -33,7 +32,7 @@ def test_forward_matches_hmmlearn_gaussian_hmm_with_tied_diagonal_variances():
     log_trans = np.log(np.stack([m[1] for m in models]))
     log_start = np.log(np.stack([m[0] for m in models]))
     lb = np.empty((T, C * n))
-    for c, (pi, A, mu, var) in enumerate(models):
+    for c, (_, _, mu, var) in enumerate(models):
         wiv, k = emission_weights(var, np.zeros(d, np.int64), np.ones(1))
         for t in range(T):
             gauss_logb(X[t], mu, wiv, k, lb[t, c * n:(c + 1) * n])

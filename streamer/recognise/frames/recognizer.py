@@ -19,9 +19,6 @@ observation z = f · P (per-stream LDA). Two uses:
 """
 from __future__ import annotations
 
-from math import inf
-from math import inf
-from math import inf
 from collections import Counter, deque
 
 import numpy as np

@@ -12,6 +12,12 @@
    that label was emitted − the unit's true end frame (median / p90, frames and seconds), and
    the share of units whose matched final label is correct.
 
+A ``frames`` model (``streamer train``'s default) is benchmarked on what it does live: per frame
+the features, every λ frames the projection, the emissions of every class and background state,
+a Viterbi step of the grammar HMM and the forward step of the open unit
+(:class:`streamer.recognise.frames.recognizer.FramesRecognizer`); the forward comparison is
+against hmmlearn ``GaussianHMM.score`` of the prefix (one class, diagonal covariances).
+
 Last line: ``us_per_frame: A forward_speedup_vs_hmmlearn: B``.
 Usage: ``python tools/bench_recognise.py [--model MODEL] [--units 15]``.
 """
@@ -104,6 +110,69 @@ def bench_latency(model, sessions: int, units: int, seed: int) -> tuple[np.ndarr
     return np.array(lat, float), float(np.mean(ok)) if ok else 0.0
 
 
+def bench_frames(model, units: int, seed: int) -> np.ndarray:
+    from streamer.recognise.frames.recognizer import FramesRecognizer, warm_up
+    from streamer.synth.motion import generate_session, random_performer, random_script
+    rng = np.random.default_rng(seed)
+    m = generate_session(random_script(rng, units), random_performer(rng), rng)
+    J = m.joints + rng.normal(0, 0.002, m.joints.shape)
+    warm_up(model)
+    per = 1e9 / model.fps
+    for _rep in range(2):   # pass 0 warms every code path, pass 1 is timed
+        rec = FramesRecognizer(model, provisional=True)
+        cost = np.empty(m.n_frames)
+        for t in range(m.n_frames):
+            t0 = time.perf_counter_ns()
+            rec.update(J[t], t, int(t * per))
+            cost[t] = time.perf_counter_ns() - t0
+    return cost / 1e3
+
+
+def bench_frames_forward(model, T: int, reps: int) -> tuple[float, float]:
+    from hmmlearn.hmm import GaussianHMM
+
+    from streamer.recognise.frames.model import FramesModel
+    from streamer.recognise.frames.recognizer import FramesForward
+    one = FramesModel(classes=model.classes[:1], fps=model.fps, proj=model.proj, stream_of=model.stream_of,
+                      weights=np.ones_like(model.weights), means=model.means[:1], var=model.var,
+                      startprob=model.startprob[:1], transmat=model.transmat[:1], exitprob=model.exitprob[:1],
+                      bg_means=model.bg_means[:0], bg_logw=model.bg_logw[:0], features=model.features)
+    N = one.n_states
+    Z = np.random.default_rng(1).normal(size=(T, one.means.shape[2])) * np.sqrt(one.var) + one.means[0, 0]
+    A = one.transmat[0] / one.transmat[0].sum(1, keepdims=True)   # hmmlearn has no exit state
+    ref = GaussianHMM(n_components=N, covariance_type="diag", init_params="", params="")
+    ref.startprob_, ref.transmat_, ref.means_, ref.covars_ = one.startprob[0], A, one.means[0], np.tile(one.var, (N, 1))
+    fs = FramesForward(one)
+    fs.update(Z[0])
+    ref.score(Z[:2])
+    ours, theirs = [], []
+    for _ in range(reps):
+        fs.reset()
+        t0 = time.perf_counter_ns()
+        for t in range(T):
+            fs.update(Z[t])
+        ours.append((time.perf_counter_ns() - t0) / T)
+        t0 = time.perf_counter_ns()
+        for t in range(T):
+            ref.score(Z[:t + 1])
+        theirs.append((time.perf_counter_ns() - t0) / T)
+    return float(np.median(ours)) / 1e3, float(np.median(theirs)) / 1e3
+
+
+def main_frames(model, args) -> int:
+    cost = bench_frames(model, args.units, args.seed)
+    lam = model.lam
+    print(f"frames recogniser: {len(cost)} frames at {model.fps:g} fps (observation every {lam}), median "
+          f"{np.median(cost):.1f} µs/frame, p99 {np.percentile(cost, 99):.1f} µs, mean {cost.mean():.1f} µs, "
+          f"observation frames median {np.median(cost[lam - 1::lam]):.1f} µs ({len(model.classes)} classes × "
+          f"{model.n_states} states{' + background' if model.has_background else ''}, {model.means.shape[2]} dims)")
+    ours, theirs = bench_frames_forward(model, args.prefix, 20)
+    print(f"forward per observation: incremental {ours:.2f} µs, hmmlearn GaussianHMM score(prefix) {theirs:.2f} µs "
+          f"(mean over prefixes 1..{args.prefix}, one class)")
+    print(f"us_per_frame: {np.median(cost):.1f} forward_speedup_vs_hmmlearn: {theirs / ours:.1f}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", default="configs/model-default.npz")
@@ -114,6 +183,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from streamer.recognise.model import load_model
     model = load_model(args.model)
+    if getattr(model, "feature_set", "") == "frames":
+        return main_frames(model, args)
     cost, rcost = bench_pipeline(model, args.units, args.seed)
     print(f"segment+recognise: {len(cost)} frames, median {np.median(cost):.1f} µs/frame, "
           f"p99 {np.percentile(cost, 99):.1f} µs, mean {cost.mean():.1f} µs "

@@ -57,7 +57,7 @@ kind = "recognise"
 [nodes.params]
 model = "{model}"
 [nodes.inputs]
-segments = "segment/segments"
+{recognise_input}
 
 [[nodes]]
 id = "monitor"
@@ -96,10 +96,13 @@ def write_config(path: str | Path, recording: str | Path, model: str | Path, *, 
 
     ``recording`` is written as given (relative paths are relative to the config's directory).
     """
+    from streamer.recognise.model import model_feature_set
     path = Path(path)
+    rin = ('joints = "pose/joints"            # a frames model reads the skeletons (the segmenter still runs '
+           'for the view and exports)' if model_feature_set(model) == "frames" else 'segments = "segment/segments"')
     text = CONFIG_TEMPLATE.format(name=name, recording=str(recording), speed=float(speed),
                                   model=Path(model).resolve(), provisional=str(bool(provisional)).lower(),
-                                  ready_timeout_s=ready_timeout_s)
+                                  ready_timeout_s=ready_timeout_s, recognise_input=rin)
     path.write_text(text + ("" if view_port is None else VIEW_TEMPLATE.format(port=int(view_port))))
     return path
 

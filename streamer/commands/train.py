@@ -61,8 +61,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "discrete segment-based HMM/MFS, primitives with the kinematic segment descriptor "
                         "or the seed's plane and [β1 f1 β2 f2] only")
     p.add_argument("--mmi-iters", type=int, default=6, help="frames: MMI iterations (0 = maximum likelihood only)")
+    p.add_argument("--lda-dims", type=int, default=10, help="frames: LDA dimensions per stream (default 10)")
     p.add_argument("--lag", type=int, default=None, help="decision lag of the connected decoder, observations "
-                                                         "(default: frames 4, otherwise 2)")
+                                                         "(default: frames 30 = the bound, otherwise 2)")
     p.add_argument("--plane-fraction", type=float, default=None,
                    help="share of each limb's primitives given to plane clusters (default: per feature set)")
     p.add_argument("--seed", type=int, default=0)
@@ -75,10 +76,11 @@ def run(args: argparse.Namespace) -> int:
     states = args.states if args.states is not None else (16 if frames else 5)
     args.iters = args.iters if args.iters is not None else (15 if frames else 50)
     if not (1 <= states <= 1000 and 0 <= args.iters <= 10_000 and args.lam >= 1 and 0 <= args.mmi_iters <= 1000
-            and (args.lag is None or 0 <= args.lag <= 10_000)):
+            and (args.lag is None or 0 <= args.lag <= 10_000) and 1 <= args.lda_dims <= 1000):
         raise ConfigError(f"--states {states}, --iters {args.iters}, --lambda {args.lam}, --mmi-iters "
                           f"{args.mmi_iters} or --lag {args.lag} out of range",
-                          "use --states 1…1000, --iters 0…10000, --lambda ≥ 1, --mmi-iters 0…1000, --lag 0…10000")
+                          "use --states 1…1000, --iters 0…10000, --lambda ≥ 1, --mmi-iters 0…1000, --lag 0…10000, "
+                          "--lda-dims 1…1000")
     if args.fps is not None and not 1 <= args.fps <= 1000:
         raise ConfigError(f"--fps {args.fps} out of range", "use a frame rate in 1…1000 Hz")
     paths = expand_clip_paths(args.clips)
@@ -118,13 +120,15 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
     from streamer.recognise.frames.recognizer import warm_up
+    from streamer.recognise.frames.model import FRAMES_LAG
     from streamer.recognise.frames.train import FramesTrainParams, train_frames
     if args.decoder != "connected":
         raise ConfigError(f"--decoder {args.decoder} needs a segment-based model",
                           "use --feature-set descriptor or seed with --decoder units")
     warm_up()
-    params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, seed=args.seed)
-    decoder = DecoderParams(lag=4 if args.lag is None else args.lag, min_obs=3)
+    params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, lda_dims=args.lda_dims,
+                               seed=args.seed)
+    decoder = DecoderParams(lag=FRAMES_LAG if args.lag is None else args.lag, min_obs=3)
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""

@@ -3,14 +3,15 @@
 Per frame, in a **body frame**: joints relative to the pelvis, rotated about z so that the
 smoothed across-the-body vector (hips + shoulders, right minus left) is the x axis, divided by
 the running median of the pelvis–neck length (so a child and an adult, or a performer facing
-anywhere, give the same features). Streams (one feature block each, the streams of the HMM):
+anywhere, give the same features). The pelvis height is measured from the floor estimate, the
+running median of the lower foot's height (so the camera's height does not matter). Streams (one feature block each, the streams of the HMM):
 
 =========  ====================================================================================
 ``larm``   elbow and hand, and both relative to the shoulder (12)
 ``rarm``   the same, right (12)
 ``lleg``   knee and foot, and both relative to the hip (12)
 ``rleg``   the same, right (12)
-``torso``  chest, neck, head, pelvis above the lower foot (10) + pelvis velocity in the body frame (3)
+``torso``  chest, neck, head, pelvis height (10) + pelvis velocity in the body frame (3)
 ``hands``  hand − hand, left hand − head, right hand − head (9)
 =========  ====================================================================================
 
@@ -123,7 +124,8 @@ def _push(ring, x, first):
 @njit(cache=True)
 def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, out):
     """One frame → ``out`` (N_FEATURES,). ``j`` (16, 3) metres, NaN = missing; the state arrays
-    (held (16, 3), seen (16,), yaw (2,), sizes (W,), st int64 [frames, sizes filled],
+    (held (16, 3), seen (16,), yaw (2,), sizes (2, W) pelvis–neck lengths and lower-foot heights of
+    the last W frames, st int64 [frames, sizes filled],
     pel0 (6,) last pelvis + accumulated displacement, rings (w, N_RAW)) are updated in place."""
     P, CH, NE, HE, LHIP, RHIP, LSH, RSH, LHA, RHA = (idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6],
                                                      idx[7], idx[8], idx[9])
@@ -152,11 +154,13 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
     ang = np.arctan2(yaw[1], yaw[0])
     c, s = np.cos(-ang), np.sin(-ang)
     # size: running median of the pelvis–neck length
-    W = sizes.shape[0]
+    W = sizes.shape[1]
     d = held[NE] - held[P]
-    sizes[st[1] % W] = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    sizes[0, st[1] % W] = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    sizes[1, st[1] % W] = min(held[idx[10], 2], held[idx[11], 2])    # the lower foot
     st[1] += 1
-    size = max(np.median(sizes[:min(st[1], W)]), MIN_SIZE_M)
+    size = max(np.median(sizes[0, :min(st[1], W)]), MIN_SIZE_M)
+    floor = np.median(sizes[1, :min(st[1], W)])
     x = np.empty((j.shape[0], 3))
     for k in range(j.shape[0]):
         dx, dy = held[k, 0] - held[P, 0], held[k, 1] - held[P, 1]
@@ -182,7 +186,7 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
     for q in (CH, NE, HE):
         raw[col:col + 3] = x[q]
         col += 3
-    raw[col] = (held[P, 2] - min(held[idx[10], 2], held[idx[11], 2])) / size    # pelvis above the lower foot
+    raw[col] = (held[P, 2] - floor) / size    # pelvis height above the floor estimate
     col += 1
     raw[col:col + 3] = x[LHA] - x[RHA]
     raw[col + 3:col + 6] = x[LHA] - x[HE]
@@ -233,7 +237,7 @@ class FrameFeatures:
         self.held = np.zeros((N_JOINTS, 3))
         self.seen = np.zeros(N_JOINTS, np.bool_)
         self.yaw = np.zeros(2)
-        self.sizes = np.zeros(self.size_w)
+        self.sizes = np.zeros((2, self.size_w))
         self.st = np.zeros(2, np.int64)
         self.pel0 = np.zeros(6)
         self.ring_r = np.zeros((self.w, N_RAW))

@@ -16,6 +16,9 @@ from streamer.skeleton import JOINT_NAMES
 
 #: default stream weights (hands counted twice: validated on MSR/HDM05 training folds)
 DEFAULT_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 2.0)
+#: default decision-lag bound of the frames decoder, observations (2 s at 15 Hz; decisions come as
+#: soon as the surviving Viterbi paths agree, usually much earlier)
+FRAMES_LAG = 30
 ARRAYS = ("proj", "stream_of", "weights", "means", "var", "startprob", "transmat", "exitprob",
           "bg_means", "bg_logw")
 
@@ -45,7 +48,7 @@ class FramesModel:
     bg_logw: np.ndarray
     bg_exit: float = 0.05
     features: FeatureParams = field(default_factory=FeatureParams)
-    decoder: DecoderParams = field(default_factory=lambda: DecoderParams(lag=4, min_obs=3))
+    decoder: DecoderParams = field(default_factory=lambda: DecoderParams(lag=FRAMES_LAG, min_obs=3))
     train_params: dict = field(default_factory=dict)
     joint_names: tuple[str, ...] = JOINT_NAMES
     feature_set: str = "frames"

@@ -114,7 +114,8 @@ class FramesDecoder(ConnectedDecoder):
         M = C * N + B
         self.n_states = N
         entry = np.zeros(M)
-        entry[np.arange(C) * N] = np.exp(-float(self.p.switch_penalty))   # uniform class grammar
+        first = np.arange(C) * N + np.argmax(m.startprob, 1)               # each class's first state
+        entry[first] = np.exp(-float(self.p.switch_penalty))               # uniform class grammar
         if B:
             entry[C * N] = 1.0
         entry /= entry.sum()
@@ -127,7 +128,7 @@ class FramesDecoder(ConnectedDecoder):
             exits[sl] = m.exitprob[c]
         if B:
             A[C * N, C * N] = 1.0 - m.bg_exit
-            A[C * N, np.arange(C) * N] = m.bg_exit / C
+            A[C * N, first] = m.bg_exit / C
             exits[C * N] = 1.0
         A /= A.sum(1, keepdims=True)
         self._tmp = np.zeros(max(1, len(m.bg_logw)))

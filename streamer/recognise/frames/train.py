@@ -20,10 +20,10 @@ import numpy as np
 
 from streamer.errors import SchemaError
 from streamer.io.clips import Clip, clip_units, resample
-from streamer.recognise.frames.baumwelch import fit_class, fit_mixture, pooled_variance
+from streamer.recognise.frames.baumwelch import ClassHMM, fit_class, fit_mixture, pooled_variance
 from streamer.recognise.frames.discriminative import mmi, stream_lda
 from streamer.recognise.frames.features import FeatureParams, clip_features, observation_frames, stream_columns
-from streamer.recognise.frames.model import DEFAULT_WEIGHTS, FramesModel
+from streamer.recognise.frames.model import DEFAULT_WEIGHTS, FRAMES_LAG, FramesModel
 from streamer.recognise.params import DecoderParams
 
 log = logging.getLogger(__name__)
@@ -76,10 +76,38 @@ def training_data(clips: list[Clip], fps: float, fp: FeatureParams):
     return seqs, (np.concatenate(bg) if bg else np.zeros((0, X.shape[1] if clips else 0)))
 
 
-def _fit_all(seqs, p: FramesTrainParams, floor):
-    hmms = {c: fit_class(s, p.n_states, floor, n_iter=p.n_iter) for c, s in seqs.items()}
+def _fit_all(seqs, p: FramesTrainParams):
+    """Per class: Baum-Welch with per-state variances (floored at ``var_floor`` × the class's
+    own variance), then again with the variances pooled over every state of every class."""
+    floor = {c: p.var_floor * (np.concatenate(s).var(0) + 1e-9) for c, s in seqs.items()}
+    n = {c: class_states(s, p.n_states) for c, s in seqs.items()}
+    hmms = {c: fit_class(s, n[c], floor[c], n_iter=p.n_iter) for c, s in seqs.items()}
     pooled = pooled_variance(list(hmms.values()))
-    return {c: fit_class(s, p.n_states, floor, pooled, n_iter=p.n_iter) for c, s in seqs.items()}, pooled
+    return {c: fit_class(s, n[c], floor[c], pooled, n_iter=p.n_iter) for c, s in seqs.items()}, pooled
+
+
+def class_states(seqs: list[np.ndarray], n_states: int) -> int:
+    """States of a class's chain: ``n_states``, fewer when the class's sequences are short (a
+    left-to-right chain without skips cannot produce a sequence shorter than itself): at most
+    the 10th percentile of their lengths, at least 3."""
+    return int(np.clip(np.percentile([len(x) for x in seqs], 10), 3, n_states))
+
+
+def padded(h, N: int) -> ClassHMM:
+    """``h`` as an N-state chain: unreachable states in front (the last state stays N − 1, where
+    every class ends)."""
+    k = N - h.n_states
+    if k == 0:
+        return h
+    A = np.zeros((N, N))
+    A[k:, k:] = h.transmat
+    A[np.arange(k), np.arange(k)] = 1.0        # never entered
+    pi = np.zeros(N)
+    pi[k:] = h.startprob
+
+    def pad(a):
+        return np.concatenate([np.repeat(a[:1], k, 0), a])
+    return ClassHMM(pad(h.means), pad(h.var), A, np.concatenate([np.zeros(k), h.exitprob]), pi)
 
 
 def train_frames(clips: list[Clip], fps: float, params: FramesTrainParams | None = None,
@@ -96,14 +124,14 @@ def train_frames(clips: list[Clip], fps: float, params: FramesTrainParams | None
     classes = tuple(sorted(seqs))
     X = np.concatenate([x for c in classes for x in seqs[c]])
     say(f"Baum-Welch, {len(classes)} classes, {sum(map(len, seqs.values()))} units")
-    hmms, _ = _fit_all(seqs, p, p.var_floor * (X.var(0) + 1e-9))
+    hmms, _ = _fit_all(seqs, p)
     say("per-stream LDA")
     P = stream_lda(seqs, hmms, stream_columns(), p.lda_dims, extra=bg)
     seqs = {c: [x @ P for x in v] for c, v in seqs.items()}
     bg = bg @ P
     Z = X @ P
     say("Baum-Welch in the projection")
-    hmms, pooled = _fit_all(seqs, p, p.var_floor * (Z.var(0) + 1e-9))
+    hmms, pooled = _fit_all(seqs, p)
     widths = [int((np.abs(P[cols]).sum(0) > 0).sum()) for cols in stream_columns()]
     stream_of = np.repeat(np.arange(len(widths)), widths)
     weights = np.asarray(p.weights, np.float64)
@@ -114,10 +142,10 @@ def train_frames(clips: list[Clip], fps: float, params: FramesTrainParams | None
         bg_means, bg_logw = fit_mixture(bg, p.bg_components, pooled, seed=p.seed)
     else:
         bg_means, bg_logw = np.zeros((0, Z.shape[1])), np.zeros(0)
-    hs = [hmms[c] for c in classes]
+    hs = [padded(hmms[c], p.n_states) for c in classes]
     return FramesModel(classes=classes, fps=float(fps), proj=P, stream_of=stream_of, weights=weights,
                        means=np.stack([h.means for h in hs]), var=pooled,
                        startprob=np.stack([h.startprob for h in hs]), transmat=np.stack([h.transmat for h in hs]),
                        exitprob=np.stack([h.exitprob for h in hs]), bg_means=bg_means, bg_logw=bg_logw,
-                       features=fp, decoder=decoder or DecoderParams(lag=4, min_obs=3),
+                       features=fp, decoder=decoder or DecoderParams(lag=FRAMES_LAG, min_obs=3),
                        train_params={**p.to_dict(), "feature_set": "frames", "n_bg_obs": int(len(bg))})

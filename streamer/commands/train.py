@@ -119,8 +119,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
-    from streamer.recognise.frames.recognizer import warm_up
     from streamer.recognise.frames.model import FRAMES_LAG
+    from streamer.recognise.frames.recognizer import warm_up
     from streamer.recognise.frames.train import FramesTrainParams, train_frames
     if args.decoder != "connected":
         raise ConfigError(f"--decoder {args.decoder} needs a segment-based model",

@@ -4,7 +4,8 @@ Per frame, in a **body frame**: joints relative to the pelvis, rotated about z s
 smoothed across-the-body vector (hips + shoulders, right minus left) is the x axis, divided by
 the running median of the pelvis–neck length (so a child and an adult, or a performer facing
 anywhere, give the same features). The pelvis height is measured from the floor estimate, the
-running median of the lower foot's height (so the camera's height does not matter). Streams (one feature block each, the streams of the HMM):
+running median of the lower foot's height (so the camera's height does not matter).
+Streams (one feature block each, the streams of the HMM):
 
 =========  ====================================================================================
 ``larm``   elbow and hand, and both relative to the shoulder (12)

@@ -231,3 +231,21 @@ def test_bad_frames_do_not_break_the_stream(tiny_model):
     rec.flush()
     with pytest.raises(ValueError):
         rec.update(np.zeros((15, 3)), 999)
+
+
+def test_lost_frames_are_interpolated(tiny_model):
+    from streamer.recognise.frames.recognizer import FramesRecognizer
+    m, clips = tiny_model
+    j = np.asarray(clips[-1].joints, np.float64)
+    keep = [t for t in range(len(j)) if t % 7 != 3]
+    gappy = FramesRecognizer(m, provisional=True)
+    out = [x for t in keep for x in gappy.update(j[t], t, t * 1000)]
+    full = j.copy()
+    for t in range(len(j)):
+        if t % 7 == 3 and 0 < t < len(j) - 1:
+            full[t] = 0.5 * (j[t - 1] + j[t + 1])
+    ref = FramesRecognizer(m, provisional=True)
+    expect = [x for t in range(keep[-1] + 1) for x in ref.update(full[t], t, t * 1000)]
+    assert gappy.stats["interpolated_frames"] == sum(1 for t in range(keep[-1]) if t % 7 == 3)
+    assert [(x.start_frame, x.end_frame, x.label, x.final) for x in out] == \
+        [(x.start_frame, x.end_frame, x.label, x.final) for x in expect]

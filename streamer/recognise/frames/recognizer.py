@@ -208,8 +208,9 @@ class FramesRecognizer:
 
     ``joints`` (16, 3) metres (NaN = missing) at the model's fps, ``frame`` its index in the
     stream. A frame index that goes back, or jumps more than :data:`MAX_JUMP_S` ahead, starts a
-    new stream (the open unit is closed; counted ``frame_restart`` / ``frame_jumps``); skipped
-    frames are counted ``frame_gaps``. ``stats``: the node's counter.
+    new stream (the open unit is closed; counted ``frame_restart`` / ``frame_jumps``); frames
+    skipped upstream (``frame_gaps``) are interpolated between their neighbours
+    (``interpolated_frames``; a joint missing in either is missing). ``stats``: the node's counter.
     """
 
     def __init__(self, model: FramesModel, params: DecoderParams | None = None, *, provisional: bool = True,
@@ -235,6 +236,7 @@ class FramesRecognizer:
     def update(self, joints: np.ndarray, frame: int, stamp_ns: int = 0) -> list[ActionLabel]:
         out: list[ActionLabel] = []
         frame = int(frame)
+        j = np.asarray(joints, np.float64).reshape(16, 3)
         if self.last_frame is not None:
             step = frame - self.last_frame
             if step <= 0 or step > self.max_jump:
@@ -243,14 +245,23 @@ class FramesRecognizer:
                 index = self.dec.unit_index
                 self.reset()
                 self.dec.unit_index = index       # unit indices keep increasing
-            elif step > 1:
-                self.stats["frame_gaps"] += 1
-        self.last_frame = frame
-        z = self.feat.update(joints)
-        self.dec.ref, self.dec.stamp = (frame, int(stamp_ns)), int(stamp_ns)
+            elif step > 1:                        # frames lost upstream: interpolate them (causal: the
+                self.stats["frame_gaps"] += 1     # new frame is here), so the time base stays true
+                self.stats["interpolated_frames"] += step - 1
+                per = (int(stamp_ns) - self.last_stamp) / step
+                for k in range(1, step):
+                    w = k / step
+                    out += self._frame((1 - w) * self.last_joints + w * j, self.last_frame + k,
+                                       int(self.last_stamp + k * per))
+        return out + self._frame(j, frame, int(stamp_ns))
+
+    def _frame(self, j: np.ndarray, frame: int, stamp_ns: int) -> list[ActionLabel]:
+        self.last_frame, self.last_stamp, self.last_joints = frame, stamp_ns, j
+        z = self.feat.update(j)
+        self.dec.ref, self.dec.stamp = (frame, stamp_ns), stamp_ns
         if self.feat.n_frames % self.lam == 0:
-            out += self.dec.obs(frame - self.lam + 1, z @ self.model.proj)
-        return out
+            return self.dec.obs(frame - self.lam + 1, z @ self.model.proj)
+        return []
 
     def flush(self) -> list[ActionLabel]:
         return self.dec.flush()

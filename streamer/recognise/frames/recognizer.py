@@ -11,15 +11,18 @@ observation z = f · P (per-stream LDA). Two uses:
   class's states plus one background state (a Gaussian mixture learnt from unlabelled/idle
   frames), with a uniform class grammar: a class exits from its last state (trained exit
   probability) into the first state of any class or the background with equal weight; the
-  background stays with 1 − ``bg_exit`` and leaves into any class with equal weight. Fixed-lag
-  Viterbi (``lag`` observations) decides the path; a unit = a run of one class's states; the
-  incremental forward algorithm scores the open unit under every class (provisional labels
-  with posteriors as it grows); the final label is published when the decided path enters the
-  class's last state (``early_final``) or leaves the class, so its lag is bounded.
+  background stays with 1 − ``bg_exit`` and leaves into any class with equal weight. One
+  Viterbi step per observation; a step is committed as soon as every surviving path (within
+  :data:`BEAM` of the best) agrees on it — the decision full Viterbi would take — and at the
+  latest ``lag`` observations later (the bound on the decision lag). A unit = a run of one
+  class's committed states; the incremental forward algorithm scores the open unit under
+  every class (provisional labels with posteriors as it grows); its final label is published
+  when the committed path enters the class's last state (``early_final``). A unit whose path
+  never reached its last state (an abandoned start) gets no label (``incomplete_units``).
 """
 from __future__ import annotations
 
-from collections import Counter, deque
+from collections import Counter
 
 import numpy as np
 
@@ -32,8 +35,6 @@ from streamer.recognise.frames.model import FramesModel
 from streamer.recognise.grammar import viterbi_step
 from streamer.recognise.params import DecoderParams
 
-#: log-cost of leaving the committed path for a fresh unit (see FramesDecoder.decide)
-ESCAPE = None
 #: survivors of the Viterbi search: states within this many nats of the best
 BEAM = 200.0
 #: a frame more than this many seconds after the last one starts a new stream
@@ -137,9 +138,7 @@ class FramesDecoder(ConnectedDecoder):
 
     def restart(self) -> None:
         super().restart()
-        self.lbs: deque = deque()     # emissions of the buffered steps
-        self.escape = ESCAPE
-        self.complete = False
+        self.complete = False         # the open unit's committed path reached its last state
 
     def obs(self, t: int, z: np.ndarray) -> list[ActionLabel]:
         """One observation: a Viterbi step, then commit every buffered step on which all
@@ -180,27 +179,15 @@ class FramesDecoder(ConnectedDecoder):
 
     def emissions(self, z: np.ndarray, out: np.ndarray) -> None:
         super_emissions(self.model, self.n_class_states, self._tmp, z, out)
-        self.lbs.append(out.copy())
 
     def decide(self, final_flush: bool = False, end_state: int | None = None) -> list[ActionLabel]:
-        """Commit the oldest buffered step (as :class:`ConnectedDecoder`), then re-run the
-        buffered Viterbi steps from the committed state only, so every later decision
-        continues the committed path: the committed states form one path of the grammar HMM
-        and a class's run is never cut into fragments when the best path flips between
-        rivals within the lag."""
+        """Commit the oldest buffered step (as :class:`ConnectedDecoder`); note whether the open
+        unit reached its class's last state."""
         out = super().decide(final_flush, end_state)
-        self.lbs.popleft()
         N = self.n_states
         if 0 <= self.decided < self.n_class_states and self.decided % N == N - 1:
             self.complete = True
-        if self.escape is not None and self.decided >= 0 and not final_flush:
-            d = self.log_start - self.escape     # abandon the committed path: a new unit, at a cost
-            d[self.decided] = 0.0
-            for (_, _, back), lb in zip(self.backs, self.lbs):
-                viterbi_step(d, self.log_trans, self.log_start, lb, False, back)
-            self.delta[:] = d
         return out
-
 
 
 class FramesRecognizer:

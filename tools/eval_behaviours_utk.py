@@ -19,7 +19,8 @@ on the true units for reference; the command that mines the test fold.
 Defaults (chosen on the validation fold, as for the synthetic check): runs of one label fused
 (walk, waveHands and clapHands come per cycle), units with a posterior < 0.99 of their own label
 left out, up to 60 s of still time between units (the true units need it: subjects walk back
-and wait between the actions), support half of the recordings.
+and wait between the actions), support 40 % of the recordings (0.5 with the segment-based recogniser;
+the frames recogniser's labels: validation P 0.818 R 0.750 at 0.4 against 0.765 / 0.542 at 0.5).
 
 Last line: ``utk_precision: P utk_recall: R`` (test fold).
 
@@ -30,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -38,13 +40,16 @@ from streamer.behaviours.mine import MineParams, mine
 from streamer.behaviours.score import pattern_scores, true_order_patterns
 from streamer.behaviours.timeline import load_timelines
 from streamer.codec import to_jsonable
-from streamer.io.clips import load_clip
+from streamer.io.clips import clip_units, load_clip, resample
 from streamer.recognise.evaluation import match_units
+from streamer.recognise.frames.recognizer import recognise_stream
 from streamer.recognise.model import load_model
 from streamer.recognise.recognizer import Recognizer
 from streamer.recognise.training import segment
 
 ORDER = ["walk", "sitDown", "standUp", "pickUp", "carry", "throw", "push", "pull", "waveHands", "clapHands"]
+#: the frames recogniser's settings for UTKinect (docs/real-data.md: chosen on its validation folds)
+UTK_TRAIN_ARGS = "--states 12 --lda-dims 8 --mmi-iters 0"
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "utkinect-action3d" / "joints"
 
 
@@ -64,14 +69,18 @@ def label_fold(model_path: Path, clips: list[Path], out: Path) -> tuple[int, int
     correct = total = 0
     for c in clips:
         clip = load_clip(c)
-        sc = segment(clip, model.fps)
-        rec = Recognizer(model, provisional=False)
-        labels = [lab for s in sc.segments for lab in rec.update(s)] + rec.flush()
-        finals = [lab for lab in labels if lab.final]
+        if getattr(model, "feature_set", "") == "frames":    # streamed frame by frame, as the node does
+            j = resample(clip.joints, clip.fps, model.fps)
+            truth, finals = clip_units(clip, model.fps, len(j)), recognise_stream(model, j)
+        else:
+            sc = segment(clip, model.fps)
+            rec = Recognizer(model, provisional=False)
+            labels = [lab for s in sc.segments for lab in rec.update(s)] + rec.flush()
+            truth, finals = sc.truth, [lab for lab in labels if lab.final]
         with open(out / (c.stem + ".jsonl"), "w") as f:
             for lab in finals:
                 f.write(json.dumps({"topic": "recognise/labels", **to_jsonable(lab)}) + "\n")
-        s = match_units(sc.truth, [(lab.start_frame, lab.end_frame, lab.label) for lab in finals])
+        s = match_units(truth, [(lab.start_frame, lab.end_frame, lab.label) for lab in finals])
         correct, total = correct + s.correct, total + s.n
     return correct, total
 
@@ -92,12 +101,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--data", default=str(DATA), help="UTKinect joints folder (joints_sNN_eMM.txt, actionLabel.txt)")
     ap.add_argument("--dir", required=True, help="work folder (clips, models, labels; reused when present)")
-    ap.add_argument("--support", type=float, default=0.5, help="mining support (default: half of the recordings)")
+    ap.add_argument("--support", type=float, default=0.4, help="mining support (default: 40 %% of the recordings)")
     ap.add_argument("--max-gap", type=float, default=60.0,
                     help="still time allowed between units, s (default 60: the true order needs ~50 s on validation)")
     ap.add_argument("--max-skip", type=int, default=0)
     ap.add_argument("--min-duration", type=float, default=0.0)
     ap.add_argument("--min-confidence", type=float, default=0.99)
+    ap.add_argument("--train-args", default=UTK_TRAIN_ARGS,
+                    help=f"options for streamer train (default: {UTK_TRAIN_ARGS!r}, chosen on UTKinect's validation folds)")
     ap.add_argument("--no-merge-repeats", dest="merge_repeats", action="store_false")
     a = ap.parse_args(argv)
     if not Path(a.data).is_dir():
@@ -113,7 +124,7 @@ def main(argv=None) -> int:
         m = work / f"model_{name}.npz"
         if not m.is_file():
             print(f"training {m.name} on the {name} subjects ({len(fc)} recordings) ...", flush=True)
-            cli("train", "--clips", *map(str, fc), "--out", str(m))
+            cli("train", "--clips", *map(str, fc), "--out", str(m), *shlex.split(a.train_args))
     p = MineParams(min_support=a.support, max_gap_s=a.max_gap, max_skip=a.max_skip, min_length=2, max_length=4,
                    min_duration_s=a.min_duration, min_confidence=a.min_confidence, merge_repeats=a.merge_repeats)
     ref = true_order_patterns(ORDER, 2, 4, a.max_skip)

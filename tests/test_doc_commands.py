@@ -1,0 +1,172 @@
+"""Every command the README and docs/*.md show still parses: a `streamer` sub-command (and
+sub-sub-command) that exists, flags it accepts with values of the right type and choice, and
+`python tools/X.py` tools that import and accept their documented options. Cheap (no command is
+run); it catches docs drifting from the code the day the code changes."""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib.util
+import io
+import re
+import shlex
+import sys
+from pathlib import Path
+
+import pytest
+
+from streamer.cli import build_parser
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+#: a command's first words: what a reader types (the venv prefix and `time` are not the command)
+_LEAD = re.compile(r"^(?:time\s+)?(?:\.venv/bin/)?(?=streamer\s|python\s+tools/)")
+_INLINE = re.compile(r"`((?:time\s+)?(?:streamer [a-z]|python tools/)[^`]*)`")
+#: placeholders of a schematic command (`streamer label … --timeline t.png`): check names only
+_PLACEHOLDER = ("…", "...")
+
+
+def doc_commands() -> list[tuple[str, str, bool]]:
+    """(where, command, full) for every command in the docs; ``full`` = a fenced ``bash`` line
+    (parsed completely), otherwise a command named in prose or a table (names checked)."""
+    out = []
+    for f in DOCS:
+        lines = f.read_text(encoding="utf-8").splitlines()
+        fence, pending = None, ""
+        for n, line in enumerate(lines, 1):
+            m = re.match(r"\s*```(\w*)", line)
+            if m:
+                fence = None if fence is not None else m.group(1)
+                continue
+            where = f"{f.relative_to(REPO)}:{n}"
+            if fence == "bash":
+                text = pending + line.strip()
+                if text.endswith("\\"):
+                    pending = text[:-1] + " "
+                    continue
+                pending = ""
+                for part in re.split(r"\s*&&\s*", _strip_comment(text)):
+                    part = _LEAD.sub("", part.strip())
+                    if part.startswith(("streamer ", "python tools/")):
+                        out.append((where, part, True))
+            elif fence is None:
+                for c in _INLINE.findall(line):
+                    out.append((where, _LEAD.sub("", c.split(" | ")[0].strip()), False))
+    return out
+
+
+def _strip_comment(text: str) -> str:
+    lex = shlex.shlex(text, posix=True, punctuation_chars=False)
+    lex.whitespace_split, lex.commenters = True, "#"
+    return " ".join(shlex.quote(t) if t != "&&" else t for t in lex)
+
+
+def _variants(tokens: list[str]) -> list[list[str]]:
+    """`--dataset msr|hdm05|utkinect`, `import-clips msr|utkinect …`: one command per choice."""
+    for i, t in enumerate(tokens):
+        if "|" in t and not t.startswith("-"):
+            return [v for c in t.split("|") for v in _variants(tokens[:i] + [c] + tokens[i + 1:])]
+    return [tokens]
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str]) -> str:
+    """'' if ``parser`` accepts ``argv``, else argparse's complaint."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            parser.parse_args(argv)
+        except SystemExit as e:
+            return err.getvalue().strip().splitlines()[-1] if e.code else ""
+    return ""
+
+
+def _options(parser: argparse.ArgumentParser) -> tuple[set[str], dict[str, argparse.ArgumentParser]]:
+    opts = set(parser._option_string_actions)
+    subs = next((a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction)), {})
+    return opts, subs
+
+
+def _check_names(parser: argparse.ArgumentParser, tokens: list[str]) -> list[str]:
+    """Sub-commands and option names only (a schematic or a fragment of a command line)."""
+    opts, subs = _options(parser)
+    problems = []
+    if subs:
+        if not tokens or tokens[0] not in subs:
+            return [f"no sub-command {tokens[0] if tokens else ''!r} (has {', '.join(subs)})"]
+        opts, subsubs = _options(subs[tokens[0]])
+        if subsubs and len(tokens) > 1 and not tokens[1].startswith("-") and tokens[1] not in _PLACEHOLDER:
+            if tokens[1] not in subsubs:
+                return [f"{tokens[0]}: no sub-command {tokens[1]!r} (has {', '.join(subsubs)})"]
+            opts, _ = _options(subsubs[tokens[1]])
+    return problems + [f"unknown option {t.split('=')[0]}" for t in tokens
+                       if t.startswith("-") and t.split("=")[0] not in opts]
+
+
+class _Parsed(Exception):
+    pass
+
+
+def tool_parser(script: str) -> argparse.ArgumentParser:
+    """The argparse parser a tool's ``main()`` builds (the tool is imported, not run: its
+    ``parse_args`` is stopped before it does anything)."""
+    path = REPO / script
+    assert path.is_file(), f"{script} does not exist"
+    name = f"_doc_tool_{path.stem}"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        try:
+            spec.loader.exec_module(mod)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    mod = sys.modules[name]
+    seen = []
+
+    def stop(self, *a, **k):
+        seen.append(self)
+        raise _Parsed
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(argparse.ArgumentParser, "parse_args", stop)
+        mp.setattr(sys, "argv", [str(path)])
+        with pytest.raises(_Parsed):
+            mod.main()
+    return seen[0]
+
+
+COMMANDS = doc_commands()
+
+
+def test_the_docs_show_commands():
+    """The extractor finds what is there (a broken regex would make every other test vacuous)."""
+    cmds = [c for _, c, _ in COMMANDS]
+    assert len(COMMANDS) > 80
+    assert any(c.startswith("streamer demo") for c in cmds) and any(c.startswith("python tools/") for c in cmds)
+    assert "streamer calibrate --videos cam0.mp4 cam1.mp4 --board charuco --columns 5 --rows 7 --square-m 0.04 " \
+           "--marker-m 0.03 --world camera0-level --out configs/calibration.toml" in cmds   # a continued line
+
+
+def test_a_wrong_flag_is_caught():
+    """The checks can fail: a flag, a choice and a sub-command the CLI lacks."""
+    assert _parse(build_parser(["train"]), ["train", "--clips", "d", "--out", "m.npz", "--no-such"])
+    assert _parse(build_parser(["calibrate"]), ["calibrate", "--videos", "a", "--board", "hexagon", "--out", "x"])
+    assert _check_names(build_parser(), ["behaviours", "mien"])
+    assert _check_names(build_parser(), ["trian", "--clips"])
+
+
+@pytest.mark.parametrize("where,command,full", COMMANDS, ids=[f"{w} {c[:50]}" for w, c, _ in COMMANDS])
+def test_documented_command_parses(where, command, full):
+    tokens = shlex.split(command)
+    if tokens[0] == "streamer":
+        argvs, parser_of = _variants(tokens[1:]), build_parser
+    else:
+        parser = tool_parser(tokens[1])
+        argvs, parser_of = _variants(tokens[2:]), lambda argv: parser
+    for argv in argvs:
+        if full and not any(p in t for t in argv for p in _PLACEHOLDER):
+            problem = _parse(parser_of(argv), argv)
+        else:
+            problem = "; ".join(_check_names(parser_of(argv), argv))
+        assert not problem, f"{where}: `{command}`: {problem}"

@@ -144,8 +144,23 @@ def test_the_docs_show_commands():
     cmds = [c for _, c, _ in COMMANDS]
     assert len(COMMANDS) > 80
     assert any(c.startswith("streamer demo") for c in cmds) and any(c.startswith("python tools/") for c in cmds)
-    assert "streamer calibrate --videos cam0.mp4 cam1.mp4 --board charuco --columns 5 --rows 7 --square-m 0.04 " \
-           "--marker-m 0.03 --world camera0-level --out configs/calibration.toml" in cmds   # a continued line
+    assert any(c.startswith("streamer calibrate --videos") and c.endswith("--out configs/calibration.toml")
+               for c in cmds)                                                              # a continued line
+
+
+def test_the_calibrate_commands_name_the_board_streamer_markers_prints():
+    """A reader prints the sheet, then copies the calibrate line: its board must be the sheet's."""
+    d = build_parser(["markers"]).parse_args(["markers", "--out", "x.pdf"])
+    board = {"--columns": d.board_columns, "--rows": d.board_rows, "--square-m": d.board_square_m,
+             "--marker-m": d.board_marker_m}
+    checked = 0
+    for where, c, _ in COMMANDS:
+        if c.startswith("streamer calibrate") and "--out configs/calibration.toml" in c:
+            toks = shlex.split(c)
+            got = {k: float(toks[toks.index(k) + 1]) for k in board if k in toks}
+            assert got == {k: float(v) for k, v in board.items()}, f"{where}: `{c}`"
+            checked += 1
+    assert checked >= 3
 
 
 def test_a_wrong_flag_is_caught():

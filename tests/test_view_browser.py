@@ -128,7 +128,9 @@ def test_page_keeps_up_at_30_fps_for_a_minute_without_growing(live):
     assert len(stamps) >= 0.8 * published, result                  # the page drew (nearly) every frame
     assert np.median(lags) < 250 and np.median(lat) < 250, result  # and stayed with the newest one
     assert heap1 - heap0 < max(1 << 20, heap0 // 4), result        # no growth beyond noise (after GC)
-    assert dom1 - dom0 <= 20, result                            # no DOM growth (a few text nodes come and go)
+    # no DOM growth: a leak of one node per drawn frame adds ~1,800; text nodes replaced by each
+    # update come and go (±40 seen under load, before the collector has run)
+    assert dom1 - dom0 <= 100, result
     assert not live.errors
 
 

@@ -45,6 +45,7 @@ from streamer.commands.demo import write_config  # noqa: E402
 from streamer.config import load_pipeline  # noqa: E402
 from streamer.messages import Heartbeat, LimbSegment  # noqa: E402
 from streamer.runtime import transport  # noqa: E402
+from streamer.runtime.bindings import lossless_topic  # noqa: E402
 from streamer.runtime.launch import Launcher  # noqa: E402
 from streamer.runtime.plan import validate  # noqa: E402
 
@@ -64,9 +65,13 @@ topics = ["pose/joints", "segment/segments", "recognise/labels", "inject/out"]
 """
 
 
+#: the wire name the recorder reads ``inject/out`` on (an `all` input: the private lossless name)
+WIRE = lossless_topic("inject/out").encode()
+
+
 def _bad_messages(rng: random.Random) -> list[list[bytes]]:
     """One malformed message of each of 13 kinds on inject/out (each is counted bad_<reason>)."""
-    t = b"inject/out"
+    t = WIRE
     good = codec.encode_message("inject/out", make_record("joints", 0, time.time_ns()), seq=0)
     hdr, body = msgpack.unpackb(good[1]), msgpack.unpackb(good[2], raw=False)
 
@@ -109,7 +114,7 @@ class Injector(threading.Thread):
     def _service(self, wait_ms: int = 0) -> None:
         while self.sock.poll(wait_ms):
             msg = self.sock.recv()
-            if msg == b"\x01inject/out":
+            if msg == b"\x01" + WIRE:      # the recorder (an `all` consumer) reads the private name
                 self.subs += 1
             wait_ms = 0
 
@@ -120,8 +125,8 @@ class Injector(threading.Thread):
             if not self.subs:
                 continue
             now = time.monotonic()
-            self.sock.send_multipart(codec.encode_message("inject/out", make_record("joints", self.sent, time.time_ns()),
-                                                          seq=self.sent))
+            self.sock.send_multipart([WIRE, *codec.encode_message(
+                "inject/out", make_record("joints", self.sent, time.time_ns()), seq=self.sent)[1:]])
             self.sent += 1
             if now >= next_bad:
                 next_bad = now + self.rng.uniform(0.5, 1.5) * self.bad_s
@@ -131,7 +136,7 @@ class Injector(threading.Thread):
                 next_big = now + self.rng.uniform(0.5, 1.5) * self.big_s
                 subs = self.subs
                 frames = codec.encode_message("inject/out", make_record("joints", 0, time.time_ns()), seq=self.sent)
-                self.sock.send_multipart([frames[0], frames[1], frames[2] + bytes(65 << 20)])
+                self.sock.send_multipart([WIRE, frames[1], frames[2] + bytes(65 << 20)])
                 self.big += 1
                 deadline = time.monotonic() + 30
                 while self.subs == subs and time.monotonic() < deadline and not self.stop.is_set():
@@ -332,7 +337,7 @@ def _report(a, injector, stats, rss, t_ref, kills, stops, restarts, work) -> int
     lost = _lost(stats)
     counted = (stats.keys("rec", "bad_") == injector.bad + injector.big
                and stats.total("rec", "bad_cut_oversize") == injector.big)
-    ok = lost == 0 and counted and growth < 10.0
+    ok = lost == 0 and counted and injector.bad > 0 and growth < 10.0   # a soak that injected nothing proves nothing
     print(f"{'OK' if ok else 'FAILED'}: every injected fault counted: {counted}")
     print(f"lost: {lost} restarts: {restarts} rss_growth_pct: {growth:.1f}")
     return 0 if ok else 1

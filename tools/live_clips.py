@@ -12,6 +12,7 @@ import itertools
 import re
 from pathlib import Path
 
+from streamer.commands.demo import recognise_input
 from streamer.recognise.evaluation import format_summary, match_units
 
 CLIPS_CONFIG = """\
@@ -54,10 +55,8 @@ score = true
 labels = "recognise/labels"
 truth = "clips/units"
 """
-#: what the harness subscribes to. Not the clips node's own outputs: a source waits for as many
-#: subscribers of each lossless topic as it has in-pipeline consumers, and an outside subscriber
-#: counted among them would let it start before the segment / monitor node has subscribed (their
-#: first records lost). The truth is known offline; the latency is the monitor's.
+#: what the harness subscribes to (lossily, as any outside program: it never holds the pipeline
+#: back). The truth is known offline; the latency is the monitor's.
 TOPICS = ["recognise/labels", "segment/segments", "clips/heartbeat", "segment/heartbeat",
           "recognise/heartbeat", "monitor/heartbeat"]
 MONITOR_RE = re.compile(r"units: (\d+) correct: (\d+) .* latency_p50_s: (\S+)")
@@ -67,15 +66,8 @@ def write_clips_config(path: Path, clips: list[str], model: Path, *, speed: floa
                        gap_s: float, name: str) -> Path:
     path.write_text(CLIPS_CONFIG.format(name=name, paths="[" + ", ".join(f'"{Path(c).resolve()}"' for c in clips) + "]",
                                         fps=float(fps), speed=float(speed), gap_s=float(gap_s),
-                                        model=Path(model).resolve(), recognise_input=recognise_input(model)))
+                                        model=Path(model).resolve(), recognise_input=recognise_input(model, "clips/joints")))
     return path
-
-
-def recognise_input(model_path) -> str:
-    """The recognise node's input line: a frames model reads the skeletons, a segment-based
-    one the segmenter's segments."""
-    from streamer.recognise.model import model_feature_set
-    return 'joints = "clips/joints"' if model_feature_set(model_path) == "frames" else 'segments = "segment/segments"'
 
 
 def offline(clips: list[str], model, gap_s: float):

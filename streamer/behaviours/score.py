@@ -1,6 +1,6 @@
 """Scoring behaviours against ground truth (the evaluation tools and tests).
 
-- :func:`f1_counts`: behaviour-level segmental F1 at IoU ≥ τ — the action-segmentation
+- :func:`f1_counts` (the action level's, reused): behaviour-level segmental F1 at IoU ≥ τ — the action-segmentation
   convention (Lea et al. 2017; MS-TCN's ``f_score``) on interval lists: predictions in time
   order; one is a true positive when the same-class true interval with the largest IoU has
   IoU ≥ τ and was not hit before, else a false positive; unhit truths are false negatives.
@@ -12,36 +12,9 @@ from __future__ import annotations
 
 from itertools import combinations, pairwise
 
-import numpy as np
+from streamer.recognise.evaluation import f1, f1_counts
 
-Interval = tuple[int, int, str]
-
-
-def f1_counts(truth: list[Interval], pred: list[Interval], tau: float = 0.5) -> tuple[int, int, int]:
-    """(tp, fp, fn) of the segmental F1 at IoU ≥ ``tau`` for one stream (see the module docstring)."""
-    hit = np.zeros(len(truth), bool)
-    ts = np.array([s for s, _, _ in truth], np.int64)
-    te = np.array([e for _, e, _ in truth], np.int64)
-    tc = np.array([c for *_, c in truth], dtype=object)
-    tp = fp = 0
-    for ps, pe, pc in sorted(pred, key=lambda x: (x[0], x[1])):
-        if not len(truth):
-            fp += 1
-            continue
-        inter = np.maximum(np.minimum(te, pe) - np.maximum(ts, ps), 0)
-        iou = inter / np.maximum(np.maximum(te, pe) - np.minimum(ts, ps), 1) * (tc == pc)
-        k = int(np.argmax(iou))
-        if iou[k] >= tau and not hit[k]:
-            tp += 1
-            hit[k] = True
-        else:
-            fp += 1
-    return tp, fp, int(len(truth) - hit.sum())
-
-
-def f1(tp: int, fp: int, fn: int) -> float:
-    """2PR / (P + R) = 2 tp / (2 tp + fp + fn); NaN when there is nothing at all."""
-    return 2.0 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
+__all__ = ["f1", "f1_counts", "pattern_scores", "true_order_patterns"]
 
 
 def pattern_scores(mined: set[tuple[str, ...]], true: set[tuple[str, ...]]) -> tuple[float, float]:

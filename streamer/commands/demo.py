@@ -96,15 +96,23 @@ def write_config(path: str | Path, recording: str | Path, model: str | Path, *, 
 
     ``recording`` is written as given (relative paths are relative to the config's directory).
     """
-    from streamer.recognise.model import model_feature_set
     path = Path(path)
-    rin = ('joints = "pose/joints"            # a frames model reads the skeletons (the segmenter still runs '
-           'for the view and exports)' if model_feature_set(model) == "frames" else 'segments = "segment/segments"')
+    rin = recognise_input(model, "pose/joints")
     text = CONFIG_TEMPLATE.format(name=name, recording=str(recording), speed=float(speed),
                                   model=Path(model).resolve(), provisional=str(bool(provisional)).lower(),
                                   ready_timeout_s=ready_timeout_s, recognise_input=rin)
     path.write_text(text + ("" if view_port is None else VIEW_TEMPLATE.format(port=int(view_port))))
     return path
+
+
+def recognise_input(model: str | Path, joints_topic: str) -> str:
+    """The recognise node's input line for ``model``: a frames model reads the skeletons on
+    ``joints_topic`` (the segmenter still runs for the view and exports), a segment-based one
+    the segmenter's segments."""
+    from streamer.recognise.model import model_feature_set
+    if model_feature_set(model) == "frames":
+        return f'joints = "{joints_topic}"            # a frames model reads the skeletons'
+    return 'segments = "segment/segments"'
 
 
 def default_model() -> Path:

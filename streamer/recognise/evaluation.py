@@ -89,7 +89,7 @@ def assign(truth: list[Interval], labels: list[Interval]) -> np.ndarray:
     return out
 
 
-def f1_counts(truth: list[Interval], labels: list[Interval], tau: float) -> tuple[int, int, int]:
+def f1_counts(truth: list[Interval], labels: list[Interval], tau: float = 0.5) -> tuple[int, int, int]:
     """(tp, fp, fn) of the segmental F1 at IoU ≥ ``tau`` (module docstring), one clip."""
     hit = np.zeros(len(truth), bool)
     ts = np.array([s for s, _, _ in truth], np.int64)
@@ -101,7 +101,7 @@ def f1_counts(truth: list[Interval], labels: list[Interval], tau: float) -> tupl
             fp += 1
             continue
         inter = np.maximum(np.minimum(te, le) - np.maximum(ts, ls), 0)
-        iou = inter / (np.maximum(te, le) - np.minimum(ts, ls)) * (tc == lc)
+        iou = inter / np.maximum(np.maximum(te, le) - np.minimum(ts, ls), 1) * (tc == lc)   # no 0/0
         k = int(np.argmax(iou))          # the first of equals, as MS-TCN's argmax
         if iou[k] >= tau and not hit[k]:
             tp += 1
@@ -130,10 +130,9 @@ def frame_counts(truth: list[Interval], labels: list[Interval]) -> tuple[int, in
     return correct, total
 
 
-def _f1(tp: int, fp: int, fn: int) -> float:
-    if tp + fp + fn == 0:
-        return float("nan")
-    return 2.0 * tp / (2 * tp + fp + fn)   # = 2PR / (P + R); 0 when tp = 0
+def f1(tp: int, fp: int, fn: int) -> float:
+    """2PR / (P + R) = 2 tp / (2 tp + fp + fn); NaN when there is nothing at all."""
+    return 2.0 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
 
 
 @dataclass
@@ -180,7 +179,7 @@ class UnitScore:
 
     def f1_score(self, tau: float = 0.5) -> float:
         """Segmental F1 at IoU ≥ ``tau`` over the clips scored segmentally (NaN if none)."""
-        return _f1(*self.f1.get(tau, (0, 0, 0)))
+        return f1(*self.f1.get(tau, (0, 0, 0)))
 
     @property
     def frame_accuracy(self) -> float:

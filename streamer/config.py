@@ -93,6 +93,10 @@ def load_pipeline(path: str | Path) -> Pipeline:
     if not isinstance(settings, dict):
         raise ConfigError(f"{path}: [pipeline] must be a table")
     nodes_raw = raw.get("nodes")
+    if raw.get("format") == "streamer-behaviours":
+        raise ConfigError(f"{path}: a behaviours file (format streamer-behaviours), not a pipeline config",
+                          f"check it with `streamer behaviours check {path}`; use it as a `behaviours` node's "
+                          "`behaviours` param (docs/behaviours.md); pipelines are e.g. configs/live-oak.toml")
     if not isinstance(nodes_raw, list) or not nodes_raw:
         raise ConfigError(f"{path}: no [[nodes]] defined", "add at least one [[nodes]] table")
     nodes = []

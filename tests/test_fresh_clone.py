@@ -103,3 +103,11 @@ params = { path = "recordings/take.mcap", topics = ["camera/frames"] }
     assert r.returncode != 0
     assert "device /dev/video97 does not exist" in r.stdout + r.stderr
     assert not list((tmp_path / "recordings").glob("*.mcap"))
+
+
+def test_plan_on_a_shipped_behaviours_file_says_what_it_is(clone):
+    """configs/ also ships behaviour files; `plan` on one names the command that uses it."""
+    r = cli("plan", "configs/behaviours-seed.toml", cwd=clone)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and "Traceback" not in r.stderr
+    assert "a behaviours file" in lines[0] and "streamer behaviours check configs/behaviours-seed.toml" in lines[0]

@@ -139,6 +139,33 @@ def test_gaps_and_skips_constrain_occurrences():
     assert not mine([Timeline("s", us)], MineParams(min_support=3)).patterns
 
 
+def test_adjacent_steps_tolerate_insertions_but_make_no_steps():
+    tls = [Timeline(f"s{i}", units(list(s))) for i, s in enumerate(["abc", "axbc", "abc", "abyc", "abc"])]
+
+    def pats(**kw):
+        return {tuple(r["sequence"]): r["support"] for r in mine(tls, MineParams(min_support=3, **kw)).patterns}
+
+    assert pats()[tuple("abc")] == 3                             # the two with an inserted unit are lost
+    loose = pats(max_skip=1)
+    assert loose[tuple("abc")] == 5 and loose[("a", "c")] == 3   # a+c: a skip over b makes a step
+    strict = pats(max_skip=1, adjacent_steps=True)
+    assert strict == {tuple("abc"): 5, ("a", "b"): 5, ("b", "c"): 5}      # insertions tolerated (a x b), no a+c
+    assert pats(adjacent_steps=True) == pats()                   # without skips: nothing changes
+
+
+def test_adjacent_steps_equal_the_skip_patterns_made_of_adjacent_pairs():
+    rng = np.random.default_rng(11)
+    tls = [Timeline(f"s{i}", units(_planted(rng, 40, ["abc", "dea"], alphabet="abcdefg"))) for i in range(5)]
+    for skip, support in ((1, 4), (2, 6)):
+        adjacent = {tuple(r["sequence"]) for r in mine(tls, MineParams(min_support=support, max_length=2)).patterns}
+        loose = mine(tls, MineParams(min_support=support, max_skip=skip, max_length=4), max_patterns=10**6).patterns
+        oracle = {tuple(r["sequence"]): r["support"] for r in loose
+                  if all(pair in adjacent for pair in itertools.pairwise(r["sequence"]))}
+        p = MineParams(min_support=support, max_skip=skip, max_length=4, adjacent_steps=True)
+        got = {tuple(r["sequence"]): r["support"] for r in mine(tls, p, max_patterns=10**6).patterns}
+        assert got == oracle and any(len(s) >= 3 for s in got) and len(oracle) < len(loose)
+
+
 def _planted(rng, n, plants, p=0.3, alphabet="abcdef"):
     labels = []
     while len(labels) < n:

@@ -306,3 +306,21 @@ def test_the_shipped_seed_behaviours_fit_the_default_model():
     from streamer.recognise.model import load_model
     bs = load_behaviours(REPO / "configs" / "behaviours-seed.toml", load_model(MODEL).classes)
     assert {b.name for b in bs.behaviours} == {"pick_up", "squat_and_rise", "combination", "marching"}
+
+
+def test_mine_adjacent_steps_on_the_command_line(tmp_path):
+    for i, seq in enumerate([["kick", "punch", "squat"], ["kick", "march", "punch", "squat"], ["kick", "punch", "squat"],
+                             ["kick", "punch", "bend", "squat"], ["kick", "punch", "squat"]]):
+        with open(tmp_path / f"s{i}.jsonl", "w") as f:
+            for lab in labels(seq, provisional=False):
+                f.write(json.dumps({"topic": "recognise/labels", **to_jsonable(lab)}) + "\n")
+    from streamer.behaviours.sets import load_behaviours
+    got = {}
+    for extra in ([], ["--adjacent-steps"]):
+        r = cli("behaviours", "mine", tmp_path, "--out", tmp_path / "b.toml", "--support", "3", "--max-skip", "1", *extra)
+        assert r.returncode == 0, r.stderr
+        bs = load_behaviours(tmp_path / "b.toml")
+        got[bool(extra)] = {tuple(p["sequence"]) for p in bs.patterns}
+        assert bs.mining["adjacent_steps"] is bool(extra)
+    assert ("kick", "squat") in got[False] and ("kick", "squat") not in got[True]      # a skip made that step
+    assert ("kick", "punch", "squat") in got[True]

@@ -7,6 +7,10 @@ the still time from unit p_m's end to unit p_{m+1}'s start (the skipped units' o
 counted) is at most ``max_gap_s``. Its **support** is the largest number of occurrences whose spans [p_1, p_L] do not overlap (greedy
 by earliest end, which is optimal for intervals); extending a sequence never raises it, so the
 enumeration (depth first, PrefixSpan-style, from each occurrence's last unit) prunes at once.
+With ``adjacent_steps`` (and ``max_skip`` > 0) a skip only *tolerates* an inserted unit, as the
+live behaviour HMM's ``max_insertions`` does, and cannot make a step: every step (s_m, s_{m+1})
+of a sequence must itself occur with no unit between, at the support (and within the gap).
+Without it a skip invents steps — a+c from every a b c — which are no part of a behaviour.
 
 **Standalone gain** (:func:`gain_bits`, the ``[[pattern]]`` ranking): the timelines are coded
 symbol by symbol with an optimal code for their symbol frequencies, L(D) = N log2 N − Σ_s n_s
@@ -46,7 +50,8 @@ class MineParams:
     ``min_confidence``: drop recognised units whose own posterior is lower; ``min_duration_s``:
     drop units shorter than this (a recogniser's fragments); ``merge_repeats``: fuse runs of one
     label into one unit first (cyclic actions counted per cycle); ``max_behaviours``: stop after
-    this many."""
+    this many; ``adjacent_steps``: with ``max_skip`` > 0, every step of a sequence must also occur
+    with no unit between at the support (skips tolerate inserted units, they make no steps)."""
 
     min_support: float = 3
     max_gap_s: float = 2.0
@@ -57,6 +62,7 @@ class MineParams:
     min_duration_s: float = 0.0
     merge_repeats: bool = False
     max_behaviours: int = 50
+    adjacent_steps: bool = False
 
     def check(self) -> None:
         ms = self.min_support
@@ -109,8 +115,20 @@ def non_overlapping(occ: list[Occurrence]) -> list[Occurrence]:
     return out
 
 
+def adjacent_pairs(tls: list[list[Unit]], max_gap_s: float, min_count: int) -> set[tuple[str, str]]:
+    """The steps (a, b) that occur with no unit between, within ``max_gap_s``, ≥ ``min_count`` times."""
+    occ: dict[tuple[str, str], list[Occurrence]] = {}
+    for i, units in enumerate(tls):
+        for k in range(len(units) - 1):
+            if units[k + 1].start_s - units[k].end_s <= max_gap_s:
+                occ.setdefault((units[k].label, units[k + 1].label), []).append((i, (k, k + 1)))
+    return {ab for ab, o in occ.items() if len(non_overlapping(o)) >= min_count}
+
+
 def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, max_patterns: int = 100_000) -> list[Pattern]:
-    """Every sequence of ``min_length``..``max_length`` units with support ≥ ``min_count``."""
+    """Every sequence of ``min_length``..``max_length`` units with support ≥ ``min_count``
+    (with ``p.adjacent_steps``: whose every step is an :func:`adjacent_pairs` one)."""
+    steps = adjacent_pairs(tls, p.max_gap_s, min_count) if p.adjacent_steps and p.max_skip > 0 else None
     first: dict[str, list[Occurrence]] = {}
     for i, units in enumerate(tls):
         for k, u in enumerate(units):
@@ -131,6 +149,8 @@ def frequent(tls: list[list[Unit]], p: MineParams, min_count: int, max_patterns:
                 ext.setdefault(units[q].label, []).append((i, ps + (q,)))
                 busy += units[q].end_s - units[q].start_s
         for lab, o in sorted(ext.items()):
+            if steps is not None and (seq[-1], lab) not in steps:
+                continue
             if len(seq) < p.max_length and len(non_overlapping(o)) >= min_count:
                 stack.append((seq + (lab,), o))
     return out
@@ -195,6 +215,7 @@ def mine(timelines: list[Timeline], p: MineParams, max_patterns: int = 200) -> B
     mining = {"timelines": len(tls), "units": n_units, "classes_seen": classes, "support": min_count,
               "max_gap_s": p.max_gap_s, "max_skip": p.max_skip, "min_length": p.min_length, "max_length": p.max_length,
               "min_confidence": p.min_confidence, "min_duration_s": p.min_duration_s, "merge_repeats": p.merge_repeats,
+              "adjacent_steps": p.adjacent_steps,
               "seconds": round(sum(u[-1].end_s - u[0].start_s for u in tls if u), 2)}
     return BehaviourSet(behaviours, None, mining, rows, background={c: background.get(c, 0) for c in classes})
 

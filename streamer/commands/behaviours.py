@@ -30,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="still time allowed between consecutive units of a behaviour, s (default 2)")
     m.add_argument("--max-skip", type=int, default=0, metavar="K",
                    help="other units allowed between consecutive units of a behaviour (default 0)")
+    m.add_argument("--adjacent-steps", action="store_true",
+                   help="with --max-skip: every step of a behaviour must also occur with no unit between (at the "
+                        "support); skips then only tolerate inserted units")
     m.add_argument("--min-length", type=int, default=2, help="action units per behaviour, at least (default 2)")
     m.add_argument("--max-length", type=int, default=6, help="action units per behaviour, at most (default 6)")
     m.add_argument("--min-confidence", type=float, default=0.0,
@@ -58,7 +61,8 @@ def _mine(args) -> int:
         raise ConfigError(f"--out {args.out!r}: a behaviour file is TOML", "name it *.toml")
     p = MineParams(min_support=args.support, max_gap_s=args.max_gap, max_skip=args.max_skip,
                    min_length=args.min_length, max_length=args.max_length, min_confidence=args.min_confidence,
-                   merge_repeats=args.merge_repeats, max_behaviours=args.max_behaviours)
+                   merge_repeats=args.merge_repeats, max_behaviours=args.max_behaviours,
+                   adjacent_steps=args.adjacent_steps)
     p.check()
     tls = load_timelines(args.src, args.topic)
     bs = mine(tls, p)

@@ -324,3 +324,5 @@ def test_mine_adjacent_steps_on_the_command_line(tmp_path):
         assert bs.mining["adjacent_steps"] is bool(extra)
     assert ("kick", "squat") in got[False] and ("kick", "squat") not in got[True]      # a skip made that step
     assert ("kick", "punch", "squat") in got[True]
+    r = cli("behaviours", "mine", tmp_path, "--out", tmp_path / "b.toml", "--support", "3", "--min-duration", "2")
+    assert r.returncode == 2 and "no unit is left" in r.stderr                  # every unit lasts 1 s

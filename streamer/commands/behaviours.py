@@ -37,6 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--max-length", type=int, default=6, help="action units per behaviour, at most (default 6)")
     m.add_argument("--min-confidence", type=float, default=0.0,
                    help="ignore recognised units whose posterior of their own label is lower (default 0)")
+    m.add_argument("--min-duration", type=float, default=0.0, metavar="S",
+                   help="ignore units shorter than this, s (a recogniser's fragments; default 0)")
     m.add_argument("--merge-repeats", action="store_true", help="fuse runs of one label into one unit first")
     m.add_argument("--max-behaviours", type=int, default=50, help="select at most this many (default 50)")
     m.add_argument("--topic", help="recordings/label outputs: the topic to read (default: the ActionLabel topic, "
@@ -62,7 +64,7 @@ def _mine(args) -> int:
     p = MineParams(min_support=args.support, max_gap_s=args.max_gap, max_skip=args.max_skip,
                    min_length=args.min_length, max_length=args.max_length, min_confidence=args.min_confidence,
                    merge_repeats=args.merge_repeats, max_behaviours=args.max_behaviours,
-                   adjacent_steps=args.adjacent_steps)
+                   min_duration_s=args.min_duration, adjacent_steps=args.adjacent_steps)
     p.check()
     tls = load_timelines(args.src, args.topic)
     bs = mine(tls, p)

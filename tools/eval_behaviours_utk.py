@@ -23,11 +23,13 @@ mines the test fold.
 
 Defaults (chosen on validation: the odd-subject fold and, for the label file's model A, leave-
 one-subject-out over the odd subjects): runs of one label fused (walk, waveHands and clapHands
-come per cycle), units with a posterior < 0.99 of their own label left out, up to 60 s of still
-time between units (the true units need it: subjects walk back and wait between the actions),
-one inserted unit tolerated inside an occurrence (``--max-skip 1``: most wrong units are real
-motion between the labelled actions) with every step also adjacent at the support
-(``--adjacent-steps``), support 50 % of the recordings.
+come per cycle), up to 60 s of still time between units (the true units need it: subjects walk
+back and wait between the actions), one inserted unit tolerated inside an occurrence
+(``--max-skip 1``: most wrong units are real motion between the labelled actions) with every
+step also adjacent at the support (``--adjacent-steps``), support 50 % of the recordings, no
+confidence filter (the posteriors are nearly one-hot; with the skip, a fragment is an inserted
+unit rather than a break; ``--min-confidence 0.99`` left out one throw of eleven in the
+leave-one-subject-out labels and gave the same or lower scores).
 
 Last line: ``utk_precision: P utk_recall: R`` (test fold).
 
@@ -144,7 +146,7 @@ def main(argv=None) -> int:
                     help="validation: the odd-subject fold only; loso: leave-one-subject-out over the odd subjects "
                          "(both for choosing parameters: the test fold is not read)")
     ap.add_argument("--min-duration", type=float, default=0.0)
-    ap.add_argument("--min-confidence", type=float, default=0.99)
+    ap.add_argument("--min-confidence", type=float, default=0.0, help="drop units less sure of their label (default 0)")
     ap.add_argument("--train-args", default=UTK_TRAIN_ARGS,
                     help=f"options for streamer train (default: {UTK_TRAIN_ARGS!r}, chosen on UTKinect's validation folds)")
     ap.add_argument("--no-merge-repeats", dest="merge_repeats", action="store_false")

@@ -10,11 +10,11 @@ whose s03_e01 push runs from frame 2556 to 3622 over a throw and the walking aro
 ``streamer train`` on the odd subjects' clips → model A, on the even subjects' → model B (the
 frames recogniser with UTKinect's validated settings); each fold's recordings are segmented and
 recognised offline by the *other* fold's model (as ``streamer evaluate`` does) and their final
-labels written as ``streamer label``-style JSON lines (``WORK/LABELS/labels_odd/``, ``…/labels_even/``).
+labels written as ``streamer label``-style JSON lines (``WORK/<labels>/labels_odd/``, ``…/labels_even/``).
 The **validation** fold (odd subjects, labelled by model B) is where mining parameters may be
 chosen (``--fold validation`` runs only it; ``--fold loso``, each odd subject labelled by a model
-trained on the other odd subjects, validates what model A depends on); the **test** fold (even subjects, labelled by model A)
-is reported. Mined: every frequent sequence of 2–4 units (the ``[[pattern]]`` list of ``streamer
+trained on the other odd subjects, validates what model A depends on); the **test** fold (even
+subjects, labelled by model A) is reported. Mined: every frequent sequence of 2–4 units (the ``[[pattern]]`` list of ``streamer
 behaviours mine``) at the given support; reference: the true order's contiguous sub-sequences of
 2–4 units (24; without ``--adjacent-steps``, those whose consecutive elements are at most
 ``--max-skip`` + 1 apart). Printed per fold: unit accuracy of the labels, the mined patterns,

@@ -292,6 +292,35 @@ def test_connected_decoder_units_follow_the_viterbi_path(model):
     assert [(l.start_frame, l.label) for l in labels if l.final] == units
 
 
+def _forced_finals(model, path, **kw):
+    """Final labels (class, start frame) of the connected decoder committing the given grammar
+    states one by one (early final labels, units of < 3 observations get none)."""
+    from streamer.recognise.decoders import ConnectedDecoder
+    dec = ConnectedDecoder(model, DecoderParams(lag=10_000, rest_final=False, min_obs=3, **kw), False, None)
+    out = []
+    for i, s in enumerate(path):
+        dec.backs.append((i * model.lam, np.zeros(4, np.int64), np.arange(dec.log_start.shape[0])))
+        out += dec.decide(end_state=s)
+    out += dec.close(len(path) * model.lam)
+    return [(x.label, x.start_frame // model.lam) for x in out if x.final]
+
+
+def test_merge_gap_makes_a_resumed_action_one_unit(model):
+    """a (to its last state), a 2-observation slip into b (no label: too short), a again:
+    two units of a, unless the second starts within merge_gap observations of the first's last
+    step; a labelled unit of another class in between always starts a new one."""
+    a, b = [0, 1, 2, 2], [3, 4]                   # grammar states: class a = 0..2, b = 3..5
+    path = a + b + a                              # the second a opens 3 observations after the first
+    assert _forced_finals(model, path) == [("a", 0), ("a", 6)]
+    assert _forced_finals(model, path, merge_gap=2) == [("a", 0), ("a", 6)]
+    assert _forced_finals(model, path, merge_gap=3) == [("a", 0)]
+    assert _forced_finals(model, path + b + a, merge_gap=3) == [("a", 0)]     # chains while it resumes
+    assert _forced_finals(model, a + [3, 4, 5] + a, merge_gap=100) == [("a", 0), ("b", 4), ("a", 7)]
+    # the same with final labels at the units' ends (no early_final)
+    assert _forced_finals(model, path, merge_gap=3, early_final=False) == [("a", 0)]
+    assert _forced_finals(model, path, early_final=False) == [("a", 0), ("a", 6)]
+
+
 @pytest.mark.parametrize("decoder", ["units", "connected"])
 def test_a_far_ahead_segment_costs_bounded_work(model, decoder):
     """Issue 10 case 3: a LimbSegment 10⁶ frames after the previous one cost 28 s and 333k

@@ -32,6 +32,7 @@ def test_train_then_evaluate(clips, tmp_path, capsys):
                  "--states", "3", "--iters", "10", "--restarts", "1", "--feature-set", "descriptor"]) == 0
     m = load_model(out)
     assert m.classes == ("kick", "punch", "squat") and m.primitives.n_labels().tolist() == [4, 4, 3, 3]
+    assert not m.decoder.repeats_one_unit and m.decoder.merge_gap == 0
     capsys.readouterr()
     assert main(["evaluate", "--model", str(out), "--clips", str(clips / "test"),
                  "--json", str(tmp_path / "r.json")]) == 0
@@ -42,6 +43,15 @@ def test_train_then_evaluate(clips, tmp_path, capsys):
     import json
     r = json.loads((tmp_path / "r.json").read_text())
     assert r["units"] == 4 + 1 and r["accuracy"] == pytest.approx(acc, abs=1e-4)
+
+
+def test_decoder_settings_are_stored_in_the_model(clips, tmp_path):
+    out = tmp_path / "f.npz"
+    assert main(["train", "--clips", str(clips / "train"), "--out", str(out), "--states", "3", "--iters", "2",
+                 "--mmi-iters", "0", "--lda-dims", "3", "--repeats-one-unit", "--merge-gap", "12"]) == 0
+    d = load_model(out).decoder
+    assert d.repeats_one_unit and d.merge_gap == 12 and d.lag == 30 and d.min_obs == 3
+    assert main(["train", "--clips", str(clips / "train"), "--out", str(tmp_path / "g.npz"), "--merge-gap", "-1"]) == 2
 
 
 def test_bad_arguments(clips, tmp_path, capsys):

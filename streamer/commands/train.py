@@ -64,6 +64,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lda-dims", type=int, default=10, help="frames: LDA dimensions per stream (default 10)")
     p.add_argument("--lag", type=int, default=None, help="decision lag of the connected decoder, observations "
                                                          "(default: frames 30 = the bound, otherwise 2)")
+    p.add_argument("--repeats-one-unit", action="store_true",
+                   help="decoder: a class re-entering itself directly goes on as one unit (a repeated wave)")
+    p.add_argument("--merge-gap", type=int, default=0, metavar="OBS",
+                   help="decoder: a unit of the last finalised class starting within OBS observations of "
+                        "it is that action resumed, no new label (default 0 = off)")
     p.add_argument("--plane-fraction", type=float, default=None,
                    help="share of each limb's primitives given to plane clusters (default: per feature set)")
     p.add_argument("--seed", type=int, default=0)
@@ -76,11 +81,12 @@ def run(args: argparse.Namespace) -> int:
     states = args.states if args.states is not None else (16 if frames else 5)
     args.iters = args.iters if args.iters is not None else (15 if frames else 50)
     if not (1 <= states <= 1000 and 0 <= args.iters <= 10_000 and args.lam >= 1 and 0 <= args.mmi_iters <= 1000
-            and (args.lag is None or 0 <= args.lag <= 10_000) and 1 <= args.lda_dims <= 1000):
+            and (args.lag is None or 0 <= args.lag <= 10_000) and 1 <= args.lda_dims <= 1000
+            and 0 <= args.merge_gap <= 10_000):
         raise ConfigError(f"--states {states}, --iters {args.iters}, --lambda {args.lam}, --mmi-iters "
-                          f"{args.mmi_iters} or --lag {args.lag} out of range",
+                          f"{args.mmi_iters}, --lag {args.lag} or --merge-gap {args.merge_gap} out of range",
                           "use --states 1…1000, --iters 0…10000, --lambda ≥ 1, --mmi-iters 0…1000, --lag 0…10000, "
-                          "--lda-dims 1…1000")
+                          "--lda-dims 1…1000, --merge-gap 0…10000")
     if args.fps is not None and not 1 <= args.fps <= 1000:
         raise ConfigError(f"--fps {args.fps} out of range", "use a frame rate in 1…1000 Hz")
     paths = expand_clip_paths(args.clips)
@@ -106,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
                          n_restarts=args.restarts, seed=args.seed)
     with Progress("training HMMs", None, "classes", every=1) as bar:
         model = train_model(seg, args.clusters, fps, units=UnitParams(lam=args.lam), params=params, seed=args.seed,
-                            decoder=DecoderParams(decoder=args.decoder, **({} if args.lag is None else {"lag": args.lag})),
+                            decoder=DecoderParams(decoder=args.decoder, **_decoder_args(args)),
                             progress=lambda m: bar.update(note=m),
                             feature_set=args.feature_set, plane_fraction=args.plane_fraction)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
@@ -116,6 +122,12 @@ def run(args: argparse.Namespace) -> int:
           f"{len(clips)} clips; primitives {model.primitives.n_labels().tolist()}; {time.time() - t0:.1f} s",
           file=sys.stderr)
     return 0
+
+
+def _decoder_args(args) -> dict:
+    """The decoder settings given on the command line (the rest keep their defaults)."""
+    return {**({} if args.lag is None else {"lag": args.lag}), "repeats_one_unit": bool(args.repeats_one_unit),
+            "merge_gap": int(args.merge_gap)}
 
 
 def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
@@ -128,7 +140,7 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
     warm_up()
     params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, lda_dims=args.lda_dims,
                                seed=args.seed)
-    decoder = DecoderParams(lag=FRAMES_LAG if args.lag is None else args.lag, min_obs=3)
+    decoder = DecoderParams(**{"lag": FRAMES_LAG, "min_obs": 3, **_decoder_args(args)})
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""

@@ -155,8 +155,21 @@ class ConnectedDecoder(UnitLabels):
 
     def reset(self) -> None:
         super().reset()
+        self.last_final = (-1, 0)     # (class, frame of its last decided step) of the last final label
         if hasattr(self, "delta"):
             self.restart()
+
+    def resumes(self, c: int, t: int) -> bool:
+        """Whether a unit of class ``c`` opening at frame ``t`` is the last finalised unit's
+        action resumed (``merge_gap``): it then gets no label of its own."""
+        g = self.p.merge_gap
+        return g > 0 and self.last_final[0] == c and t - self.last_final[1] <= g * self.model.lam
+
+    def close(self, end: int) -> list[ActionLabel]:
+        out = super().close(end)
+        if out:                       # a final label at the unit's end (no early_final)
+            self.last_final = (self.classes.index(out[-1].label), out[-1].end_frame - self.model.lam)
+        return out
 
     def unit_class(self, ll: np.ndarray) -> str:
         if self.prev_state >= 0:
@@ -216,13 +229,16 @@ class ConnectedDecoder(UnitLabels):
         self.prev_state = state
         if self.unit_start is None:
             self.unit_start = t
+            self.finalised = self.resumes(state // N, t)   # the same action going on: labelled already
         ll = self.fs.update(obs)
         if self.finalised:
+            self.last_final = (state // N, t)
             return out
         if self.p.early_final and self.fs.t >= self.min_obs and state % N == N - 1:
             out.append(self.label(self.unit_start, t + self.model.lam, self.classes[state // N], True, ll))
             self.unit_index += 1
             self.finalised = True
+            self.last_final = (state // N, t)
         elif self.provisional and not final_flush:
             out.append(self.label(self.unit_start, t + self.model.lam, self.classes[state // N], False, ll))
         return out

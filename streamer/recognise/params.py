@@ -24,7 +24,12 @@ class DecoderParams:
     rest itself is no unit).
     min_obs [observations]: shorter units (fragments at boundaries) get no final label.
     repeats_one_unit: a class that re-enters itself directly (a repeated action: waving on) goes
-    on as the same unit instead of starting a new one (the frames recogniser's default).
+    on as the same unit instead of starting a new one (off by default: two back-to-back kicks
+    are two units; `streamer train --repeats-one-unit`).
+    merge_gap [observations]: connected decoder: a unit of the class whose final label came
+    last, starting at most this many observations after that unit's last decided step (the same
+    action resumed after a pause or a slip into the background), goes on as that unit: no new
+    label (0 = off; `streamer train --merge-gap N`).
     """
 
     decoder: str = "connected"
@@ -36,11 +41,12 @@ class DecoderParams:
     rest_obs: int = 1
     min_obs: int = 4
     repeats_one_unit: bool = False
+    merge_gap: int = 0
 
     def __post_init__(self) -> None:
         if self.decoder not in DECODERS:
             raise ConfigError(f"decoder {self.decoder!r} unknown", f"use one of {', '.join(DECODERS)}")
-        for name in ("lag", "exit_last", "rest_obs", "min_obs"):
+        for name in ("lag", "exit_last", "rest_obs", "min_obs", "merge_gap"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 10_000:
                 raise ConfigError(f"decoder param {name} = {v!r}", "use an integer in 0…10000")
@@ -55,7 +61,8 @@ class DecoderParams:
         """From a model file's or a config's table; unknown keys, wrong types and values out of
         range → ConfigError naming them."""
         return dataclass_from_dict(cls, d, "decoder param", {"switch_penalty": (-1e6, 1e6), "lag": (0, 10_000),
-                                                             "rest_obs": (0, 10_000), "min_obs": (0, 10_000)})
+                                                             "rest_obs": (0, 10_000), "min_obs": (0, 10_000),
+                                                             "merge_gap": (0, 10_000)})
 
     def to_dict(self) -> dict:
         return asdict(self)

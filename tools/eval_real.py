@@ -61,6 +61,8 @@ SETS = {
               "published": "none for this 11-class subset and split"},
     "utkinect": {"title": "UTKinect-Action3D, continuous recordings, odd subjects train, even test, online",
                  "import": ["utkinect", "utkinect-action3d/joints"], "splits": {"continuous": "utkinect.toml"},
+                 # chosen on the validation folds (docs/real-data.md); the MSR/HDM05 defaults give 78 % there
+                 "train_args": "--states 12 --lda-dims 12 --mmi-iters 0 --repeats-one-unit --merge-gap 30",
                  "published": "HOJ3D 90.92 % (Xia et al. 2012; offline, leave-one-sequence-out over the 199 "
                               "action instances, boundaries given: not comparable)"}}
 
@@ -178,13 +180,16 @@ def main(argv=None) -> int:
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="the shared data folder")
     ap.add_argument("--cache", default=None, help="imported clips (default ~/.cache/streamer/real/<dataset>)")
     ap.add_argument("--labels", choices=("modified", "original"), default="modified", help="utkinect label file")
-    ap.add_argument("--train-args", default="", help="extra `streamer train` arguments, e.g. \"--states 6\"")
+    ap.add_argument("--train-args", default=None, help="extra `streamer train` arguments, e.g. \"--states 6\" "
+                                                       "(default: none; utkinect: its validated settings)")
     ap.add_argument("--eval-args", default="", help="extra `streamer evaluate` arguments")
     ap.add_argument("--live", action="store_true", help="utkinect: also stream the test recordings through "
                                                         "real processes (tools/eval_live.py --clips)")
     ap.add_argument("--speed", type=float, default=1.0, help="with --live: replay speed (1 = real time)")
     a = ap.parse_args(argv)
     spec = SETS[a.dataset]
+    if a.train_args is None:
+        a.train_args = spec.get("train_args", "")
     data = Path(a.data)
     if not data.is_dir():
         print(f"error: {data} not found — pass --data (the shared data folder)", file=sys.stderr)

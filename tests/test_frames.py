@@ -144,6 +144,31 @@ def test_mmi_does_not_lower_training_accuracy():
     assert _accuracy(seqs, hmms, var, w) >= before
 
 
+def test_chain_with_skips_fits_short_units_at_its_class_length():
+    """A class whose 10th-percentile unit is 6 observations gets an 11-state chain (skips), which
+    still produces 6 observations after training, but not 5 (the chain's shortest is 6)."""
+    from streamer.recognise.frames.kernels import gauss_logb_batch
+    from streamer.recognise.frames.train import class_states
+    rng = np.random.default_rng(5)
+    d = 2
+    ramp = np.linspace(0.0, 4.0, 40)[:, None] * np.ones(d)
+    seqs = [ramp[np.linspace(0, 39, n).astype(int)] + 0.1 * rng.normal(size=(n, d)) for n in [6] * 3 + [10] * 17]
+    n = class_states(seqs, 16)
+    assert n == 11
+    h = fit_class(seqs, n, np.full(d, 1e-3))
+    wiv, c0 = emission_weights(np.full(d, 0.05), np.zeros(d, np.int64), np.ones(1))
+    la, lpi, lend = h.logs()
+
+    def loglik(x):
+        lb = np.empty((len(x), n))
+        gauss_logb_batch(np.ascontiguousarray(x), h.means, wiv, c0, lb)
+        out = np.empty(1)
+        forward_loglik(lb[:, None], la[None], lpi[None], lend[None], out)
+        return out[0]
+    assert np.isfinite(loglik(seqs[0])) and np.isfinite(loglik(seqs[-1]))
+    assert loglik(seqs[0][:5]) == -np.inf
+
+
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     """A frames model on a few synthetic clips and one continuous clip (for a background)."""

@@ -8,7 +8,10 @@ import numpy as np
 
 from streamer.recognise.frames.kernels import LOG2PI, expectations
 
-SELF_LOOP = 0.6
+#: initial transition probabilities of every chain state: stay, next state, skip one state (the
+#: skip lets an N-state chain produce sequences down to ⌈(N − 1)/2⌉ + 1 observations, so a class with short
+#: (fast) units keeps the time resolution of a long chain; the last state is never skipped)
+SELF_LOOP, SKIP = 0.6, 0.1
 
 
 @dataclass
@@ -40,11 +43,14 @@ def diag_logb(X: np.ndarray, means: np.ndarray, var: np.ndarray) -> np.ndarray:
 
 
 def left_right(n: int) -> ClassHMM:
-    """Topology only: state i stays or moves to i+1; the last state stays or exits."""
+    """Topology only: state i stays, moves to i+1 or skips to i+2 (not past the last state); the
+    last state stays or exits."""
     A = np.zeros((n, n))
     for i in range(n):
         A[i, i] = SELF_LOOP
-        if i + 1 < n:
+        if i + 2 < n:
+            A[i, i + 1], A[i, i + 2] = 1 - SELF_LOOP - SKIP, SKIP
+        elif i + 1 < n:
             A[i, i + 1] = 1 - SELF_LOOP
     ex = np.zeros(n)
     ex[-1] = 1 - SELF_LOOP

@@ -87,10 +87,10 @@ def _fit_all(seqs, p: FramesTrainParams):
 
 
 def class_states(seqs: list[np.ndarray], n_states: int) -> int:
-    """States of a class's chain: ``n_states``, fewer when the class's sequences are short (a
-    left-to-right chain without skips cannot produce a sequence shorter than itself): at most
-    the 10th percentile of their lengths, at least 3."""
-    return int(np.clip(np.percentile([len(x) for x in seqs], 10), 3, n_states))
+    """States of a class's chain: ``n_states``, fewer when the class's sequences are short (the
+    left-to-right chain with one-state skips cannot produce a sequence shorter than about half
+    its length): at most 2 × the 10th percentile of their lengths − 1, at least 3."""
+    return int(np.clip(2 * np.percentile([len(x) for x in seqs], 10) - 1, 3, n_states))
 
 
 def padded(h, N: int) -> ClassHMM:

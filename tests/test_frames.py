@@ -153,9 +153,9 @@ def test_chain_with_skips_fits_short_units_at_its_class_length():
     d = 2
     ramp = np.linspace(0.0, 4.0, 40)[:, None] * np.ones(d)
     seqs = [ramp[np.linspace(0, 39, n).astype(int)] + 0.1 * rng.normal(size=(n, d)) for n in [6] * 3 + [10] * 17]
-    n = class_states(seqs, 16)
-    assert n == 11
-    h = fit_class(seqs, n, np.full(d, 1e-3))
+    n, skip = class_states(seqs, 16)
+    assert (n, skip) == (11, True) and class_states(seqs, 6) == (6, False)
+    h = fit_class(seqs, n, np.full(d, 1e-3), skip=skip)
     wiv, c0 = emission_weights(np.full(d, 0.05), np.zeros(d, np.int64), np.ones(1))
     la, lpi, lend = h.logs()
 

@@ -8,9 +8,9 @@ import numpy as np
 
 from streamer.recognise.frames.kernels import LOG2PI, expectations
 
-#: initial transition probabilities of every chain state: stay, next state, skip one state (the
-#: skip lets an N-state chain produce sequences down to ⌈(N − 1)/2⌉ + 1 observations, so a class with short
-#: (fast) units keeps the time resolution of a long chain; the last state is never skipped)
+#: initial transition probabilities of a chain state: stay, skip one state (a chain with skips
+#: produces sequences down to ⌈(N − 1)/2⌉ + 1 observations, so a class with short (fast) units keeps
+#: the time resolution of a long chain; the last state is never skipped), next state: the rest
 SELF_LOOP, SKIP = 0.6, 0.1
 
 
@@ -42,13 +42,13 @@ def diag_logb(X: np.ndarray, means: np.ndarray, var: np.ndarray) -> np.ndarray:
     return -0.5 * (q + np.sum(np.log(var), 1)[None] + X.shape[1] * LOG2PI)
 
 
-def left_right(n: int) -> ClassHMM:
-    """Topology only: state i stays, moves to i+1 or skips to i+2 (not past the last state); the
-    last state stays or exits."""
+def left_right(n: int, skip: bool = False) -> ClassHMM:
+    """Topology only: state i stays or moves to i+1 (with ``skip`` also to i+2, never past the
+    last state); the last state stays or exits."""
     A = np.zeros((n, n))
     for i in range(n):
         A[i, i] = SELF_LOOP
-        if i + 2 < n:
+        if skip and i + 2 < n:
             A[i, i + 1], A[i, i + 2] = 1 - SELF_LOOP - SKIP, SKIP
         elif i + 1 < n:
             A[i, i + 1] = 1 - SELF_LOOP
@@ -60,15 +60,16 @@ def left_right(n: int) -> ClassHMM:
 
 
 def fit_class(seqs: list[np.ndarray], n_states: int, var_floor: np.ndarray, fixed_var: np.ndarray | None = None,
-              n_iter: int = 15, tol: float = 1e-3) -> ClassHMM:
+              n_iter: int = 15, tol: float = 1e-3, skip: bool = False) -> ClassHMM:
     """Baum-Welch (Rabiner 1989) of one left-to-right class HMM on ``seqs`` [(T_q, D)].
 
     Initialised by cutting each sequence into ``n_states`` equal parts. ``fixed_var`` (D,): the
     tied variances, kept fixed (only means and transitions are re-estimated); else per-state
-    variances floored at ``var_floor`` (D,).
+    variances floored at ``var_floor`` (D,). ``skip``: the chain may skip one state
+    (:func:`left_right`).
     """
     N = n_states
-    h = left_right(N)
+    h = left_right(N, skip)
     X = np.ascontiguousarray(np.concatenate(seqs))
     offs = np.concatenate([[0], np.cumsum([len(x) for x in seqs])]).astype(np.int64)
     g = np.zeros((len(X), N))

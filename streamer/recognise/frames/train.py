@@ -81,16 +81,21 @@ def _fit_all(seqs, p: FramesTrainParams):
     own variance), then again with the variances pooled over every state of every class."""
     floor = {c: p.var_floor * (np.concatenate(s).var(0) + 1e-9) for c, s in seqs.items()}
     n = {c: class_states(s, p.n_states) for c, s in seqs.items()}
-    hmms = {c: fit_class(s, n[c], floor[c], n_iter=p.n_iter) for c, s in seqs.items()}
+    hmms = {c: fit_class(s, n[c][0], floor[c], n_iter=p.n_iter, skip=n[c][1]) for c, s in seqs.items()}
     pooled = pooled_variance(list(hmms.values()))
-    return {c: fit_class(s, n[c], floor[c], pooled, n_iter=p.n_iter) for c, s in seqs.items()}, pooled
+    return {c: fit_class(s, n[c][0], floor[c], pooled, n_iter=p.n_iter, skip=n[c][1]) for c, s in seqs.items()}, pooled
 
 
-def class_states(seqs: list[np.ndarray], n_states: int) -> int:
-    """States of a class's chain: ``n_states``, fewer when the class's sequences are short (the
-    left-to-right chain with one-state skips cannot produce a sequence shorter than about half
-    its length): at most 2 × the 10th percentile of their lengths − 1, at least 3."""
-    return int(np.clip(2 * np.percentile([len(x) for x in seqs], 10) - 1, 3, n_states))
+def class_states(seqs: list[np.ndarray], n_states: int) -> tuple[int, bool]:
+    """(states, skips) of a class's chain: ``n_states`` states without skips, unless the 10th
+    percentile p of the class's sequence lengths is shorter (a chain without skips cannot produce
+    a sequence shorter than itself): then a chain with one-state skips of up to 2p − 1 states
+    (its shortest sequence is p observations), at least 3. Skips only where needed: they let a
+    chain produce short spurious units (UTKinect validation: more insertions)."""
+    p = float(np.percentile([len(x) for x in seqs], 10))
+    if p >= n_states:
+        return n_states, False
+    return int(np.clip(2 * p - 1, 3, n_states)), True
 
 
 def padded(h, N: int) -> ClassHMM:

@@ -67,6 +67,8 @@ def test_references_expand_with_their_own_gaps():
     ({"behaviour": [{"name": "x", "sequence": ["x", "a"]}]}, "cyclic (x → x)"),
     ({"classes": ["a", "b"], "behaviour": [{"name": "x", "sequence": ["a", "q"]}]}, "unknown class 'q'"),
     ({"behaviour": [{"name": "x", "sequence": ["a", "b"]}, {"name": "x", "sequence": ["b"]}]}, "defined twice"),
+    ({"classes": ["a", "b"], "behaviour": [{"name": "a", "sequence": ["a", "b"]}]},
+     "behaviour 'a' has the name of a unit class (its classes list knows 'a') — rename the behaviour"),
     ({"behaviour": [{"name": "x", "sequnce": ["a", "b"]}]}, "unknown key 'sequnce'"),
     ({"behaviour": [{"name": "x", "sequence": ["a", "b", "c"], "max_gap_s": [1.0]}]}, "list of 2"),
     ({"behaviour": [{"name": "x", "sequence": ["a", "b"], "max_gap_s": -1}]}, "≥ 0"),

@@ -138,15 +138,29 @@ def _gaps(path: str, where: str, v: Any, n_steps: int) -> tuple[float, ...]:
     return tuple(float(x) for x in vals)
 
 
-def parse_behaviours(raw: dict[str, Any], path: str = "") -> BehaviourSet:
-    """Validate a parsed behaviour file (see the module docstring); ConfigError names the problem."""
+def _check_names(path: str, names: list[str], classes: list[str] | tuple[str, ...], source: str) -> None:
+    """ConfigError naming a behaviour called like one of ``classes`` (it would replace that class
+    in every sequence naming it)."""
+    if clash := sorted(set(names) & set(classes)):
+        raise _fail(path, f"behaviour {clash[0]!r} has the name of a unit class ({source} knows {clash[0]!r})",
+                    f"rename the behaviour (e.g. {clash[0] + '_seq'!r}): a name equal to a class would stand for the "
+                    "behaviour, not the class, in every sequence")
+
+
+def parse_behaviours(raw: dict[str, Any], path: str = "", classes: list[str] | tuple[str, ...] | None = None,
+                     source: str = "the model") -> BehaviourSet:
+    """Validate a parsed behaviour file (see the module docstring); ConfigError names the problem.
+
+    ``classes`` (a model's or a recogniser's labels', called ``source`` in messages), when known,
+    are checked too: behaviours must use only them and none may be named like one.
+    """
     path = path or "(text)"
     if unknown := sorted(set(raw) - _TOP):
         raise _fail(path, f"unknown key {unknown[0]!r}", f"top-level keys are {', '.join(sorted(_TOP))}")
     if raw.get("format", FORMAT) != FORMAT:
         raise _fail(path, f"format = {raw['format']!r}", f"a behaviour file has format = {FORMAT!r} or none")
-    classes = raw.get("classes")
-    if classes is not None and (not isinstance(classes, list) or not all(isinstance(c, str) and c for c in classes)):
+    listed = raw.get("classes")
+    if listed is not None and (not isinstance(listed, list) or not all(isinstance(c, str) and c for c in listed)):
         raise _fail(path, "classes must be a list of class names")
     default_gap = _gaps(path, "file", raw.get("max_gap_s", DEFAULT_GAP_S), 1)[0]
     rows = raw.get("behaviour", [])
@@ -176,21 +190,25 @@ def parse_behaviours(raw: dict[str, Any], path: str = "") -> BehaviourSet:
     names = [b.name for b in out]
     if dup := sorted({n for n in names if names.count(n) > 1}):
         raise _fail(path, f"behaviour {dup[0]!r} is defined twice", "give each behaviour its own name")
-    if classes and (clash := sorted(set(names) & set(classes))):
-        raise _fail(path, f"{clash[0]!r} is both a behaviour and a unit class", "rename the behaviour")
+    for known, src in ((listed, "its classes list"), (classes, source)):
+        _check_names(path, names, known or (), src)   # before cycles: `kick = ["kick", ...]` is a clash
     bg = raw.get("background", {})
     if not isinstance(bg, dict) or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in bg.values()):
         raise _fail(path, "[background] must map class names to unit counts ≥ 0")
-    bs = BehaviourSet(out, tuple(classes) if classes else None, dict(raw.get("mining", {})),
+    bs = BehaviourSet(out, tuple(listed) if listed else None, dict(raw.get("mining", {})),
                       list(raw.get("pattern", [])), path, dict(bg))
     bs.flat()                                    # cycles → ConfigError
     if bs.classes:
         bs.check_classes(bs.classes, "its classes list")
+    if classes is not None:
+        bs.check_classes(classes, source)
     return bs
 
 
-def load_behaviours(path: str | Path, classes: list[str] | tuple[str, ...] | None = None) -> BehaviourSet:
-    """Read and validate a behaviour file; with ``classes`` (a model's) also check the classes it names."""
+def load_behaviours(path: str | Path, classes: list[str] | tuple[str, ...] | None = None,
+                    source: str = "the model") -> BehaviourSet:
+    """Read and validate a behaviour file; with ``classes`` (a model's, or the labels' — ``source``
+    in messages) also check the classes it names and that no behaviour is named like one."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"behaviour file {str(p)!r} not found",
@@ -199,10 +217,7 @@ def load_behaviours(path: str | Path, classes: list[str] | tuple[str, ...] | Non
         raw = tomllib.loads(p.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise _fail(str(p), f"not valid TOML ({e})") from None
-    bs = parse_behaviours(raw, str(p))
-    if classes is not None:
-        bs.check_classes(classes)
-    return bs
+    return parse_behaviours(raw, str(p), classes, source)
 
 
 def dumps_behaviours(bs: BehaviourSet, header: str = "") -> str:

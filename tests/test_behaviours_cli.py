@@ -220,6 +220,63 @@ def test_bad_behaviour_files_on_the_command_line(tmp_path, text, args, words):
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: ") and words in r.stderr, r.stderr
 
 
+PK_KICK = '[[behaviour]]\nname = "pk"\nsequence = ["punch", "kick"]\n[[behaviour]]\nname = "kick"\nsequence = ["bend", "bend_up"]\n'
+KICK_KICK = '[[behaviour]]\nname = "kick"\nsequence = ["kick", "punch"]\n'
+
+
+def one_error(r, *words):
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: "), r.stderr
+    assert all(w in r.stderr for w in words), r.stderr
+    assert not r.stdout, r.stdout
+
+
+def label_file(tmp_path, seq=SEQ, lacking=()):
+    """`streamer label` output for ``seq``, from a recogniser without the classes ``lacking``."""
+    keep = [i for i, c in enumerate(CLASSES) if c not in lacking]
+    with open(tmp_path / "ok.jsonl", "w") as f:
+        for lab in labels(seq, provisional=False):
+            d = to_jsonable(lab)
+            for k in ("classes", "posterior", "log_likelihood"):
+                d[k] = [d[k][i] for i in keep]
+            f.write(json.dumps({"topic": "recognise/labels", **d}) + "\n")
+    return tmp_path / "ok.jsonl"
+
+
+def test_label_refuses_classes_the_labels_or_the_model_lack(tmp_path, bfile):
+    """Issue 13: `behaviours label` checked nothing — a file naming jump_high printed nothing, exit 0."""
+    src = label_file(tmp_path)
+    (tmp_path / "u.toml").write_text('[[behaviour]]\nname = "bj"\nsequence = ["bend", "jump_high"]\n')
+    one_error(cli("behaviours", "label", src, "--behaviours", tmp_path / "u.toml"),
+              "unknown class 'jump_high'", "ok.jsonl", ", ".join(sorted(CLASSES)))
+    one_error(cli("behaviours", "label", src, "--behaviours", tmp_path / "u.toml", "--model", MODEL),
+              "unknown class 'jump_high'", str(MODEL), ", ".join(sorted(CLASSES)))
+    small = tmp_path / "small"                       # the labels of a recogniser without kick: combo is refused
+    small.mkdir()
+    src2 = label_file(small, [c for c in SEQ if c != "kick"], lacking=("kick",))
+    one_error(cli("behaviours", "label", src, src2, "--behaviours", bfile), "unknown class 'kick'", "small/ok.jsonl")
+    ok = cli("behaviours", "label", src, "--behaviours", bfile, "--model", MODEL)
+    assert ok.returncode == 0, ok.stderr
+    assert [json.loads(x)["name"] for x in ok.stdout.splitlines()] == ["combo", "march_pick", "combo"]
+
+
+@pytest.mark.parametrize("text", [PK_KICK, KICK_KICK], ids=["pk_names_kick", "kick_names_kick"])
+def test_a_behaviour_named_like_a_class_is_refused_where_the_classes_are_known(tmp_path, text):
+    """Issue 13: `kick` as a behaviour silently replaced the class kick in `pk` (or was called cyclic)."""
+    (tmp_path / "b.toml").write_text(text)
+    words = ("behaviour 'kick' has the name of a unit class", "rename the behaviour")
+    one_error(cli("behaviours", "check", tmp_path / "b.toml", "--model", MODEL), *words, "the model")
+    one_error(cli("behaviours", "label", label_file(tmp_path), "--behaviours", tmp_path / "b.toml"), *words, "ok.jsonl")
+    params = {"behaviours": str(tmp_path / "b.toml")}
+    with pytest.raises(ConfigError, match="behaviour 'kick' has the name of a unit class"):
+        Behaviours.output_specs(Behaviours.resolve_params({**params, "model": str(MODEL)}, tmp_path))
+    if text == KICK_KICK:                              # no classes known: `kick` can only be a behaviour
+        with pytest.raises(ConfigError, match=r"cyclic \(kick → kick\)"):
+            Behaviours.output_specs(Behaviours.resolve_params(params, tmp_path))
+    else:                                              # the node without `model` carries on, as documented
+        node = Behaviours("behaviours", params, NodeContext.for_tests())
+        assert any(r.final for _, r in run_inline(node, [("labels", lab) for lab in labels(provisional=False)]))
+
+
 def test_empty_timeline_and_bad_plan_on_the_command_line(tmp_path, bfile):
     (tmp_path / "e.jsonl").write_text("")
     r = cli("behaviours", "mine", tmp_path / "e.jsonl", "--out", tmp_path / "o.toml")

@@ -4,7 +4,8 @@
 of clip files, recordings or ``streamer label`` outputs (:mod:`streamer.behaviours.mine`) and
 writes them as a behaviour file; ``check FILE`` validates a (hand-written) behaviour file,
 against a model's classes with ``--model``; ``label SRC... --behaviours FILE`` runs the live
-tracker over the sources' final units offline and prints the BehaviourLabels as JSON lines.
+tracker over the sources' final units offline and prints the BehaviourLabels as JSON lines, after
+checking the file against the classes of ``--model`` or, without it, of the recognised labels.
 """
 from __future__ import annotations
 
@@ -50,6 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     lab.add_argument("src", nargs="+", help="recordings (.mcap) or `streamer label` outputs (.jsonl) with ActionLabels, "
                                             "or clip files")
     lab.add_argument("--behaviours", required=True, help="behaviour file (.toml)")
+    lab.add_argument("--model", help="recognition model whose classes the behaviours must use (default: the "
+                                     "classes the sources' ActionLabels carry)")
     lab.add_argument("--out", help="write JSON lines here instead of stdout")
     lab.add_argument("--topic", help="the topic to read (as for mine)")
     lab.add_argument("--provisional", action="store_true", help="also print provisional BehaviourLabels")
@@ -87,7 +90,7 @@ def _check(args) -> int:
     if args.model:
         from streamer.recognise.model import load_model
         classes = load_model(args.model).classes
-    bs = load_behaviours(args.file, classes)
+    bs = load_behaviours(args.file, classes, f"the model {args.model}")
     for b in bs.flat():
         gaps = sorted(set(b.max_gap_s))
         print(f"{b.name}: {' '.join(b.sequence)} (gap ≤ {', '.join(f'{g:g}' for g in gaps) or '-'} s, rate {b.rate:.3g})")
@@ -101,9 +104,12 @@ def _label(args) -> int:
     from streamer.behaviours.timeline import load_timelines
     from streamer.behaviours.tracker import BehaviourTracker
     from streamer.codec import to_jsonable
-    bs = load_behaviours(args.behaviours)
-    tp = TrackerParams(merge_repeats=bool(bs.mining.get("merge_repeats", False)))
     tls = load_timelines(args.src, args.topic)
+    bs = None
+    for classes, source in _known_classes(tls, args.model):
+        bs = load_behaviours(args.behaviours, classes, source)
+    bs = bs or load_behaviours(args.behaviours)
+    tp = TrackerParams(merge_repeats=bool(bs.mining.get("merge_repeats", False)))
     f = open(args.out, "w") if args.out else sys.stdout
     n = 0
     try:
@@ -123,6 +129,20 @@ def _label(args) -> int:
     if args.out:
         print(f"{n} final behaviours from {len(tls)} timelines -> {args.out}", file=sys.stderr)
     return 0
+
+
+def _known_classes(tls, model: str | None) -> list[tuple[tuple[str, ...], str]]:
+    """The class lists a behaviour file must fit, each with who knows it: the model's, else each
+    distinct list the timelines' recognised units carry (none for clips and truth units)."""
+    if model:
+        from streamer.recognise.model import load_model
+        return [(tuple(load_model(model).classes), f"the model {model}")]
+    seen: dict[tuple[str, ...], str] = {}
+    for tl in tls:
+        for u in tl.units:
+            if u.classes and u.classes not in seen:
+                seen[u.classes] = f"the recogniser of {tl.source}"
+    return list(seen.items())
 
 
 def run(args) -> int:

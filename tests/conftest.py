@@ -1,4 +1,5 @@
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,15 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip("../shared/data is absent")
     return SHARED_DATA
+
+
+@pytest.fixture
+def run_dir():
+    """A short directory for ipc sockets, removed afterwards (pytest's tmp_path can be too long)."""
+    from runtime_helpers import short_run_dir
+    d = short_run_dir()
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

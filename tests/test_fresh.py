@@ -5,14 +5,13 @@ catches up instead of skipping, and one that must drop)."""
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 import time
 from collections import Counter
 
 import pytest
 import zmq
-from runtime_helpers import REPO, Nodes, RawPeer, short_run_dir, write_pipeline
+from runtime_helpers import REPO, Nodes, RawPeer, write_pipeline
 
 from nodes.ticker import make_record
 from streamer import codec
@@ -43,13 +42,6 @@ def test_queue_full_drops_the_oldest_and_counts_it():
     for i in range(5):
         q.push(0, i)
     assert st["dropped_in"] == 2 and [q.pop(0) for _ in range(3)] == [2, 3, 4]
-
-
-@pytest.fixture
-def run_dir():
-    d = short_run_dir()
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
 
 
 def test_inputset_fresh_edge_drops_exactly_the_stale_and_counts_every_loss(run_dir):

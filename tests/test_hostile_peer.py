@@ -4,26 +4,17 @@ assertion is about what the edges promise, not about timing."""
 from __future__ import annotations
 
 import json
-import shutil
 import signal
 import sys
 import threading
 import time
 
-import pytest
-from runtime_helpers import REPO, Nodes, RawPeer, short_run_dir, write_pipeline
+from runtime_helpers import REPO, Nodes, RawPeer, write_pipeline
 
 from nodes.ticker import make_record
 from streamer import subscribe
 
 FAST = {"done_linger_s": 0.3, "ready_timeout_s": 8.0}
-
-
-@pytest.fixture
-def run_dir():
-    d = short_run_dir()
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
 
 
 def _relay_behind_peer(run_dir, record="Joints3D"):

@@ -6,26 +6,18 @@ public copy, its drops counted ``dropped_public_<output>``)."""
 from __future__ import annotations
 
 import json
-import shutil
 import sys
 import threading
 import time
 
 import pytest
 import zmq
-from runtime_helpers import REPO, HeartbeatLog, Nodes, short_run_dir, write_pipeline
+from runtime_helpers import REPO, HeartbeatLog, Nodes, write_pipeline
 
 from streamer import subscribe
 
 SINK = [sys.executable, str(REPO / "tests" / "check_sink.py")]
 pytestmark = pytest.mark.slow   # real processes
-
-
-@pytest.fixture
-def run_dir():
-    d = short_run_dir()
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
 
 
 def test_an_outside_subscriber_does_not_stand_in_for_the_real_consumer(run_dir):

@@ -3,27 +3,19 @@ upstream restarts, signals, exit codes."""
 from __future__ import annotations
 
 import json
-import shutil
 import signal
 import sys
 import threading
 import time
 
 import pytest
-from runtime_helpers import REPO, HeartbeatLog, Nodes, short_run_dir, write_pipeline
+from runtime_helpers import REPO, HeartbeatLog, Nodes, write_pipeline
 
 from nodes import KINDS
 
 SINK = [sys.executable, str(REPO / "tests" / "check_sink.py")]
 FAST = {"done_linger_s": 0.3, "ready_timeout_s": 8.0}
 pytestmark = pytest.mark.slow   # real processes (-m "not slow" skips them)
-
-
-@pytest.fixture
-def run_dir():
-    d = short_run_dir()
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
 
 
 def test_chain_all_delivers_every_message_in_order_under_backpressure(run_dir):

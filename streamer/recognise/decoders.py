@@ -176,13 +176,17 @@ class ConnectedDecoder(UnitLabels):
             return self.classes[self.prev_state // self.n_states]
         return super().unit_class(ll)
 
-    def obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
+    def viterbi(self, t: int, obs: np.ndarray) -> None:
+        """One Viterbi step on observation ``obs`` at frame ``t``; its back-pointers are buffered."""
         self.emissions(obs, self.logb)
         back = np.empty(self.delta.shape[0], np.int64)
         viterbi_step(self.delta, self.log_trans, self.log_start, self.logb, self.vt == 0, back)
         self.vt += 1
         self.backs.append((t, obs, back))
         self.last_t = t
+
+    def obs(self, t: int, obs: np.ndarray) -> list[ActionLabel]:
+        self.viterbi(t, obs)
         return self.decide() if len(self.backs) > self.p.lag else []
 
     def rest(self, t: int) -> list[ActionLabel]:

@@ -144,12 +144,7 @@ class FramesDecoder(ConnectedDecoder):
         """One observation: a Viterbi step, then commit every buffered step on which all
         surviving paths (within ``BEAM`` of the best) agree — exact Viterbi decisions — and
         any step older than ``lag`` observations (the bound on the decision lag)."""
-        self.emissions(z, self.logb)
-        back = np.empty(self.delta.shape[0], np.int64)
-        viterbi_step(self.delta, self.log_trans, self.log_start, self.logb, self.vt == 0, back)
-        self.vt += 1
-        self.backs.append((t, z, back))
-        self.last_t = t
+        self.viterbi(t, z)
         out: list[ActionLabel] = []
         while self.backs and (len(self.backs) > self.p.lag or self._converged()):
             out += self.decide()

@@ -93,6 +93,8 @@ def test_binary_utkinect_labels_and_synth_into_a_missing_folder(tmp_path, capsys
     rc = main(["import-clips", "utkinect", str(src), str(tmp_path / "out")])
     out = capsys.readouterr()
     assert rc == 2 and "not a readable text file" in out.out and "Traceback" not in out.out + out.err
+    for bad in (["--context", "2"], ["--units", "--context", "-1"]):       # context without --units, negative
+        one_error_line(capsys, ["import-clips", "utkinect", src, tmp_path / "out2", *bad], "--context")
     (tmp_path / "file").write_text("")
     one_error_line(capsys, ["synth", tmp_path / "file" / "s.mcap", "--seconds", "1"], "cannot create directory")
 

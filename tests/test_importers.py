@@ -334,3 +334,39 @@ def test_import_clips_wrong_source_names_the_problem_and_the_fix(tmp_path, capsy
         err = capsys.readouterr().err
         assert re.search(msg, err), err
     assert not (tmp_path / "out").exists()
+
+
+def test_cut_units_keeps_context_out_of_the_neighbours():
+    from streamer.io.clips import Clip, cut_units
+    j = np.arange(100 * 48, dtype=np.float32).reshape(100, 16, 3)
+    c = Clip(joints=j, fps=10.0, segments=np.array([[5, 20], [22, 40], [70, 95]]),
+             segment_labels=("a", "b", "c"), subject="s01", path="x.txt", extra={"dataset": "d"})
+    u = cut_units(c, 1.0)                                  # 10 frames each side at most
+    assert [x.label for x in u] == ["a", "b", "c"] and all(not x.is_continuous for x in u)
+    spans = [(int(x.joints[0, 0, 0]) // 48, int(x.joints[-1, 0, 0]) // 48 + 1) for x in u]
+    assert spans == [(0, 22), (20, 50), (60, 100)]         # cut at the ends and at a's / b's / c's neighbours
+    assert u[1].extra == {"dataset": "d", "unit": 1, "unit_start": 22, "unit_end": 40, "context_s": 1.0}
+    assert u[2].subject == "s01" and u[2].fps == 10.0
+    assert [len(x.joints) for x in cut_units(c)] == [15, 18, 25]
+    single = Clip(joints=j, fps=10.0, label="a")
+    assert cut_units(single, 2.0) == [single]
+
+
+def test_utkinect_as_isolated_units(shared_data, tmp_path):
+    from streamer.cli import main
+    root = shared_data / "utkinect-action3d" / "joints"
+    argv = ["import-clips", "utkinect", str(root / "joints_s01_e01.txt"), str(tmp_path / "u"), "--units",
+            "--labels", str(root / "actionLabel_modified.txt")]
+    assert main(argv) == 0
+    ctx = [a if a != str(tmp_path / "u") else str(tmp_path / "c") for a in argv] + ["--context", "1.5"]
+    assert main(ctx) == 0
+    names = sorted(p.name for p in (tmp_path / "u").glob("*.npz"))
+    assert len(names) == 10 and names[0] == "joints_s01_e01_u00_walk.npz"
+    c = load_clip(tmp_path / "u" / "joints_s01_e01_u09_clapHands.npz")
+    whole = load_utkinect(root / "joints_s01_e01.txt", labels=root / "actionLabel_modified.txt")
+    s, e = whole.segments[9]
+    assert c.label == "clapHands" and c.subject == "s01" and not c.is_continuous
+    np.testing.assert_array_equal(c.joints, whole.joints[s:e])
+    wide = load_clip(tmp_path / "c" / "joints_s01_e01_u09_clapHands.npz")   # 1.5 s before, the recording's end after
+    n0 = s - max(s - 22, whole.segments[8][1])
+    np.testing.assert_array_equal(wide.joints, whole.joints[s - n0:min(whole.n_frames, e + 22)])

@@ -6,6 +6,9 @@ with ``actionLabel.txt`` beside them), ``amc`` (HDM05/CMU ASF/AMC; the ASF next 
 Kinect joint coordinate and a time column, :mod:`streamer.io.kinect_csv`). SRC may be files,
 directories (searched recursively) or globs. ``--label`` / ``--subject`` set a BVH or CSV clip's
 action (default: the file name; a CSV's ``label`` column makes a continuous clip) and performer.
+``--units`` writes each labelled unit of a continuous recording as its own single-action clip
+(``<name>_uNN_<label>.npz``), with ``--context`` seconds of the recording on either side: the
+isolated-action protocol of a continuous data set, trimmed or untrimmed.
 """
 from __future__ import annotations
 
@@ -31,6 +34,10 @@ def add_arguments(p) -> None:
     p.add_argument("--label", default="", help="bvh / kinect-csv: the clips' action label (default: file name)")
     p.add_argument("--subject", default="", help="bvh / kinect-csv: the performer (for subject splits)")
     p.add_argument("--up", choices=("y", "z"), default="y", help="bvh: the file's up axis (default y)")
+    p.add_argument("--units", action="store_true", help="continuous recordings: one single-action clip per "
+                                                          "labelled unit (<name>_uNN_<label>.npz)")
+    p.add_argument("--context", type=float, default=0.0, metavar="SECONDS",
+                   help="with --units: seconds of the recording kept before and after each unit (default 0)")
     p.add_argument("--labels", metavar="FILE", help="utkinect: the action label file (default: actionLabel.txt "
                                                      "beside the recordings; e.g. actionLabel_modified.txt)")
 
@@ -49,13 +56,15 @@ def _sources(fmt: str, src: list[str]) -> list[Path]:
 
 def run(args) -> int:
     from streamer.io.bvh import load_bvh
-    from streamer.io.clips import save_clip
+    from streamer.io.clips import cut_units, save_clip
     from streamer.io.importers import load_asf_amc, load_msr_action3d, load_utkinect
     from streamer.io.kinect_csv import load_kinect_csv
 
     files = _sources(args.format, args.src)
     if args.labels and not Path(args.labels).is_file():
         raise ConfigError(f"--labels {args.labels!r} does not exist", "give the UTKinect actionLabel file")
+    if not 0.0 <= args.context <= 3600.0 or (args.context and not args.units):
+        raise ConfigError(f"--context {args.context}", "give seconds in 0…3600, together with --units")
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     n, failed = 0, []
@@ -76,8 +85,14 @@ def run(args) -> int:
         except SchemaError as e:
             failed.append(f"{f.name}: {e}")
             continue
-        save_clip(out / (f.stem.replace("_skeleton3D", "") + ".npz"), clip)
-        n += 1
+        stem = f.stem.replace("_skeleton3D", "")
+        if args.units and clip.is_continuous:
+            for u in cut_units(clip, args.context):
+                save_clip(out / f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz", u)
+                n += 1
+        else:
+            save_clip(out / (stem + ".npz"), clip)
+            n += 1
     print(f"wrote {n} clips to {out}" + (f"; {len(failed)} failed:" if failed else ""))
     for line in failed:
         print(f"  {line}")

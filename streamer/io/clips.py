@@ -190,6 +190,31 @@ def clip_units(clip: Clip, fps: float, n_frames: int) -> list[tuple[int, int, st
             for (s, e), lab in zip(clip.segments, clip.segment_labels)]
 
 
+def cut_units(clip: Clip, context_s: float = 0.0) -> list[Clip]:
+    """A continuous clip's labelled units as single-action clips, each with up to ``context_s``
+    seconds of the unlabelled recording before and after it (whatever the performer did there;
+    never into a neighbouring labelled unit or past the recording's ends). A single-action clip
+    comes back as it is.
+
+    Each unit clip keeps the subject and path; ``extra`` gains ``unit`` (its index), ``unit_start``
+    / ``unit_end`` (the labelled frames in the source) and ``context_s``."""
+    if not clip.is_continuous:
+        return [clip]
+    if not 0.0 <= context_s <= 3600.0:
+        raise ValueError(f"context_s = {context_s!r}: use 0…3600 seconds")
+    pad = int(round(context_s * clip.fps))
+    segs = clip.segments.tolist()
+    out = []
+    for k, ((s, e), lab) in enumerate(zip(segs, clip.segment_labels)):
+        before = [e2 for s2, e2 in segs if s2 < s] + [0]
+        after = [s2 for s2, e2 in segs if s2 > s] + [clip.n_frames]
+        a, b = max(min(max(before), s), s - pad), min(max(min(after), e), e + pad)
+        out.append(Clip(joints=clip.joints[a:b], fps=clip.fps, label=lab, subject=clip.subject, path=clip.path,
+                        extra={**clip.extra, "unit": k, "unit_start": int(s), "unit_end": int(e),
+                               "context_s": float(context_s)}))
+    return out
+
+
 #: a clip needs joints in at least this many frames to be trained on or scored
 MIN_FRAMES = 2
 

@@ -274,3 +274,52 @@ def test_lost_frames_are_interpolated(tiny_model):
     assert gappy.stats["interpolated_frames"] == sum(1 for t in range(keep[-1]) if t % 7 == 3)
     assert [(x.start_frame, x.end_frame, x.label, x.final) for x in out] == \
         [(x.start_frame, x.end_frame, x.label, x.final) for x in expect]
+
+
+def _synthetic_actions(seed, n_performers, actions=("kick", "squat", "punch")):
+    from streamer.synth.motion import generate_action, random_performer
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n_performers):
+        perf = random_performer(rng)
+        out += [generate_action(a, perf, rng).to_clip() for a in actions]
+    return out, rng
+
+
+@pytest.fixture(scope="module")
+def isolated_model():
+    """A frames model of three synthetic actions trained on trimmed clips (no background)."""
+    from streamer.recognise.frames.train import FramesTrainParams, train_frames
+    clips, _ = _synthetic_actions(2, 4)
+    return train_frames(clips, 30.0, FramesTrainParams(n_states=6, lda_dims=4, mmi_iters=0))
+
+
+def test_untrimmed_isolated_clips_keep_their_class(isolated_model):
+    """Three seconds of standing before and after an action: the filler states take them (the
+    chains alone misplace a third of these clips); trimmed clips are classified as before."""
+    from streamer.recognise.frames.recognizer import classify
+    clips, rng = _synthetic_actions(7, 4)
+    hits = {"trimmed": 0, "padded": 0, "padded, no filler": 0}
+    for c in clips:
+        j = c.joints.astype(float)
+        pad = np.concatenate([j[:1].repeat(90, 0), j, j[-1:].repeat(90, 0)])
+        pad = pad + rng.normal(0.0, 0.003, pad.shape)
+        hits["trimmed"] += classify(isolated_model, j)[0] == c.label
+        hits["padded"] += classify(isolated_model, pad)[0] == c.label
+        hits["padded, no filler"] += classify(isolated_model, pad, filler=False)[0] == c.label
+    assert hits["trimmed"] == hits["padded"] == len(clips), hits
+    assert hits["padded, no filler"] < len(clips), hits          # the case the filler is for
+
+
+def test_filler_chains_contain_the_plain_chain(isolated_model):
+    """Every path of the plain chain is a filler-chain path (started in the chain, weight ½):
+    log P_filler ≥ log P_chain + log ½, and a clip shorter than the chains falls back."""
+    from streamer.recognise.frames.filler import filler_loglik
+    from streamer.recognise.frames.recognizer import class_loglik, classify, observations
+    clips, _ = _synthetic_actions(11, 1)
+    for c in clips:
+        Z = observations(isolated_model, c.joints.astype(float))
+        assert np.all(filler_loglik(isolated_model, Z) >= class_loglik(isolated_model, Z) + np.log(0.5) - 1e-6)
+    short = clips[0].joints[:4].astype(float)
+    label, ll = classify(isolated_model, short)
+    assert label in isolated_model.classes and np.isfinite(ll).any()

@@ -5,7 +5,9 @@ Per frame, :class:`~streamer.recognise.frames.features.FrameFeatures`; every λ 
 observation z = f · P (per-stream LDA). Two uses:
 
 * **isolated clips** (:func:`classify`): the forward log-likelihood of the whole clip under
-  every class HMM (ending in its last state), label = argmax;
+  every class HMM (ending in its last state) between two filler states, so idling or other
+  motion before and after the action costs nothing (:mod:`~streamer.recognise.frames.filler`),
+  label = argmax;
 * **streams** (:class:`FramesRecognizer`, live and continuous clips): the
   :class:`~streamer.recognise.decoders.ConnectedDecoder` strategy over a grammar HMM of every
   class's states plus one background state (a Gaussian mixture learnt from unlabelled/idle
@@ -29,6 +31,7 @@ import numpy as np
 from streamer.messages import ActionLabel
 from streamer.recognise.decoders import ConnectedDecoder
 from streamer.recognise.frames.features import FrameFeatures, clip_features, observation_frames
+from streamer.recognise.frames.filler import filler_loglik
 from streamer.recognise.frames.kernels import finish, forward_loglik, forward_step, gauss_logb, gauss_logb_batch, mixture_logb
 from streamer.recognise.frames.kernels import warm_up as kernels_warm_up
 from streamer.recognise.frames.model import FramesModel
@@ -63,9 +66,14 @@ def class_loglik(model: FramesModel, Z: np.ndarray) -> np.ndarray:
     return out
 
 
-def classify(model: FramesModel, joints: np.ndarray) -> tuple[str, np.ndarray]:
-    """Label of an isolated clip (joints (T, 16, 3) at the model's fps) and its (C,) log-likelihoods."""
-    ll = class_loglik(model, observations(model, joints))
+def classify(model: FramesModel, joints: np.ndarray, filler: bool = True) -> tuple[str, np.ndarray]:
+    """Label of an isolated clip (joints (T, 16, 3) at the model's fps) and its (C,) log-likelihoods;
+    ``filler``: the class chains between filler states (an untrimmed clip), else the chains alone
+    (a clip shorter than the chains falls back to :func:`class_loglik`)."""
+    Z = observations(model, joints)
+    ll = filler_loglik(model, Z) if filler else np.full(len(model.classes), -np.inf)
+    if not np.isfinite(ll).any():
+        ll = class_loglik(model, Z)
     return model.classes[int(np.argmax(ll))], ll
 
 

@@ -18,6 +18,10 @@ per-frame features) trained and tested on the same clips.
   decoder's class grammar is uniform (any class may follow any other with equal weight): nothing
   about the recordings' order is learned. Labels: ``actionLabel_modified.txt`` (the author's
   corrections; ``--labels original`` for the first file). The baselines get the true units cut out.
+* ``utkinect-units``: the same recordings as isolated actions (``streamer import-clips --units``):
+  train on the training subjects' labelled units, test on the held-out subjects' units cut with
+  ``--context`` seconds of the recording on either side (0 = trimmed; > 0 = untrimmed: whatever
+  the performer did around the unit), each clip classified whole, as MSR's.
 
 **Tune with --validation, never on the test split.** ``--validation`` runs leave-one-subject-out
 folds over the *training* subjects only (``streamer train/evaluate --split F --fold K``) and pools
@@ -64,7 +68,12 @@ SETS = {
                  # chosen on the validation folds (docs/real-data.md); the MSR/HDM05 defaults give 78 % there
                  "train_args": "--states 12 --lda-dims 12 --mmi-iters 0 --repeats-one-unit --merge-gap 30",
                  "published": "HOJ3D 90.92 % (Xia et al. 2012; offline, leave-one-sequence-out over the 199 "
-                              "action instances, boundaries given: not comparable)"}}
+                              "action instances, boundaries given: not comparable)"},
+    "utkinect-units": {"title": "UTKinect-Action3D, the labelled units as isolated clips, odd subjects train, even test",
+                       "import": ["utkinect", "utkinect-action3d/joints"], "splits": {"units": "utkinect.toml"},
+                       "units": True,
+                       "published": "HOJ3D 90.92 % (Xia et al. 2012; leave-one-sequence-out over the 199 "
+                                    "action instances: easier, the held-out performer's other units train)"}}
 
 
 def _tool(name: str):
@@ -81,9 +90,13 @@ def streamer(argv: list[str], log) -> int:
         return main(argv)
 
 
-def import_data(name: str, data: Path, cache: Path, labels: str, log) -> Path:
+def import_data(name: str, data: Path, cache: Path, labels: str, log, context: float | None = None) -> Path:
+    """Import once into ``cache`` (re-imported when the arguments change); ``context``: as
+    isolated units (``--units --context``)."""
     fmt, src = SETS[name]["import"]
-    extra = ["--labels", str(data / src / "actionLabel_modified.txt")] if name == "utkinect" and labels == "modified" else []
+    extra = ["--labels", str(data / src / "actionLabel_modified.txt")] if fmt == "utkinect" and labels == "modified" else []
+    if context is not None:
+        extra += ["--units"] + (["--context", str(context)] if context else [])
     argv = ["import-clips", fmt, str(data / src), str(cache), *extra]
     stamp = cache / ".import-args"
     if not (stamp.is_file() and stamp.read_text() == " ".join(argv)):
@@ -104,8 +117,11 @@ def units_of(clips, fps: float) -> list[tuple[np.ndarray, str]]:
     return out
 
 
-def run_fold(clips_dir: Path, split: Path, fold: int | None, work: Path, args, log) -> dict:
-    """Train + evaluate ours and the baselines on one (split, fold)."""
+def run_fold(clips_dir: Path, split: Path, fold: int | None, work: Path, args, log,
+             test_dir: Path | None = None) -> dict:
+    """Train + evaluate ours and the baselines on one (split, fold); the test clips from
+    ``test_dir`` (default: ``clips_dir``)."""
+    test_dir = test_dir or clips_dir
     from streamer.io.clips import expand_clip_paths
     from streamer.io.splits import load_split, select_clips
     from streamer.recognise.evaluation import UnitScore
@@ -116,14 +132,13 @@ def run_fold(clips_dir: Path, split: Path, fold: int | None, work: Path, args, l
     if streamer(["train", "--clips", str(clips_dir), *sel, "--out", str(model), *shlex.split(args.train_args)], log):
         raise SystemExit(f"streamer train failed: see {log.name}")
     t_train = time.monotonic() - t
-    if streamer(["evaluate", "--clips", str(clips_dir), *sel, "--model", str(model), "--json", str(out),
+    if streamer(["evaluate", "--clips", str(test_dir), *sel, "--model", str(model), "--json", str(out),
                  *shlex.split(args.eval_args)], log):
         raise SystemExit(f"streamer evaluate failed: see {log.name}")
     ours = UnitScore.from_dict(json.loads(out.read_text())["score"])
-    paths = expand_clip_paths([str(clips_dir)])
     with contextlib.redirect_stderr(log):
-        train = select_clips(paths, load_split(split, "train", fold)).clips
-        test = select_clips(paths, load_split(split, "test", fold)).clips
+        train = select_clips(expand_clip_paths([str(clips_dir)]), load_split(split, "train", fold)).clips
+        test = select_clips(expand_clip_paths([str(test_dir)]), load_split(split, "test", fold)).clips
     r = {"ours": ours, "train_s": t_train, "n_train": len(train), "n_test": len(test), "model": model}
     tr, te = units_of(train, train[0].fps), units_of(test, test[0].fps)
     truth = [y for _, y in te]
@@ -186,6 +201,8 @@ def main(argv=None) -> int:
     ap.add_argument("--live", action="store_true", help="utkinect: also stream the test recordings through "
                                                         "real processes (tools/eval_live.py --clips)")
     ap.add_argument("--speed", type=float, default=1.0, help="with --live: replay speed (1 = real time)")
+    ap.add_argument("--context", type=float, default=0.0, metavar="SECONDS",
+                    help="utkinect-units: seconds of the recording around each test unit (0 = trimmed)")
     a = ap.parse_args(argv)
     spec = SETS[a.dataset]
     if a.train_args is None:
@@ -202,7 +219,14 @@ def main(argv=None) -> int:
     mode = "VALIDATION: leave-one-subject-out over the training subjects" if a.validation else \
         "TEST split (report only; tune with --validation)"
     print(f"{spec['title']}\n{mode}; log {log.name}", flush=True)
-    clips = import_data(a.dataset, data, cache, a.labels, log)
+    units = spec.get("units", False)
+    clips = import_data(a.dataset, data, cache, a.labels, log, 0.0 if units else None)
+    test_clips = None
+    if units and a.context:
+        test_clips = cache.with_name(f"{cache.name}-context{a.context:g}")
+        test_clips.mkdir(exist_ok=True)
+        import_data(a.dataset, data, test_clips, a.labels, log, a.context)
+        print(f"test units with {a.context:g} s of the recording on either side", flush=True)
     splits = dict(spec["splits"])
     if a.all20:
         splits["all 20"] = "msr-all20.toml"
@@ -216,7 +240,7 @@ def main(argv=None) -> int:
         results = []
         for k in folds:
             t = time.monotonic()
-            results.append(run_fold(clips, split, k, work, a, log))
+            results.append(run_fold(clips, split, k, work, a, log, test_clips))
             print(f"  {name}{f' fold {k}' if k else ''}: ours {results[-1]['ours'].accuracy:.3f} lr "
                   f"{results[-1]['lr'][0] / results[-1]['lr'][1]:.3f} hmm {results[-1]['hmm'][0] / results[-1]['hmm'][1]:.3f}"
                   f" ({time.monotonic() - t:.0f} s)", flush=True)

@@ -352,7 +352,7 @@ def test_cut_units_keeps_context_out_of_the_neighbours():
     assert cut_units(single, 2.0) == [single]
 
 
-def test_utkinect_as_isolated_units(shared_data, tmp_path):
+def test_utkinect_as_isolated_units(shared_data, tmp_path, capsys):
     from streamer.cli import main
     root = shared_data / "utkinect-action3d" / "joints"
     argv = ["import-clips", "utkinect", str(root / "joints_s01_e01.txt"), str(tmp_path / "u"), "--units",
@@ -370,3 +370,6 @@ def test_utkinect_as_isolated_units(shared_data, tmp_path):
     wide = load_clip(tmp_path / "c" / "joints_s01_e01_u09_clapHands.npz")   # 1.5 s before, the recording's end after
     n0 = s - max(s - 22, whole.segments[8][1])
     np.testing.assert_array_equal(wide.joints, whole.joints[s - n0:min(whole.n_frames, e + 22)])
+    msr = next((shared_data / "msr-action3d").rglob("a01_s01_e01_skeleton3D.txt"))
+    assert main(["import-clips", "msr", str(msr), str(tmp_path / "m"), "--units"]) == 0
+    assert "1 single-action clips written whole" in capsys.readouterr().out

@@ -67,7 +67,7 @@ def run(args) -> int:
         raise ConfigError(f"--context {args.context}", "give seconds in 0…3600, together with --units")
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
-    n, failed = 0, []
+    n, whole, failed = 0, 0, []
     for f in progress_iter(files, f"importing {args.format}", unit="files"):
         try:
             if args.format == "msr":
@@ -93,7 +93,10 @@ def run(args) -> int:
         else:
             save_clip(out / (stem + ".npz"), clip)
             n += 1
+            whole += args.units
     print(f"wrote {n} clips to {out}" + (f"; {len(failed)} failed:" if failed else ""))
+    if whole:
+        print(f"  {whole} single-action clips written whole (--units cuts continuous recordings only)")
     for line in failed:
         print(f"  {line}")
     return 0 if n else 2

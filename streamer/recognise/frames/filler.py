@@ -12,8 +12,9 @@ spotting): at each observation the log-mean of the ``FILLER_TOP`` best state lik
 classes, minus ``FILLER_PENALTY`` nats per observation dimension. So the filler explains a frame
 only about as well as the best class states, less a margin: frames the action explains go to
 the chain, frames no class wants (idling, other motion) go to the filler. Nothing about the
-classes is learnt for it; trimmed clips score as before (measured on the validation folds:
-docs/real-data.md, "Untrimmed clips").
+classes is learnt for it. Measured (docs/real-data.md, "UTKinect-Action3D as isolated actions"):
+untrimmed clips gain (UTKinect units with ≤ 1.5 s around them 85.9 → 91.9 %), trimmed sets move
+within a clip or two (MSR test unchanged, HDM05 test 99 → 98 %, MSR validation −2 of 341).
 """
 from __future__ import annotations
 

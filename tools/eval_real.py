@@ -205,6 +205,9 @@ def main(argv=None) -> int:
                     help="utkinect-units: seconds of the recording around each test unit (0 = trimmed)")
     a = ap.parse_args(argv)
     spec = SETS[a.dataset]
+    if a.context and not spec.get("units", False):
+        print("error: --context is for --dataset utkinect-units — drop it or use that data set", file=sys.stderr)
+        return 2
     if a.train_args is None:
         a.train_args = spec.get("train_args", "")
     data = Path(a.data)
@@ -220,9 +223,6 @@ def main(argv=None) -> int:
         "TEST split (report only; tune with --validation)"
     print(f"{spec['title']}\n{mode}; log {log.name}", flush=True)
     units = spec.get("units", False)
-    if a.context and not units:
-        print("error: --context is for --dataset utkinect-units — drop it or use that data set", file=sys.stderr)
-        return 2
     clips = import_data(a.dataset, data, cache, a.labels, log, 0.0 if units else None)
     test_clips = None
     if units and a.context:

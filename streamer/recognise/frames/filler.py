@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from streamer.recognise.frames.kernels import forward_loglik, gauss_logb_batch
+from streamer.recognise.frames.kernels import forward_loglik
 from streamer.recognise.frames.model import FramesModel
 
 #: filler margin [nats per observation dimension] below the online-garbage score
@@ -55,8 +55,7 @@ def filler_loglik(model: FramesModel, Z: np.ndarray) -> np.ndarray:
     C, N, Dz = model.means.shape
     if len(Z) == 0:
         return np.full(C, -np.inf)
-    lb = np.empty((len(Z), C * N))
-    gauss_logb_batch(np.ascontiguousarray(Z), model.flat_means, model.wiv, model.c, lb)
+    lb = model.state_logb(Z).reshape(len(Z), C * N)
     k = min(FILLER_TOP, C * N)
     top = -np.sort(-lb, axis=1)[:, :k]
     g = top[:, 0] + np.log(np.mean(np.exp(top - top[:, :1]), axis=1)) - FILLER_PENALTY * Dz

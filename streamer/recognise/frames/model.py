@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from streamer.recognise.frames.features import N_FEATURES, STREAMS, FeatureParams
-from streamer.recognise.frames.kernels import emission_weights
+from streamer.recognise.frames.kernels import emission_weights, gauss_logb_batch
 from streamer.recognise.params import DecoderParams
 from streamer.skeleton import JOINT_NAMES
 
@@ -79,6 +79,13 @@ class FramesModel:
     def lam(self) -> int:
         """Observation interval in frames (model fps / obs_hz)."""
         return self.features.windows(self.fps)[3]
+
+    def state_logb(self, Z: np.ndarray) -> np.ndarray:
+        """Stream-weighted log b of every class state for observations Z (n, Dz) → (n, C, N)."""
+        C, N, _ = self.means.shape
+        lb = np.empty((len(Z), C * N))
+        gauss_logb_batch(np.ascontiguousarray(Z), self.flat_means, self.wiv, self.c, lb)
+        return lb.reshape(len(Z), C, N)
 
     @property
     def has_background(self) -> bool:

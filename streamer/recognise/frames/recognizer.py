@@ -32,7 +32,7 @@ from streamer.messages import ActionLabel
 from streamer.recognise.decoders import ConnectedDecoder
 from streamer.recognise.frames.features import FrameFeatures, clip_features, observation_frames
 from streamer.recognise.frames.filler import filler_loglik
-from streamer.recognise.frames.kernels import finish, forward_loglik, forward_step, gauss_logb, gauss_logb_batch, mixture_logb
+from streamer.recognise.frames.kernels import finish, forward_loglik, forward_step, gauss_logb, mixture_logb
 from streamer.recognise.frames.kernels import warm_up as kernels_warm_up
 from streamer.recognise.frames.model import FramesModel
 from streamer.recognise.grammar import viterbi_step
@@ -53,13 +53,10 @@ def observations(model: FramesModel, joints: np.ndarray) -> np.ndarray:
 def class_loglik(model: FramesModel, Z: np.ndarray) -> np.ndarray:
     """log P(z_1..z_n | λ_c) per class (C,), stream-weighted; a sequence shorter than the
     left-to-right chain is scored without the end constraint (else every class is −inf)."""
-    C, N, _ = model.means.shape
-    out = np.full(C, -np.inf)
+    out = np.full(len(model.classes), -np.inf)
     if len(Z) == 0:
         return out
-    lb = np.empty((len(Z), C * N))
-    gauss_logb_batch(np.ascontiguousarray(Z), model.flat_means, model.wiv, model.c, lb)
-    lb = lb.reshape(len(Z), C, N)
+    lb = model.state_logb(Z)
     forward_loglik(lb, model.log_trans, model.log_start, model.log_end, out)
     if not np.isfinite(out).any():
         forward_loglik(lb, model.log_trans, model.log_start, np.zeros_like(model.log_end), out)

@@ -111,3 +111,11 @@ def test_a_closed_stdout_ends_a_command_quietly(tmp_path):
         p.stdout.close()
         err = p.stderr.read().decode()
         assert p.wait(60) == 0 and err == "", err
+
+
+@pytest.mark.parametrize("value", ["0.5", "11"])
+def test_train_refuses_a_speed_tolerance_out_of_range(tmp_path, capsys, value):
+    clip = _clip(tmp_path / "clips" / "a.npz", joints=np.ones((60, 16, 3), np.float32))
+    one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz", "--speed-tolerance", value],
+                   "--speed-tolerance", "1…10")
+    assert not (tmp_path / "m.npz").exists()

@@ -169,6 +169,34 @@ def test_chain_with_skips_fits_short_units_at_its_class_length():
     assert loglik(seqs[0][:5]) == -np.inf
 
 
+def test_speed_tolerance_shortens_chains_only_where_the_units_are_short():
+    """``speed``: the 10th-percentile length divided by it decides (18 observations at ×1.2 → 15
+    < 16 states: skips; 40 observations stay a plain 16-state chain; the default 1 changes nothing)."""
+    from streamer.recognise.frames.train import FramesTrainParams, class_states
+    short, long = [np.zeros((18, 2))] * 10, [np.zeros((40, 2))] * 10
+    assert FramesTrainParams().speed == 1.0
+    assert class_states(short, 16) == (16, False) and class_states(short, 16, 1.2) == (16, True)
+    assert class_states(long, 16, 1.2) == (16, False) and class_states(long, 16, 3.0) == (16, True)
+    assert class_states([np.zeros((8, 2))] * 10, 16, 2.0) == (7, True)
+
+
+def test_faster_performers_than_any_training_clip_keep_their_class():
+    """Clips played twice as fast as they were performed: trained with a speed tolerance of 1.5
+    every one keeps its class; chains that cannot be traversed faster than their training
+    (speed 1) lose some (the case the tolerance is for)."""
+    from streamer.io.clips import resample
+    from streamer.recognise.frames.recognizer import classify
+    from streamer.recognise.frames.train import FramesTrainParams, train_frames
+    clips, _ = _synthetic_actions(2, 4)
+    test, _ = _synthetic_actions(7, 4)
+    fast = [resample(c.joints.astype(float), 60.0, 30.0) for c in test]
+    hits = {}
+    for speed in (1.0, 1.5):
+        m = train_frames(clips, 30.0, FramesTrainParams(n_states=16, lda_dims=4, mmi_iters=0, speed=speed))
+        hits[speed] = sum(classify(m, j)[0] == c.label for c, j in zip(test, fast))
+    assert hits[1.5] == len(test) and hits[1.0] < len(test), hits
+
+
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
     """A frames model on a few synthetic clips and one continuous clip (for a background)."""

@@ -62,6 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "or the seed's plane and [β1 f1 β2 f2] only")
     p.add_argument("--mmi-iters", type=int, default=6, help="frames: MMI iterations (0 = maximum likelihood only)")
     p.add_argument("--lda-dims", type=int, default=10, help="frames: LDA dimensions per stream (default 10)")
+    p.add_argument("--speed-tolerance", type=float, default=None, metavar="X",
+                   help="frames: a class's chain still fits a performer X times faster than its 10th-percentile "
+                        "training unit (default 1: no faster than that; docs/frames.md)")
     p.add_argument("--lag", type=int, default=None, help="decision lag of the connected decoder, observations "
                                                          "(default: frames 30 = the bound, otherwise 2)")
     p.add_argument("--repeats-one-unit", action="store_true",
@@ -82,11 +85,12 @@ def run(args: argparse.Namespace) -> int:
     args.iters = args.iters if args.iters is not None else (15 if frames else 50)
     if not (1 <= states <= 1000 and 0 <= args.iters <= 10_000 and args.lam >= 1 and 0 <= args.mmi_iters <= 1000
             and (args.lag is None or 0 <= args.lag <= 10_000) and 1 <= args.lda_dims <= 1000
-            and 0 <= args.merge_gap <= 10_000):
+            and 0 <= args.merge_gap <= 10_000 and 1 <= (args.speed_tolerance or 1) <= 10):
         raise ConfigError(f"--states {states}, --iters {args.iters}, --lambda {args.lam}, --mmi-iters "
-                          f"{args.mmi_iters}, --lag {args.lag} or --merge-gap {args.merge_gap} out of range",
+                          f"{args.mmi_iters}, --lag {args.lag}, --merge-gap {args.merge_gap} or --speed-tolerance "
+                          f"{args.speed_tolerance} out of range",
                           "use --states 1…1000, --iters 0…10000, --lambda ≥ 1, --mmi-iters 0…1000, --lag 0…10000, "
-                          "--lda-dims 1…1000, --merge-gap 0…10000")
+                          "--lda-dims 1…1000, --merge-gap 0…10000, --speed-tolerance 1…10")
     if args.fps is not None and not 1 <= args.fps <= 1000:
         raise ConfigError(f"--fps {args.fps} out of range", "use a frame rate in 1…1000 Hz")
     paths = expand_clip_paths(args.clips)
@@ -139,7 +143,7 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
                           "use --feature-set descriptor or seed with --decoder units")
     warm_up()
     params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, lda_dims=args.lda_dims,
-                               seed=args.seed)
+                               seed=args.seed, **({} if args.speed_tolerance is None else {"speed": args.speed_tolerance}))
     decoder = DecoderParams(**{"lag": FRAMES_LAG, "min_obs": 3, **_decoder_args(args)})
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))

@@ -33,7 +33,9 @@ log = logging.getLogger(__name__)
 class FramesTrainParams:
     """n_states per class; lda_dims per stream; n_iter Baum-Welch iterations; var_floor × the
     global variance; mmi_iters, kappa (posterior scale), tau (I-smoothing, frames), E (EBW
-    constant) of MMI; bg_components of the background mixture; weights per stream."""
+    constant) of MMI; bg_components of the background mixture; weights per stream; speed: how
+    much faster than its 10th-percentile training unit a class's chain can still be traversed
+    (:func:`class_states`)."""
 
     n_states: int = 16
     lda_dims: int = 10
@@ -45,6 +47,7 @@ class FramesTrainParams:
     E: float = 1.0
     bg_components: int = 16
     weights: tuple[float, ...] = DEFAULT_WEIGHTS
+    speed: float = 1.0
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -80,19 +83,20 @@ def _fit_all(seqs, p: FramesTrainParams):
     """Per class: Baum-Welch with per-state variances (floored at ``var_floor`` × the class's
     own variance), then again with the variances pooled over every state of every class."""
     floor = {c: p.var_floor * (np.concatenate(s).var(0) + 1e-9) for c, s in seqs.items()}
-    n = {c: class_states(s, p.n_states) for c, s in seqs.items()}
+    n = {c: class_states(s, p.n_states, p.speed) for c, s in seqs.items()}
     hmms = {c: fit_class(s, n[c][0], floor[c], n_iter=p.n_iter, skip=n[c][1]) for c, s in seqs.items()}
     pooled = pooled_variance(list(hmms.values()))
     return {c: fit_class(s, n[c][0], floor[c], pooled, n_iter=p.n_iter, skip=n[c][1]) for c, s in seqs.items()}, pooled
 
 
-def class_states(seqs: list[np.ndarray], n_states: int) -> tuple[int, bool]:
+def class_states(seqs: list[np.ndarray], n_states: int, speed: float = 1.0) -> tuple[int, bool]:
     """(states, skips) of a class's chain: ``n_states`` states without skips, unless the 10th
-    percentile p of the class's sequence lengths is shorter (a chain without skips cannot produce
-    a sequence shorter than itself): then a chain with one-state skips of up to 2p − 1 states
-    (its shortest sequence is p observations), at least 3. Skips only where needed: they let a
-    chain produce short spurious units (UTKinect validation: more insertions)."""
-    p = float(np.percentile([len(x) for x in seqs], 10))
+    percentile of the class's sequence lengths divided by ``speed`` (a performer that much faster),
+    p, is shorter (a chain without skips cannot produce a sequence shorter than itself): then a
+    chain with one-state skips of up to 2p − 1 states (its shortest sequence is p observations),
+    at least 3. Skips only where needed: they let a chain produce short spurious units (UTKinect
+    validation: more insertions)."""
+    p = float(np.percentile([len(x) for x in seqs], 10)) / speed
     if p >= n_states:
         return n_states, False
     return int(np.clip(2 * p - 1, 3, n_states)), True

@@ -88,3 +88,16 @@ def torso_frame(joints: np.ndarray) -> np.ndarray:
     x = x / nx
     y = np.cross(z, x)
     return np.stack([x, y, z])
+
+
+#: joint index → its mirror image's index (left ↔ right)
+MIRROR = tuple(JOINT_INDEX[n.replace("l_", "r_", 1) if n.startswith("l_") else
+                           n.replace("r_", "l_", 1) if n.startswith("r_") else n] for n in JOINT_NAMES)
+
+
+def mirrored(joints: np.ndarray) -> np.ndarray:
+    """The mirror-image performance of ``joints`` (..., 16, 3) [m]: left and right joints swapped
+    and the world x axis negated (a vertical mirror plane; height, size and path length are kept)."""
+    out = joints[..., list(MIRROR), :].copy()
+    out[..., 0] *= -1
+    return out

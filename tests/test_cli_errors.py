@@ -119,3 +119,9 @@ def test_train_refuses_a_speed_tolerance_out_of_range(tmp_path, capsys, value):
     one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz", "--speed-tolerance", value],
                    "--speed-tolerance", "1…10")
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_either_hand_needs_a_frames_model(tmp_path, capsys):
+    clip = _clip(tmp_path / "clips" / "a.npz", joints=np.ones((60, 16, 3), np.float32))
+    one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz", "--either-hand",
+                            "--feature-set", "descriptor"], "--either-hand needs a frames model")

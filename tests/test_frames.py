@@ -2,6 +2,7 @@
 MMI, the model file, the online decoder."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import zipfile
 
@@ -228,6 +229,10 @@ def test_model_round_trip(tiny_model, tmp_path):
     assert back.decoder == m.decoder and back.features == m.features and back.fps == m.fps
     for c in clips[:3]:
         np.testing.assert_array_equal(classify(back, c.joints)[1], classify(m, c.joints)[1])
+    assert back.either_hand is False
+    m2 = dataclasses.replace(m, either_hand=True)
+    save_model(tmp_path / "e.npz", m2)
+    assert load_model(tmp_path / "e.npz").either_hand is True
 
 
 def test_old_and_foreign_model_versions(tmp_path):
@@ -337,6 +342,32 @@ def test_untrimmed_isolated_clips_keep_their_class(isolated_model):
         hits["padded, no filler"] += classify(isolated_model, pad, filler=False)[0] == c.label
     assert hits["trimmed"] == hits["padded"] == len(clips), hits
     assert hits["padded, no filler"] < len(clips), hits          # the case the filler is for
+
+
+def test_either_hand_classify_is_mirror_invariant():
+    """``either_hand``: a clip and its mirror image get the same scores (max over both), so mirrored
+    (left-handed) clips are recognised as well as recorded ones (within a clip), where the plain
+    model loses some; the mirror of the mirror is the clip."""
+    from streamer.recognise.frames.recognizer import classify
+    from streamer.recognise.frames.train import FramesTrainParams, train_frames
+    from streamer.skeleton import JOINT_INDEX, mirrored
+    acts = ("kick", "squat", "punch", "uppercut")
+    clips, _ = _synthetic_actions(2, 4, acts)
+    model = train_frames(clips, 30.0, FramesTrainParams(n_states=6, lda_dims=4, mmi_iters=0))
+    test, _ = _synthetic_actions(7, 4, acts)
+    hits = {"recorded": 0, "mirrored": 0, "either hand": 0}
+    for c in test:
+        j = c.joints.astype(float)
+        np.testing.assert_array_equal(mirrored(mirrored(j)), j)
+        np.testing.assert_array_equal(mirrored(j)[:, JOINT_INDEX["r_hand"]] * [-1, 1, 1], j[:, JOINT_INDEX["l_hand"]])
+        a, b = classify(model, j, either_hand=True), classify(model, mirrored(j), either_hand=True)
+        assert a[0] == b[0] and np.array_equal(a[1], b[1])
+        assert np.all(a[1] >= classify(model, j)[1])
+        hits["recorded"] += classify(model, j)[0] == c.label
+        hits["mirrored"] += classify(model, mirrored(j))[0] == c.label
+        hits["either hand"] += b[0] == c.label
+    assert hits["mirrored"] < hits["recorded"] <= hits["either hand"] + 1, hits
+    assert hits["either hand"] > hits["mirrored"], hits
 
 
 def test_filler_chains_contain_the_plain_chain(isolated_model):

@@ -65,6 +65,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed-tolerance", type=float, default=None, metavar="X",
                    help="frames: a class's chain still fits a performer X times faster than its 10th-percentile "
                         "training unit (default 1: no faster than that; docs/frames.md)")
+    p.add_argument("--either-hand", action="store_true",
+                   help="frames: classify isolated clips as recorded and mirrored (left ↔ right), the better "
+                        "per class — left-handed performers of actions trained right-handed (docs/frames.md)")
     p.add_argument("--lag", type=int, default=None, help="decision lag of the connected decoder, observations "
                                                          "(default: frames 30 = the bound, otherwise 2)")
     p.add_argument("--repeats-one-unit", action="store_true",
@@ -103,6 +106,8 @@ def run(args: argparse.Namespace) -> int:
     fps = float(args.fps or clips[0].fps)
     if frames:
         return _run_frames(args, clips, fps, states, t0)
+    if args.either_hand:
+        raise ConfigError("--either-hand needs a frames model", "drop --feature-set or --either-hand")
     warm_numba(fps)
     seg = []
     with Progress("segmenting", len(clips), "clips") as bar:
@@ -147,11 +152,13 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
     decoder = DecoderParams(**{"lag": FRAMES_LAG, "min_obs": 3, **_decoder_args(args)})
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))
+    model.either_hand = bool(args.either_hand)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
     model.train_params["n_clips"] = len(clips)
     save_model(args.out, model)
     print(f"wrote {args.out}: {len(model.classes)} classes {', '.join(model.classes)}; {len(clips)} clips; "
           f"frames model, {states} states, {model.means.shape[2]} LDA dims, background "
-          f"{'yes' if model.has_background else 'no (no unlabelled frames)'}; {time.time() - t0:.1f} s",
+          f"{'yes' if model.has_background else 'no (no unlabelled frames)'}"
+          f"{'; either hand' if model.either_hand else ''}; {time.time() - t0:.1f} s",
           file=sys.stderr)
     return 0

@@ -31,7 +31,9 @@ class FramesModel:
     weights (S,) stream weights; means (C, N, Dz); var (Dz,) tied variances; startprob (C, N);
     transmat (C, N, N) and exitprob (C, N) (each row of transmat plus its exit sums to 1);
     bg_means (B, Dz), bg_logw (B,): the background (rest / unlabelled motion) mixture, B = 0
-    when none was learnt; bg_exit: probability per observation of leaving the background.
+    when none was learnt; bg_exit: probability per observation of leaving the background;
+    either_hand: isolated clips are scored as recorded and mirrored (left ↔ right), the better of
+    the two per class (:func:`~streamer.recognise.frames.recognizer.classify`).
     """
 
     classes: tuple[str, ...]
@@ -47,6 +49,7 @@ class FramesModel:
     bg_means: np.ndarray
     bg_logw: np.ndarray
     bg_exit: float = 0.05
+    either_hand: bool = False
     features: FeatureParams = field(default_factory=FeatureParams)
     decoder: DecoderParams = field(default_factory=lambda: DecoderParams(lag=FRAMES_LAG, min_obs=3))
     train_params: dict = field(default_factory=dict)
@@ -95,12 +98,14 @@ class FramesModel:
         return {f"frames_{k}": np.asarray(getattr(self, k)) for k in ARRAYS}
 
     def meta(self) -> dict:
-        return {"features": self.features.to_dict(), "bg_exit": float(self.bg_exit)}
+        return {"features": self.features.to_dict(), "bg_exit": float(self.bg_exit),
+                "either_hand": bool(self.either_hand)}
 
     @classmethod
     def from_arrays(cls, arrays: dict, meta: dict, classes, fps, decoder, train_params, joint_names) -> FramesModel:
         a = {k: np.asarray(arrays[f"frames_{k}"], np.int64 if k == "stream_of" else np.float64) for k in ARRAYS}
         fm = meta.get("frames", {})
         return cls(classes=tuple(classes), fps=float(fps), **a, bg_exit=float(fm.get("bg_exit", 0.05)),
+                   either_hand=bool(fm.get("either_hand", False)),
                    features=FeatureParams.from_dict(dict(fm.get("features", {}))), decoder=decoder,
                    train_params=train_params, joint_names=tuple(joint_names))

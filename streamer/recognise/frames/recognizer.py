@@ -37,6 +37,7 @@ from streamer.recognise.frames.kernels import warm_up as kernels_warm_up
 from streamer.recognise.frames.model import FramesModel
 from streamer.recognise.grammar import viterbi_step
 from streamer.recognise.params import DecoderParams
+from streamer.skeleton import mirrored
 
 #: survivors of the Viterbi search: states within this many nats of the best
 BEAM = 200.0
@@ -63,15 +64,25 @@ def class_loglik(model: FramesModel, Z: np.ndarray) -> np.ndarray:
     return out
 
 
-def classify(model: FramesModel, joints: np.ndarray, filler: bool = True) -> tuple[str, np.ndarray]:
+def classify(model: FramesModel, joints: np.ndarray, filler: bool = True,
+             either_hand: bool | None = None) -> tuple[str, np.ndarray]:
     """Label of an isolated clip (joints (T, 16, 3) at the model's fps) and its (C,) log-likelihoods;
     ``filler``: the class chains between filler states (an untrimmed clip), else the chains alone
-    (a clip shorter than the chains falls back to :func:`class_loglik`)."""
+    (a clip shorter than the chains falls back to :func:`class_loglik`); ``either_hand`` (default:
+    the model's): per class the better of the clip and its mirror image, so a left-handed
+    performance of an action trained right-handed keeps its class."""
+    ll = _clip_loglik(model, joints, filler)
+    if model.either_hand if either_hand is None else either_hand:
+        ll = np.maximum(ll, _clip_loglik(model, mirrored(joints), filler))
+    return model.classes[int(np.argmax(ll))], ll
+
+
+def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool) -> np.ndarray:
     Z = observations(model, joints)
     ll = filler_loglik(model, Z) if filler else np.full(len(model.classes), -np.inf)
     if not np.isfinite(ll).any():
         ll = class_loglik(model, Z)
-    return model.classes[int(np.argmax(ll))], ll
+    return ll
 
 
 class FramesForward:

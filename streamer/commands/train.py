@@ -62,7 +62,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "or the seed's plane and [β1 f1 β2 f2] only")
     p.add_argument("--mmi-iters", type=int, default=6, help="frames: MMI iterations (0 = maximum likelihood only)")
     p.add_argument("--lda-dims", type=int, default=10, help="frames: LDA dimensions per stream (default 10)")
-    p.add_argument("--speed-tolerance", type=float, default=None, metavar="X",
+    p.add_argument("--speed-tolerance", type=float, default=1.0, metavar="X",
                    help="frames: a class's chain still fits a performer X times faster than its 10th-percentile "
                         "training unit (default 1: no faster than that; docs/frames.md)")
     p.add_argument("--either-hand", action="store_true",
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     args.iters = args.iters if args.iters is not None else (15 if frames else 50)
     if not (1 <= states <= 1000 and 0 <= args.iters <= 10_000 and args.lam >= 1 and 0 <= args.mmi_iters <= 1000
             and (args.lag is None or 0 <= args.lag <= 10_000) and 1 <= args.lda_dims <= 1000
-            and 0 <= args.merge_gap <= 10_000 and 1 <= (args.speed_tolerance or 1) <= 10):
+            and 0 <= args.merge_gap <= 10_000 and 1 <= args.speed_tolerance <= 10):
         raise ConfigError(f"--states {states}, --iters {args.iters}, --lambda {args.lam}, --mmi-iters "
                           f"{args.mmi_iters}, --lag {args.lag}, --merge-gap {args.merge_gap} or --speed-tolerance "
                           f"{args.speed_tolerance} out of range",
@@ -148,7 +148,7 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
                           "use --feature-set descriptor or seed with --decoder units")
     warm_up()
     params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, lda_dims=args.lda_dims,
-                               seed=args.seed, **({} if args.speed_tolerance is None else {"speed": args.speed_tolerance}))
+                               speed=args.speed_tolerance, seed=args.seed)
     decoder = DecoderParams(**{"lag": FRAMES_LAG, "min_obs": 3, **_decoder_args(args)})
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))

@@ -125,3 +125,10 @@ def test_either_hand_needs_a_frames_model(tmp_path, capsys):
     clip = _clip(tmp_path / "clips" / "a.npz", joints=np.ones((60, 16, 3), np.float32))
     one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz", "--either-hand",
                             "--feature-set", "descriptor"], "--either-hand needs a frames model")
+
+
+def test_proportions_needs_a_frames_model(tmp_path, capsys):
+    clip = _clip(tmp_path / "clips" / "a.npz", joints=np.ones((60, 16, 3), np.float32))
+    one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz", "--proportions", "as-seen",
+                            "--feature-set", "descriptor"], "--proportions needs a frames model")
+    assert not (tmp_path / "m.npz").exists()

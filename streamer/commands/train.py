@@ -68,6 +68,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--either-hand", action="store_true",
                    help="frames: classify isolated clips as recorded and mirrored (left ↔ right), the better "
                         "per class — left-handed performers of actions trained right-handed (docs/frames.md)")
+    p.add_argument("--proportions", choices=("training", "as-seen"), default=None,
+                   help="frames: map every performer onto the training clips' median body proportions "
+                        "(training: children and adults alike) or use them as seen (as-seen, the default; "
+                        "docs/frames.md)")
     p.add_argument("--lag", type=int, default=None, help="decision lag of the connected decoder, observations "
                                                          "(default: frames 30 = the bound, otherwise 2)")
     p.add_argument("--repeats-one-unit", action="store_true",
@@ -106,8 +110,9 @@ def run(args: argparse.Namespace) -> int:
     fps = float(args.fps or clips[0].fps)
     if frames:
         return _run_frames(args, clips, fps, states, t0)
-    if args.either_hand:
-        raise ConfigError("--either-hand needs a frames model", "drop --feature-set or --either-hand")
+    if args.either_hand or args.proportions:
+        flag = "--either-hand" if args.either_hand else "--proportions"
+        raise ConfigError(f"{flag} needs a frames model", f"drop --feature-set or {flag}")
     warm_numba(fps)
     seg = []
     with Progress("segmenting", len(clips), "clips") as bar:
@@ -148,7 +153,7 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
                           "use --feature-set descriptor or seed with --decoder units")
     warm_up()
     params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, lda_dims=args.lda_dims,
-                               speed=args.speed_tolerance, seed=args.seed)
+                               speed=args.speed_tolerance, seed=args.seed, proportions=args.proportions == "training")
     decoder = DecoderParams(**{"lag": FRAMES_LAG, "min_obs": 3, **_decoder_args(args)})
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))
@@ -159,6 +164,7 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
     print(f"wrote {args.out}: {len(model.classes)} classes {', '.join(model.classes)}; {len(clips)} clips; "
           f"frames model, {states} states, {model.means.shape[2]} LDA dims, background "
           f"{'yes' if model.has_background else 'no (no unlabelled frames)'}"
-          f"{'; either hand' if model.either_hand else ''}; {time.time() - t0:.1f} s",
+          f"{'; either hand' if model.either_hand else ''}"
+          f"{'; training proportions' if model.features.bones else ''}; {time.time() - t0:.1f} s",
           file=sys.stderr)
     return 0

@@ -3,7 +3,8 @@
 Per frame, in a **body frame**: joints relative to the pelvis, rotated about z so that the
 smoothed across-the-body vector (hips + shoulders, right minus left) is the x axis, divided by
 the running median of the pelvis–neck length (so a child and an adult, or a performer facing
-anywhere, give the same features). The pelvis height is measured from the floor estimate, the
+anywhere, give the same features); optionally each bone first scaled to the training performers'
+proportions (:mod:`.proportions`). The pelvis height is measured from the floor estimate, the
 running median of the lower foot's height (so the camera's height does not matter).
 Streams (one feature block each, the streams of the HMM):
 
@@ -30,6 +31,8 @@ import numpy as np
 from numba import njit
 
 from streamer.config import dataclass_from_dict
+from streamer.recognise.frames.kernels import ring_push, ring_slope
+from streamer.recognise.frames.proportions import PARENT_ARRAY, canonical_pose
 from streamer.skeleton import JOINT_INDEX, N_JOINTS
 
 J = JOINT_INDEX
@@ -42,6 +45,7 @@ BLOCK = {"larm": 12, "rarm": 12, "lleg": 12, "rleg": 12, "torso": 10, "hands": 9
 N_RAW = sum(BLOCK.values()) + 3           # + accumulated body-frame pelvis displacement
 VEL_SCALE = 0.3
 MIN_SIZE_M = 0.05                         # a pelvis–neck length below this is no body
+MEDIAN_EVERY_S = 0.25                     # the running medians (size, floor, bones) are updated this often
 
 
 @dataclass(frozen=True)
@@ -50,27 +54,35 @@ class FeatureParams:
 
     vel_s [s]: window of the least-squares velocity / acceleration slopes.
     yaw_tau_s [s]: time constant of the facing (yaw) smoothing.
-    size_window_s [s]: window of the running median pelvis–neck length.
+    size_window_s [s]: window of the running medians (pelvis–neck and bone lengths, floor height).
     obs_hz [Hz]: observation rate of the HMMs (every round(fps / obs_hz)-th frame).
+    bones: reference proportions (16 bone / pelvis–neck ratios, :mod:`.proportions`) every frame is
+    mapped onto; () = the proportions as seen (models from before they existed).
     """
 
     vel_s: float = 0.2
     yaw_tau_s: float = 0.633
     size_window_s: float = 4.0
     obs_hz: float = 15.0
+    bones: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         from streamer.errors import ConfigError
         for k, v in asdict(self).items():
-            if not (isinstance(v, int | float) and 0 < v <= 1000):
+            if k != "bones" and not (isinstance(v, int | float) and 0 < v <= 1000):
                 raise ConfigError(f"feature param {k} = {v!r}", "use a positive number ≤ 1000")
+        b = self.bones
+        if b and not (len(b) == N_JOINTS and all(isinstance(x, int | float) and 0 <= x <= 10 for x in b)):
+            raise ConfigError(f"feature param bones = {b!r}", f"give {N_JOINTS} bone/torso ratios in 0 … 10, or none")
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureParams:
-        return dataclass_from_dict(cls, d, "feature param", dict.fromkeys(asdict(cls()), (1e-06, 1000.0)))
+        d = {**d, "bones": tuple(d["bones"])} if isinstance(d, dict) and isinstance(d.get("bones"), list) else d
+        ranges = dict.fromkeys(("vel_s", "yaw_tau_s", "size_window_s", "obs_hz"), (1e-06, 1000.0))
+        return dataclass_from_dict(cls, d, "feature param", ranges)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "bones": list(self.bones)}
 
     def windows(self, fps: float) -> tuple[int, float, int, int]:
         """(slope window [frames], yaw smoothing factor per frame, size window [frames],
@@ -97,37 +109,14 @@ _LIMBS = np.array([[J[r], J[a], J[b]] for r, (a, b) in LIMB_STREAMS.values()], n
 
 
 @njit(cache=True)
-def _slope(ring, out):
-    """Least-squares slope per column of ``ring`` (w, n), oldest row first, units per frame."""
-    w = ring.shape[0]
-    den = 0.0
-    for i in range(w):
-        t = i - (w - 1) / 2.0
-        den += t * t
-    out[:] = 0.0
-    for i in range(w):
-        t = (i - (w - 1) / 2.0) / den
-        for k in range(ring.shape[1]):
-            out[k] += t * ring[i, k]
-
-
-@njit(cache=True)
-def _push(ring, x, first):
-    if first:
-        for i in range(ring.shape[0]):
-            ring[i] = x
-    else:
-        for i in range(ring.shape[0] - 1):
-            ring[i] = ring[i + 1]
-        ring[-1] = x
-
-
-@njit(cache=True)
-def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, out):
+def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, blen, canon, med,
+                 out):
     """One frame → ``out`` (N_FEATURES,). ``j`` (16, 3) metres, NaN = missing; the state arrays
     (held (16, 3), seen (16,), yaw (2,), sizes (2, W) pelvis–neck lengths and lower-foot heights of
-    the last W frames, st int64 [frames, sizes filled],
-    pel0 (6,) last pelvis + accumulated displacement, rings (w, N_RAW)) are updated in place."""
+    the last W frames, st int64 [frames, sizes filled, median interval], med (18,) their medians,
+    pel0 (6,) last pelvis + accumulated displacement, rings (w, N_RAW), blen (16, W) bone lengths,
+    canon (16, 3) the pose in the reference proportions ``ref`` (16,; all 0: as seen)) are updated
+    in place."""
     P, CH, NE, HE, LHIP, RHIP, LSH, RSH, LHA, RHA = (idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6],
                                                      idx[7], idx[8], idx[9])
     for k in range(j.shape[0]):
@@ -139,9 +128,30 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
             for m in range(3):
                 held[k, m] = held[P, m] if seen[P] else 0.0
     first = st[0] == 0
+    # size: running median of the pelvis–neck length; the pose in the reference proportions
+    # (with reference proportions the medians are recomputed every st[2] frames, and every frame
+    # for the first st[2]; as seen, every frame)
+    W = sizes.shape[1]
+    slot, filled = st[1] % W, min(st[1] + 1, W)
+    again = ref[1] <= 0.0 or st[1] < st[2] or st[1] % st[2] == 0
+    d = held[NE] - held[P]
+    sizes[0, slot] = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+    if again:
+        med[0] = max(np.median(sizes[0, :filled]), MIN_SIZE_M)
+    size = med[0]
+    if ref[1] > 0.0:
+        canonical_pose(held, PARENT_ARRAY, ref, size, blen, slot, filled, again, med[2:], canon)
+        h = canon
+    else:
+        h = held
+    sizes[1, slot] = min(h[idx[10], 2], h[idx[11], 2])    # the lower foot
+    st[1] += 1
+    if again:
+        med[1] = np.median(sizes[1, :filled])
+    floor = med[1]
     # facing: smoothed (hips + shoulders) across-vector in the ground plane
-    ax = held[RHIP, 0] - held[LHIP, 0] + held[RSH, 0] - held[LSH, 0]
-    ay = held[RHIP, 1] - held[LHIP, 1] + held[RSH, 1] - held[LSH, 1]
+    ax = h[RHIP, 0] - h[LHIP, 0] + h[RSH, 0] - h[LSH, 0]
+    ay = h[RHIP, 1] - h[LHIP, 1] + h[RSH, 1] - h[LSH, 1]
     n = np.sqrt(ax * ax + ay * ay)
     if n > 1e-9:
         ax, ay = ax / n, ay / n
@@ -154,20 +164,12 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
         yaw[1] += alpha * (ay - yaw[1])
     ang = np.arctan2(yaw[1], yaw[0])
     c, s = np.cos(-ang), np.sin(-ang)
-    # size: running median of the pelvis–neck length
-    W = sizes.shape[1]
-    d = held[NE] - held[P]
-    sizes[0, st[1] % W] = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-    sizes[1, st[1] % W] = min(held[idx[10], 2], held[idx[11], 2])    # the lower foot
-    st[1] += 1
-    size = max(np.median(sizes[0, :min(st[1], W)]), MIN_SIZE_M)
-    floor = np.median(sizes[1, :min(st[1], W)])
     x = np.empty((j.shape[0], 3))
     for k in range(j.shape[0]):
-        dx, dy = held[k, 0] - held[P, 0], held[k, 1] - held[P, 1]
+        dx, dy = h[k, 0] - h[P, 0], h[k, 1] - h[P, 1]
         x[k, 0] = (c * dx - s * dy) / size
         x[k, 1] = (s * dx + c * dy) / size
-        x[k, 2] = (held[k, 2] - held[P, 2]) / size
+        x[k, 2] = (h[k, 2] - h[P, 2]) / size
     if not first:   # pelvis displacement in the body frame, accumulated
         dx, dy, dz = held[P, 0] - pel0[0], held[P, 1] - pel0[1], held[P, 2] - pel0[2]
         pel0[3] += (c * dx - s * dy) / size
@@ -194,13 +196,13 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
     raw[col + 6:col + 9] = x[RHA] - x[HE]
     col += 9
     raw[col:col + 3] = pel0[3:]
-    _push(ring_r, raw, first)
+    ring_push(ring_r, raw, first)
     v = np.empty(raw.shape[0])
-    _slope(ring_r, v)
+    ring_slope(ring_r, v)
     v *= fps * 0.3
-    _push(ring_v, v, first)
+    ring_push(ring_v, v, first)
     acc = np.empty(raw.shape[0])
-    _slope(ring_v, acc)
+    ring_slope(ring_v, acc)
     acc *= fps * 0.3
     # out: per stream [block, velocity, acceleration] (+ pelvis velocity after the torso's)
     o, c0 = 0, 0
@@ -216,10 +218,12 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
 
 
 @njit(cache=True)
-def feature_batch(joints, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, out):
+def feature_batch(joints, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, blen, canon,
+                  med, out):
     """:func:`feature_step` over every frame of ``joints`` (T, 16, 3) → ``out`` (T, N_FEATURES)."""
     for t in range(joints.shape[0]):
-        feature_step(joints[t], fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, out[t])
+        feature_step(joints[t], fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, blen,
+                     canon, med, out[t])
 
 
 class FrameFeatures:
@@ -232,6 +236,7 @@ class FrameFeatures:
         self.fps = float(fps)
         self.params = params or FeatureParams()
         self.w, self.alpha, self.size_w, self.lam = self.params.windows(self.fps)
+        self.ref = np.asarray(self.params.bones or np.zeros(N_JOINTS), np.float64)
         self.reset()
 
     def reset(self) -> None:
@@ -239,10 +244,13 @@ class FrameFeatures:
         self.seen = np.zeros(N_JOINTS, np.bool_)
         self.yaw = np.zeros(2)
         self.sizes = np.zeros((2, self.size_w))
-        self.st = np.zeros(2, np.int64)
+        self.st = np.array([0, 0, max(1, int(round(MEDIAN_EVERY_S * self.fps)))], np.int64)
         self.pel0 = np.zeros(6)
         self.ring_r = np.zeros((self.w, N_RAW))
         self.ring_v = np.zeros((self.w, N_RAW))
+        self.blen = np.zeros((N_JOINTS, self.size_w))
+        self.canon = np.zeros((N_JOINTS, 3))
+        self.med = np.zeros(2 + N_JOINTS)
 
     @property
     def n_frames(self) -> int:
@@ -250,7 +258,7 @@ class FrameFeatures:
 
     def _state(self):
         return (self.fps, self.alpha, _IDX, _LIMBS, self.held, self.seen, self.yaw, self.sizes, self.st,
-                self.pel0, self.ring_r, self.ring_v)
+                self.pel0, self.ring_r, self.ring_v, self.ref, self.blen, self.canon, self.med)
 
     def update(self, joints: np.ndarray) -> np.ndarray:
         out = np.empty(N_FEATURES)

@@ -178,3 +178,30 @@ def warm_up() -> None:
     forward_loglik(np.zeros((2, 1, 3)), la, np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1))
     expectations(np.zeros((2, 3)), np.array([0, 2]), la[0], np.zeros(3), np.zeros(3), np.zeros((2, 3)),
                  np.zeros((3, 3)), np.zeros(3))
+
+
+@njit(cache=True)
+def ring_slope(ring, out):
+    """Least-squares slope per column of ``ring`` (w, n), oldest row first, units per frame."""
+    w = ring.shape[0]
+    den = 0.0
+    for i in range(w):
+        t = i - (w - 1) / 2.0
+        den += t * t
+    out[:] = 0.0
+    for i in range(w):
+        t = (i - (w - 1) / 2.0) / den
+        for k in range(ring.shape[1]):
+            out[k] += t * ring[i, k]
+
+
+@njit(cache=True)
+def ring_push(ring, x, first):
+    """Append row ``x`` to ``ring`` (w, n), dropping the oldest; ``first``: fill every row with it."""
+    if first:
+        for i in range(ring.shape[0]):
+            ring[i] = x
+    else:
+        for i in range(ring.shape[0] - 1):
+            ring[i] = ring[i + 1]
+        ring[-1] = x

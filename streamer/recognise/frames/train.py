@@ -14,7 +14,7 @@
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -24,9 +24,11 @@ from streamer.recognise.frames.baumwelch import ClassHMM, fit_class, fit_mixture
 from streamer.recognise.frames.discriminative import mmi, stream_lda
 from streamer.recognise.frames.features import FeatureParams, clip_features, observation_frames, stream_columns
 from streamer.recognise.frames.model import DEFAULT_WEIGHTS, FRAMES_LAG, FramesModel
+from streamer.recognise.frames.proportions import reference_bones
 from streamer.recognise.params import DecoderParams
 
 log = logging.getLogger(__name__)
+PROPORTIONS_WINDOW_S = 12.0     # running-median window with reference proportions
 
 
 @dataclass(frozen=True)
@@ -35,7 +37,8 @@ class FramesTrainParams:
     global variance; mmi_iters, kappa (posterior scale), tau (I-smoothing, frames), E (EBW
     constant) of MMI; bg_components of the background mixture; weights per stream; speed: how
     much faster than its 10th-percentile training unit a class's chain can still be traversed
-    (:func:`class_states`)."""
+    (:func:`class_states`); proportions: map every performer onto the training clips' median body
+    proportions (:mod:`.proportions`; running medians over 12 s), else use them as seen."""
 
     n_states: int = 16
     lda_dims: int = 10
@@ -49,6 +52,7 @@ class FramesTrainParams:
     weights: tuple[float, ...] = DEFAULT_WEIGHTS
     speed: float = 1.0
     seed: int = 0
+    proportions: bool = False
 
     def to_dict(self) -> dict:
         return {**asdict(self), "weights": list(self.weights)}
@@ -125,6 +129,8 @@ def train_frames(clips: list[Clip], fps: float, params: FramesTrainParams | None
     """Fit a :class:`FramesModel` on labelled clips (single-action or continuous) at ``fps``."""
     p, fp = params or FramesTrainParams(), features or FeatureParams()
     say = progress or (lambda m: None)
+    if p.proportions and not fp.bones:     # bone lengths need the longer window (docs/frames.md)
+        fp = replace(fp, bones=reference_bones(clips), size_window_s=max(fp.size_window_s, PROPORTIONS_WINDOW_S))
     say("features")
     seqs, bg = training_data(clips, fps, fp)
     if not seqs:

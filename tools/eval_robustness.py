@@ -1,0 +1,125 @@
+"""Real performers unlike the training ones: validation folds with the held-out clips transformed.
+
+For the isolated-action sets of ``tools/eval_real.py`` (``msr`` AS1–3, ``hdm05``,
+``utkinect-units``), leave-one-training-subject-out folds (the test subjects are not read): a
+``frames`` model trained on each fold's clips with ``streamer train``'s defaults (plus
+``--proportions`` / ``--either-hand``), then every held-out clip classified as recorded and
+transformed:
+
+* ``child``: a child's proportions — each bone kept in its direction and rescaled (thigh and
+  shin × 0.82, forearm and upper arm × 0.92, head × 1.35, hips and shoulders × 0.9), the whole
+  body × 0.65 (:func:`child`);
+* ``faster``: the performance played 1.3 × faster (the same fps, fewer frames);
+* ``noise``: 15 mm Gaussian noise per coordinate and frame;
+* ``mirrored``: left ↔ right (``streamer.skeleton.mirrored``): a performer of the other hand;
+* ``child+faster+noise``: all three at once.
+
+    python tools/eval_robustness.py --dataset msr
+    python tools/eval_robustness.py --dataset msr --proportions    # the training clips' proportions
+    python tools/eval_robustness.py --dataset hdm05 --either-hand
+
+Prints per transform the accuracy per split and their mean; last line ``<dataset>: recorded X
+child Y ...``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+#: per child joint: the bone-length factor of a child (about 7 years old) against an adult, for the torso
+CHILD_BONES = {"head": 1.35, "l_elbow": 0.92, "l_hand": 0.92, "r_elbow": 0.92, "r_hand": 0.92, "l_knee": 0.82,
+               "l_foot": 0.82, "r_knee": 0.82, "r_foot": 0.82, "l_hip": 0.9, "r_hip": 0.9, "l_shoulder": 0.9,
+               "r_shoulder": 0.9}
+TRANSFORMS = ("recorded", "child", "faster", "noise", "mirrored", "child+faster+noise")
+
+
+def child(joints: np.ndarray, overall: float = 0.65) -> np.ndarray:
+    """(T, 16, 3) m → the same motion with a child's proportions (:data:`CHILD_BONES`), × ``overall``
+    about the floor (the lowest joint of the clip)."""
+    from streamer.skeleton import JOINT_INDEX, PARENTS
+    k = np.ones(len(PARENTS))
+    for n, f in CHILD_BONES.items():
+        k[JOINT_INDEX[n]] = f
+    out = np.array(joints, np.float64)
+    for c, p in enumerate(PARENTS):
+        if p >= 0:
+            out[:, c] = out[:, p] + k[c] * (joints[:, c] - joints[:, p])
+    floor = np.nanmin(out[..., 2])
+    out = out * overall
+    out[..., 2] += floor * (1 - overall)
+    return out
+
+
+def transformed(joints: np.ndarray, fps: float, rng) -> dict[str, np.ndarray]:
+    """Every transform of :data:`TRANSFORMS` of one clip (T, 16, 3) at ``fps``."""
+    from streamer.io.clips import resample
+    from streamer.skeleton import mirrored
+    fast, small = resample(joints, fps * 1.3, fps), child(joints)
+    return {"recorded": joints, "child": small, "faster": fast,
+            "noise": joints + rng.normal(0.0, 0.015, joints.shape), "mirrored": mirrored(joints),
+            "child+faster+noise": (f := resample(small, fps * 1.3, fps)) + rng.normal(0.0, 0.015, f.shape)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--dataset", required=True, choices=("msr", "hdm05", "utkinect-units"))
+    ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="the shared data folder")
+    ap.add_argument("--proportions", action="store_true", help="train with --proportions training")
+    ap.add_argument("--either-hand", action="store_true", help="train with --either-hand")
+    a = ap.parse_args(argv)
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("eval_real", ROOT / "tools" / "eval_real.py")
+    er = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(er)
+    from streamer.io.clips import expand_clip_paths, resample
+    from streamer.io.splits import load_split, select_clips
+    from streamer.recognise.frames.recognizer import classify
+    from streamer.recognise.frames.train import FramesTrainParams, train_frames
+    data = Path(a.data)
+    if not data.is_dir():
+        print(f"error: {data} not found — pass --data (the shared data folder)")
+        return 2
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "streamer" / "real" / a.dataset
+    cache.mkdir(parents=True, exist_ok=True)
+    log = open(Path(tempfile.mkdtemp(prefix="eval-robust-")) / "log.txt", "w")
+    er.import_data(a.dataset, data, cache, "modified", log, 0.0 if a.dataset == "utkinect-units" else None)
+    paths = expand_clip_paths([str(cache)])
+    params = FramesTrainParams(proportions=a.proportions)
+    print(f"{er.SETS[a.dataset]['title']}\nVALIDATION folds, held-out clips transformed; proportions "
+          f"{'of the training clips' if a.proportions else 'as seen'}{'; either hand' if a.either_hand else ''}")
+    acc = {}
+    for name, f in er.SETS[a.dataset]["splits"].items():
+        split = er.SPLITS / f
+        hits = dict.fromkeys(TRANSFORMS, 0)
+        n = 0
+        for k in range(1, len(load_split(split, "train").subjects) + 1):
+            t = time.monotonic()
+            train = select_clips(paths, load_split(split, "train", k)).clips
+            test = select_clips(paths, load_split(split, "test", k)).clips
+            m = train_frames(train, train[0].fps, params)
+            m.either_hand = a.either_hand
+            rng = np.random.default_rng(k)
+            for c in test:
+                j = resample(c.joints, c.fps, m.fps)
+                for tn, x in transformed(j, m.fps, rng).items():
+                    hits[tn] += classify(m, x)[0] == c.label
+                n += 1
+            print(f"  {name} fold {k}: " + " ".join(f"{tn} {hits[tn]}" for tn in TRANSFORMS) + f" of {n} "
+                  f"({time.monotonic() - t:.0f} s)", flush=True)
+        acc[name] = {tn: hits[tn] / n for tn in TRANSFORMS}
+    print("\n| held-out clips | " + " | ".join(acc) + " | mean |\n|---|" + "---|" * (len(acc) + 1))
+    for tn in TRANSFORMS:
+        v = [acc[s][tn] for s in acc]
+        print(f"| {tn} | " + " | ".join(f"{x:.1%}" for x in v) + f" | {np.mean(v):.1%} |")
+    print(f"\n{a.dataset}: " + " ".join(f"{tn} {np.mean([acc[s][tn] for s in acc]):.3f}" for tn in TRANSFORMS))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -101,3 +101,15 @@ def mirrored(joints: np.ndarray) -> np.ndarray:
     out = joints[..., list(MIRROR), :].copy()
     out[..., 0] *= -1
     return out
+
+
+def rescaled(joints: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """``joints`` (T, 16, 3) [m] with each bone kept in its direction and its length × ``scale``
+    (16,; per child joint, the pelvis's unused), rebuilt from the pelvis outwards: the same motion
+    by a performer of other proportions (e.g. a child's)."""
+    j = np.asarray(joints, np.float64)
+    out = j.copy()
+    for c, p in enumerate(PARENTS):
+        if p >= 0:
+            out[:, c] = out[:, p] + scale[c] * (j[:, c] - j[:, p])
+    return out

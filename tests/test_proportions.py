@@ -11,7 +11,7 @@ from streamer.io.clips import Clip
 from streamer.recognise.frames.features import FeatureParams, FrameFeatures, clip_features
 from streamer.recognise.frames.proportions import bone_ratios, reference_bones
 from streamer.skeleton import JOINT_INDEX as J
-from streamer.skeleton import PARENTS
+from streamer.skeleton import rescaled
 
 
 def _kick(seed=0, T=150):
@@ -19,15 +19,6 @@ def _kick(seed=0, T=150):
     rng = np.random.default_rng(seed)
     c = generate_action("kick", random_performer(rng), rng).to_clip()
     return np.asarray(c.joints, np.float64)[:T], float(c.fps)
-
-
-def _retarget(j, scale):
-    """Every bone in its direction, scaled by ``scale[child joint]``, from the pelvis outwards."""
-    out = j.copy()
-    for c, p in enumerate(PARENTS):
-        if p >= 0:
-            out[:, c] = out[:, p] + scale[c] * (j[:, c] - j[:, p])
-    return out
 
 
 #: a child against an adult: shorter legs and forearms for the torso, a larger head, narrower hips
@@ -41,7 +32,7 @@ def test_features_do_not_depend_on_body_proportions():
     """With reference proportions the child-proportioned performance gives the adult's features
     frame for frame; as seen (no reference) the position features differ by a lot."""
     j, fps = _kick()
-    small = _retarget(j, CHILD)
+    small = rescaled(j, CHILD)
     ref = FeatureParams(bones=reference_bones([Clip(joints=j, fps=fps)]))
     np.testing.assert_allclose(clip_features(small, fps, ref), clip_features(j, fps, ref), atol=1e-9)
     seen = np.abs(clip_features(small, fps) - clip_features(j, fps)).max()
@@ -52,8 +43,8 @@ def test_reference_is_the_median_of_the_clips_and_mapping_onto_it_rescales_each_
     j, fps = _kick()
     r = bone_ratios(j)
     assert r[0] == 0 and np.all(r[1:] > 0)
-    np.testing.assert_allclose(bone_ratios(_retarget(j, CHILD))[1:] / r[1:], CHILD[1:] / 1.0, rtol=1e-9)
-    clips = [Clip(joints=_retarget(j, np.full(16, k)), fps=fps) for k in (0.9, 1.0, 1.3)]
+    np.testing.assert_allclose(bone_ratios(rescaled(j, CHILD))[1:] / r[1:], CHILD[1:] / 1.0, rtol=1e-9)
+    clips = [Clip(joints=rescaled(j, np.full(16, k)), fps=fps) for k in (0.9, 1.0, 1.3)]
     clips.append(Clip(joints=np.full_like(j, np.nan), fps=fps))           # no torso: not counted
     np.testing.assert_allclose(reference_bones(clips), np.round(r, 4), atol=1e-4)
     assert reference_bones([clips[-1]]) == ()

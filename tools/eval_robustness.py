@@ -42,14 +42,11 @@ TRANSFORMS = ("recorded", "child", "faster", "noise", "mirrored", "child+faster+
 def child(joints: np.ndarray, overall: float = 0.65) -> np.ndarray:
     """(T, 16, 3) m → the same motion with a child's proportions (:data:`CHILD_BONES`), × ``overall``
     about the floor (the lowest joint of the clip)."""
-    from streamer.skeleton import JOINT_INDEX, PARENTS
-    k = np.ones(len(PARENTS))
+    from streamer.skeleton import JOINT_INDEX, N_JOINTS, rescaled
+    k = np.ones(N_JOINTS)
     for n, f in CHILD_BONES.items():
         k[JOINT_INDEX[n]] = f
-    out = np.array(joints, np.float64)
-    for c, p in enumerate(PARENTS):
-        if p >= 0:
-            out[:, c] = out[:, p] + k[c] * (joints[:, c] - joints[:, p])
+    out = rescaled(joints, k)
     floor = np.nanmin(out[..., 2])
     out = out * overall
     out[..., 2] += floor * (1 - overall)

@@ -133,13 +133,14 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
     # for the first st[2]; as seen, every frame)
     W = sizes.shape[1]
     slot, filled = st[1] % W, min(st[1] + 1, W)
-    again = ref[1] <= 0.0 or st[1] < st[2] or st[1] % st[2] == 0
+    canonical = ref[1] > 0.0
+    again = not canonical or st[1] < st[2] or st[1] % st[2] == 0
     d = held[NE] - held[P]
     sizes[0, slot] = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
     if again:
         med[0] = max(np.median(sizes[0, :filled]), MIN_SIZE_M)
     size = med[0]
-    if ref[1] > 0.0:
+    if canonical:
         canonical_pose(held, PARENT_ARRAY, ref, size, blen, slot, filled, again, med[2:], canon)
         h = canon
     else:

@@ -57,6 +57,25 @@ def test_reference_is_the_median_of_the_clips_and_mapping_onto_it_rescales_each_
                                                     rel=0.15)
 
 
+def test_bones_within_the_tolerance_stay_as_seen_and_others_stop_at_its_edge():
+    """Tolerance 0.1: a performer 5 % longer in every limb keeps their pose exactly; a child's
+    thighs (× 0.75 of the reference) are lengthened to 0.9 of it, not to it."""
+    j, fps = _kick()
+    p = FeatureParams(bones=reference_bones([Clip(joints=j, fps=fps)]), bone_tolerance=0.1)
+    tall = rescaled(j, np.where(np.arange(16) >= J["l_shoulder"], 1.05, 1.0))
+    f = FrameFeatures(fps, p)
+    f.batch(tall)
+    np.testing.assert_allclose(f.canon, tall[-1], atol=1e-9)
+    f = FrameFeatures(fps, p)
+    f.batch(rescaled(j, CHILD))
+    thigh = np.linalg.norm(f.canon[J["l_knee"]] - f.canon[J["l_hip"]])
+    size = np.linalg.norm(f.canon[J["neck"]] - f.canon[J["pelvis"]])
+    ratio = thigh / size / p.bones[J["l_knee"]]
+    assert ratio == pytest.approx(0.9, rel=0.03), ratio
+    with pytest.raises(ConfigError, match="bone_tolerance"):
+        FeatureParams(bone_tolerance=1.0)
+
+
 def test_batch_equals_incremental_with_reference_proportions_and_missing_joints():
     j, fps = _kick(seed=3)
     j[10:14, 5] = np.nan
@@ -68,11 +87,13 @@ def test_batch_equals_incremental_with_reference_proportions_and_missing_joints(
     assert np.all(np.isfinite(inc))
 
 
-def test_feature_params_bones_round_trip_and_old_models_see_proportions_as_seen():
-    p = FeatureParams(bones=tuple(np.linspace(0, 1, 16)))
+def test_feature_params_bones_round_trip_and_old_models_keep_their_proportions():
+    p = FeatureParams(bones=tuple(np.linspace(0, 1, 16)), bone_tolerance=0.1)
     assert FeatureParams.from_dict(p.to_dict()) == p
-    old = {k: v for k, v in p.to_dict().items() if k != "bones"}
+    old = {k: v for k, v in p.to_dict().items() if k not in ("bones", "bone_tolerance")}
     assert FeatureParams.from_dict(old).bones == ()
+    older = {k: v for k, v in p.to_dict().items() if k != "bone_tolerance"}   # before the tolerance
+    assert FeatureParams.from_dict(older).bone_tolerance == 0.0
     for bad in ((1.0, 2.0), tuple([0.5] * 15 + [11.0])):
         with pytest.raises(ConfigError, match="bones"):
             FeatureParams(bones=bad)
@@ -80,13 +101,13 @@ def test_feature_params_bones_round_trip_and_old_models_see_proportions_as_seen(
         FeatureParams.from_dict({"bones": "long"})
 
 
-def test_training_stores_the_training_proportions_when_asked():
+def test_training_stores_the_training_proportions_unless_told_as_seen():
     from streamer.recognise.frames.train import FramesTrainParams, train_frames
     from streamer.synth.motion import generate_action, random_performer
     rng = np.random.default_rng(4)
     clips = [generate_action(a, random_performer(rng), rng).to_clip() for a in ("kick", "squat") for _ in range(3)]
     p = FramesTrainParams(n_states=3, lda_dims=2, mmi_iters=0)
-    assert train_frames(clips, 30.0, p).features == FeatureParams()          # the default: as seen
-    m = train_frames(clips, 30.0, dataclasses.replace(p, proportions=True))
+    assert train_frames(clips, 30.0, dataclasses.replace(p, proportions=False)).features == FeatureParams()
+    m = train_frames(clips, 30.0, p)                                           # the default: training
     assert m.features.bones == reference_bones(clips) and len(m.features.bones) == 16
-    assert m.features.size_window_s == 12.0
+    assert m.features.size_window_s == 12.0 and m.features.bone_tolerance == 0.1

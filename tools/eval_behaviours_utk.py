@@ -60,7 +60,7 @@ from streamer.recognise.training import segment
 
 ORDER = ["walk", "sitDown", "standUp", "pickUp", "carry", "throw", "push", "pull", "waveHands", "clapHands"]
 #: the frames recogniser's settings for UTKinect (docs/real-data.md: chosen on its validation folds)
-UTK_TRAIN_ARGS = "--states 12 --lda-dims 8 --mmi-iters 0"
+UTK_TRAIN_ARGS = "--states 12 --lda-dims 8 --mmi-iters 0 --proportions as-seen"
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "utkinect-action3d" / "joints"
 
 

@@ -2,8 +2,8 @@
 
 For the isolated-action sets of ``tools/eval_real.py`` (``msr`` AS1–3, ``hdm05``,
 ``utkinect-units``), leave-one-training-subject-out folds (the test subjects are not read): a
-``frames`` model trained on each fold's clips with ``streamer train``'s defaults (plus
-``--proportions`` / ``--either-hand``), then every held-out clip classified as recorded and
+``frames`` model trained on each fold's clips with ``streamer train``'s defaults (or
+``--proportions as-seen``; plus ``--either-hand``), then every held-out clip classified as recorded and
 transformed:
 
 * ``child``: a child's proportions — each bone kept in its direction and rescaled (thigh and
@@ -15,7 +15,7 @@ transformed:
 * ``child+faster+noise``: all three at once.
 
     python tools/eval_robustness.py --dataset msr
-    python tools/eval_robustness.py --dataset msr --proportions    # the training clips' proportions
+    python tools/eval_robustness.py --dataset msr --proportions as-seen    # the performers' own proportions
     python tools/eval_robustness.py --dataset hdm05 --either-hand
 
 Prints per transform the accuracy per split and their mean; last line ``<dataset>: recorded X
@@ -67,7 +67,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--dataset", required=True, choices=("msr", "hdm05", "utkinect-units"))
     ap.add_argument("--data", default=str(ROOT.parent / "shared" / "data"), help="the shared data folder")
-    ap.add_argument("--proportions", action="store_true", help="train with --proportions training")
+    ap.add_argument("--proportions", choices=("training", "as-seen"), default="training",
+                    help="streamer train --proportions (default training, as streamer train)")
     ap.add_argument("--either-hand", action="store_true", help="train with --either-hand")
     a = ap.parse_args(argv)
     import importlib.util
@@ -87,9 +88,9 @@ def main(argv=None) -> int:
     log = open(Path(tempfile.mkdtemp(prefix="eval-robust-")) / "log.txt", "w")
     er.import_data(a.dataset, data, cache, "modified", log, 0.0 if a.dataset == "utkinect-units" else None)
     paths = expand_clip_paths([str(cache)])
-    params = FramesTrainParams(proportions=a.proportions)
+    params = FramesTrainParams(proportions=a.proportions == "training")
     print(f"{er.SETS[a.dataset]['title']}\nVALIDATION folds, held-out clips transformed; proportions "
-          f"{'of the training clips' if a.proportions else 'as seen'}{'; either hand' if a.either_hand else ''}")
+          f"{'of the training clips' if params.proportions else 'as seen'}{'; either hand' if a.either_hand else ''}")
     acc = {}
     for name, f in er.SETS[a.dataset]["splits"].items():
         split = er.SPLITS / f

@@ -69,9 +69,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames: classify isolated clips as recorded and mirrored (left ↔ right), the better "
                         "per class — left-handed performers of actions trained right-handed (docs/frames.md)")
     p.add_argument("--proportions", choices=("training", "as-seen"), default=None,
-                   help="frames: map every performer onto the training clips' median body proportions "
-                        "(training: children and adults alike) or use them as seen (as-seen, the default; "
-                        "docs/frames.md)")
+                   help="frames: map every performer onto the training clips' median body proportions, each "
+                        "bone to within ±10 %% (training, the default: children and adults alike) or use them "
+                        "as seen (as-seen; docs/frames.md)")
     p.add_argument("--lag", type=int, default=None, help="decision lag of the connected decoder, observations "
                                                          "(default: frames 30 = the bound, otherwise 2)")
     p.add_argument("--repeats-one-unit", action="store_true",
@@ -153,7 +153,7 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
                           "use --feature-set descriptor or seed with --decoder units")
     warm_up()
     params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, lda_dims=args.lda_dims,
-                               speed=args.speed_tolerance, seed=args.seed, proportions=args.proportions == "training")
+                               speed=args.speed_tolerance, seed=args.seed, proportions=args.proportions != "as-seen")
     decoder = DecoderParams(**{"lag": FRAMES_LAG, "min_obs": 3, **_decoder_args(args)})
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))

@@ -58,6 +58,8 @@ class FeatureParams:
     obs_hz [Hz]: observation rate of the HMMs (every round(fps / obs_hz)-th frame).
     bones: reference proportions (16 bone / pelvis–neck ratios, :mod:`.proportions`) every frame is
     mapped onto; () = the proportions as seen (models from before they existed).
+    bone_tolerance: a bone is scaled only to the nearest length within ± this fraction of the
+    reference (0 … < 1; 0: to the reference exactly, as models from before it existed).
     """
 
     vel_s: float = 0.2
@@ -65,20 +67,25 @@ class FeatureParams:
     size_window_s: float = 4.0
     obs_hz: float = 15.0
     bones: tuple[float, ...] = ()
+    bone_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         from streamer.errors import ConfigError
         for k, v in asdict(self).items():
-            if k != "bones" and not (isinstance(v, int | float) and 0 < v <= 1000):
+            if k not in ("bones", "bone_tolerance") and not (isinstance(v, int | float) and 0 < v <= 1000):
                 raise ConfigError(f"feature param {k} = {v!r}", "use a positive number ≤ 1000")
         b = self.bones
         if b and not (len(b) == N_JOINTS and all(isinstance(x, int | float) and 0 <= x <= 10 for x in b)):
             raise ConfigError(f"feature param bones = {b!r}", f"give {N_JOINTS} bone/torso ratios in 0 … 10, or none")
+        t = self.bone_tolerance
+        if not (isinstance(t, int | float) and 0 <= t < 1):
+            raise ConfigError(f"feature param bone_tolerance = {t!r}", "use a fraction in 0 … < 1")
 
     @classmethod
     def from_dict(cls, d: dict) -> FeatureParams:
         d = {**d, "bones": tuple(d["bones"])} if isinstance(d, dict) and isinstance(d.get("bones"), list) else d
-        ranges = dict.fromkeys(("vel_s", "yaw_tau_s", "size_window_s", "obs_hz"), (1e-06, 1000.0))
+        ranges = {**dict.fromkeys(("vel_s", "yaw_tau_s", "size_window_s", "obs_hz"), (1e-06, 1000.0)),
+                  "bone_tolerance": (0.0, 0.999)}
         return dataclass_from_dict(cls, d, "feature param", ranges)
 
     def to_dict(self) -> dict:
@@ -109,14 +116,14 @@ _LIMBS = np.array([[J[r], J[a], J[b]] for r, (a, b) in LIMB_STREAMS.values()], n
 
 
 @njit(cache=True)
-def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, blen, canon, med,
-                 out):
+def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, tol, blen, canon,
+                 med, out):
     """One frame → ``out`` (N_FEATURES,). ``j`` (16, 3) metres, NaN = missing; the state arrays
     (held (16, 3), seen (16,), yaw (2,), sizes (2, W) pelvis–neck lengths and lower-foot heights of
     the last W frames, st int64 [frames, sizes filled, median interval], med (18,) their medians,
     pel0 (6,) last pelvis + accumulated displacement, rings (w, N_RAW), blen (16, W) bone lengths,
-    canon (16, 3) the pose in the reference proportions ``ref`` (16,; all 0: as seen)) are updated
-    in place."""
+    canon (16, 3) the pose in the reference proportions ``ref`` (16,; all 0: as seen) within the
+    relative tolerance ``tol``) are updated in place."""
     P, CH, NE, HE, LHIP, RHIP, LSH, RSH, LHA, RHA = (idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6],
                                                      idx[7], idx[8], idx[9])
     for k in range(j.shape[0]):
@@ -141,7 +148,7 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
         med[0] = max(np.median(sizes[0, :filled]), MIN_SIZE_M)
     size = med[0]
     if canonical:
-        canonical_pose(held, PARENT_ARRAY, ref, size, blen, slot, filled, again, med[2:], canon)
+        canonical_pose(held, PARENT_ARRAY, ref, tol, size, blen, slot, filled, again, med[2:], canon)
         h = canon
     else:
         h = held
@@ -219,12 +226,12 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
 
 
 @njit(cache=True)
-def feature_batch(joints, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, blen, canon,
-                  med, out):
+def feature_batch(joints, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, tol, blen,
+                  canon, med, out):
     """:func:`feature_step` over every frame of ``joints`` (T, 16, 3) → ``out`` (T, N_FEATURES)."""
     for t in range(joints.shape[0]):
-        feature_step(joints[t], fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, blen,
-                     canon, med, out[t])
+        feature_step(joints[t], fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ring_r, ring_v, ref, tol,
+                     blen, canon, med, out[t])
 
 
 class FrameFeatures:
@@ -259,7 +266,8 @@ class FrameFeatures:
 
     def _state(self):
         return (self.fps, self.alpha, _IDX, _LIMBS, self.held, self.seen, self.yaw, self.sizes, self.st,
-                self.pel0, self.ring_r, self.ring_v, self.ref, self.blen, self.canon, self.med)
+                self.pel0, self.ring_r, self.ring_v, self.ref, float(self.params.bone_tolerance), self.blen,
+                self.canon, self.med)
 
     def update(self, joints: np.ndarray) -> np.ndarray:
         out = np.empty(N_FEATURES)

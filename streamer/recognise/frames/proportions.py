@@ -8,6 +8,11 @@ parent over the pelvis–neck length, the median of the training clips), each fr
 from the pelvis outwards with every bone kept in its direction and scaled from its running median
 length to the reference length (:func:`canonical_pose`, inside the per-frame feature step). A
 performer's features then no longer depend on their proportions, only on how they move.
+
+With a tolerance (``FeatureParams.bone_tolerance``, 0.1 for new models) a bone is scaled only as
+far as the nearest length within ± that fraction of the reference: most bones of most adults
+(per-subject medians of MSR, UTKinect and HDM05 lie within 0.81–1.19 of their set's, most within
+± 10 %) are left as seen, and a child's thighs are lengthened to 0.9 of the reference.
 """
 from __future__ import annotations
 
@@ -54,11 +59,12 @@ def reference_bones(clips) -> tuple[float, ...]:
 
 
 @njit(cache=True)
-def canonical_pose(held, parents, ref, size, blen, slot, filled, again, bmed, out):
+def canonical_pose(held, parents, ref, tol, size, blen, slot, filled, again, bmed, out):
     """``held`` (16, 3) m → ``out`` (16, 3): from the pelvis outwards, each bone in its direction,
-    scaled from its running median length to ``ref[c] × size`` (``size``: the running median
-    pelvis–neck length). ``blen`` (16, W): the ring of bone lengths; this frame's go into column
-    ``slot``; ``bmed`` (16,) their medians over the first ``filled`` columns, recomputed when ``again``."""
+    scaled from its running median length to the nearest length within ``ref[c] × size × (1 ± tol)``
+    (``size``: the running median pelvis–neck length; ``tol`` 0: to the reference exactly).
+    ``blen`` (16, W): the ring of bone lengths; this frame's go into column ``slot``; ``bmed`` (16,)
+    their medians over the first ``filled`` columns, recomputed when ``again``."""
     out[0] = held[0]
     for c in range(1, held.shape[0]):
         p = parents[c]
@@ -66,7 +72,10 @@ def canonical_pose(held, parents, ref, size, blen, slot, filled, again, bmed, ou
         blen[c, slot] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
         if again:
             bmed[c] = np.median(blen[c, :filled])
-        k = ref[c] * size / bmed[c] if bmed[c] > MIN_BONE_M else 1.0
+        k = 1.0
+        if bmed[c] > MIN_BONE_M:
+            t = ref[c] * size
+            k = min(max(bmed[c], t * (1.0 - tol)), t * (1.0 + tol)) / bmed[c]
         out[c, 0] = out[p, 0] + k * d0
         out[c, 1] = out[p, 1] + k * d1
         out[c, 2] = out[p, 2] + k * d2

@@ -29,6 +29,7 @@ from streamer.recognise.params import DecoderParams
 
 log = logging.getLogger(__name__)
 PROPORTIONS_WINDOW_S = 12.0     # running-median window with reference proportions
+PROPORTIONS_TOLERANCE = 0.1     # bones within ± 10 % of the reference are left as seen (docs/frames.md)
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,8 @@ class FramesTrainParams:
     constant) of MMI; bg_components of the background mixture; weights per stream; speed: how
     much faster than its 10th-percentile training unit a class's chain can still be traversed
     (:func:`class_states`); proportions: map every performer onto the training clips' median body
-    proportions (:mod:`.proportions`; running medians over 12 s), else use them as seen."""
+    proportions, each bone to within ± 10 % (:mod:`.proportions`; running medians over 12 s), else
+    use them as seen."""
 
     n_states: int = 16
     lda_dims: int = 10
@@ -52,7 +54,7 @@ class FramesTrainParams:
     weights: tuple[float, ...] = DEFAULT_WEIGHTS
     speed: float = 1.0
     seed: int = 0
-    proportions: bool = False
+    proportions: bool = True
 
     def to_dict(self) -> dict:
         return {**asdict(self), "weights": list(self.weights)}
@@ -130,7 +132,8 @@ def train_frames(clips: list[Clip], fps: float, params: FramesTrainParams | None
     p, fp = params or FramesTrainParams(), features or FeatureParams()
     say = progress or (lambda m: None)
     if p.proportions and not fp.bones:     # bone lengths need the longer window (docs/frames.md)
-        fp = replace(fp, bones=reference_bones(clips), size_window_s=max(fp.size_window_s, PROPORTIONS_WINDOW_S))
+        fp = replace(fp, bones=reference_bones(clips), size_window_s=max(fp.size_window_s, PROPORTIONS_WINDOW_S),
+                     bone_tolerance=PROPORTIONS_TOLERANCE)
     say("features")
     seqs, bg = training_data(clips, fps, fp)
     if not seqs:

@@ -111,3 +111,19 @@ def test_training_stores_the_training_proportions_unless_told_as_seen():
     m = train_frames(clips, 30.0, p)                                           # the default: training
     assert m.features.bones == reference_bones(clips) and len(m.features.bones) == 16
     assert m.features.size_window_s == 12.0 and m.features.bone_tolerance == 0.1
+
+
+def test_a_lost_hand_follows_its_arm_and_a_lost_frame_stays_put():
+    """A missing joint keeps its last offset from its parent (it moves with the body); a wholly
+    missing frame leaves every joint where it was."""
+    j, fps = _kick(seed=5, T=60)
+    f = FrameFeatures(fps)
+    f.batch(j[:30])
+    offset = j[29, J["r_hand"]] - j[29, J["r_elbow"]]
+    walked = j[30].copy() + np.array([0.4, 0.1, 0.0])       # the whole body 0.4 m on, the hand lost
+    walked[J["r_hand"]] = np.nan
+    f.update(walked)
+    np.testing.assert_allclose(f.held[J["r_hand"]], walked[J["r_elbow"]] + offset, atol=1e-12)
+    before = f.held.copy()
+    f.update(np.full((16, 3), np.nan))
+    np.testing.assert_array_equal(f.held, before)

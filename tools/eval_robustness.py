@@ -13,6 +13,12 @@ transformed:
 * ``noise``: 15 mm Gaussian noise per coordinate and frame;
 * ``mirrored``: left ↔ right (``streamer.skeleton.mirrored``): a performer of the other hand;
 * ``child+faster+noise``: all three at once.
+* ``dropouts``: each elbow, hand, knee and foot missing (NaN) in spans of 0.15–0.5 s covering
+  15 % of the frames (a Kinect losing track of the limb ends);
+* ``glitches``: 2 % of the (frame, limb-end joint) entries thrown 0.3 m away;
+* ``swaps``: the left and right knee + foot swapped in such spans (a Kinect's leg confusion).
+
+``--transforms recorded,swaps`` runs some of them only.
 
     python tools/eval_robustness.py --dataset msr
     python tools/eval_robustness.py --dataset msr --proportions as-seen    # the performers' own proportions
@@ -36,7 +42,10 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD_BONES = {"head": 1.35, "l_elbow": 0.92, "l_hand": 0.92, "r_elbow": 0.92, "r_hand": 0.92, "l_knee": 0.82,
                "l_foot": 0.82, "r_knee": 0.82, "r_foot": 0.82, "l_hip": 0.9, "r_hip": 0.9, "l_shoulder": 0.9,
                "r_shoulder": 0.9}
-TRANSFORMS = ("recorded", "child", "faster", "noise", "mirrored", "child+faster+noise")
+TRANSFORMS = ("recorded", "child", "faster", "noise", "mirrored", "child+faster+noise", "dropouts", "glitches",
+              "swaps")
+#: the limb-end joints a Kinect loses or confuses most: elbows, hands, knees, feet
+_ENDS = ("l_elbow", "l_hand", "r_elbow", "r_hand", "l_knee", "l_foot", "r_knee", "r_foot")
 
 
 def child(joints: np.ndarray, overall: float = 0.65) -> np.ndarray:
@@ -53,14 +62,60 @@ def child(joints: np.ndarray, overall: float = 0.65) -> np.ndarray:
     return out
 
 
-def transformed(joints: np.ndarray, fps: float, rng) -> dict[str, np.ndarray]:
-    """Every transform of :data:`TRANSFORMS` of one clip (T, 16, 3) at ``fps``."""
+def _spans(rng, T: int, share: float, fps: float) -> np.ndarray:
+    """(T,) bool: random spans of 0.15–0.5 s covering about ``share`` of ``T`` frames."""
+    out = np.zeros(T, bool)
+    while out.mean() < share:
+        n = int(rng.integers(max(1, round(0.15 * fps)), max(2, round(0.5 * fps)) + 1))
+        a = int(rng.integers(0, max(1, T - n)))
+        out[a:a + n] = True
+    return out
+
+
+def dropouts(joints: np.ndarray, fps: float, rng) -> np.ndarray:
+    """Each limb-end joint (:data:`_ENDS`) missing (NaN) in spans covering 15 % of the frames."""
+    from streamer.skeleton import JOINT_INDEX
+    out = joints.copy()
+    for n in _ENDS:
+        out[_spans(rng, len(out), 0.15, fps), JOINT_INDEX[n]] = np.nan
+    return out
+
+
+def glitches(joints: np.ndarray, rng) -> np.ndarray:
+    """2 % of (frame, limb-end joint) entries thrown 0.3 m in a random direction (tracking glitches)."""
+    from streamer.skeleton import JOINT_INDEX
+    out = joints.copy()
+    idx = [JOINT_INDEX[n] for n in _ENDS]
+    hit = rng.random((len(out), len(idx))) < 0.02
+    d = rng.normal(size=(len(out), len(idx), 3))
+    d *= 0.3 / np.linalg.norm(d, axis=-1, keepdims=True)
+    out[:, idx] += np.where(hit[..., None], d, 0.0)
+    return out
+
+
+def swaps(joints: np.ndarray, fps: float, rng) -> np.ndarray:
+    """The left and right knee + foot swapped in spans covering 15 % of the frames (a Kinect's
+    leg confusion when the performer stands side-on)."""
+    from streamer.skeleton import JOINT_INDEX as J
+    out = joints.copy()
+    on = _spans(rng, len(out), 0.15, fps)
+    for a, b in (("l_knee", "r_knee"), ("l_foot", "r_foot")):
+        out[on, J[a]], out[on, J[b]] = joints[on, J[b]], joints[on, J[a]]
+    return out
+
+
+def transformed(joints: np.ndarray, fps: float, rng, which=TRANSFORMS) -> dict[str, np.ndarray]:
+    """The transforms ``which`` (of :data:`TRANSFORMS`) of one clip (T, 16, 3) at ``fps``."""
     from streamer.io.clips import resample
     from streamer.skeleton import mirrored
-    fast, small = resample(joints, fps * 1.3, fps), child(joints)
-    return {"recorded": joints, "child": small, "faster": fast,
-            "noise": joints + rng.normal(0.0, 0.015, joints.shape), "mirrored": mirrored(joints),
-            "child+faster+noise": (f := resample(small, fps * 1.3, fps)) + rng.normal(0.0, 0.015, f.shape)}
+    make = {"recorded": lambda: joints, "child": lambda: child(joints),
+            "faster": lambda: resample(joints, fps * 1.3, fps),
+            "noise": lambda: joints + rng.normal(0.0, 0.015, joints.shape), "mirrored": lambda: mirrored(joints),
+            "child+faster+noise": lambda: (f := resample(child(joints), fps * 1.3, fps)) + rng.normal(0.0, 0.015,
+                                                                                                        f.shape),
+            "dropouts": lambda: dropouts(joints, fps, rng), "glitches": lambda: glitches(joints, rng),
+            "swaps": lambda: swaps(joints, fps, rng)}
+    return {t: make[t]() for t in which}
 
 
 def main(argv=None) -> int:
@@ -70,7 +125,13 @@ def main(argv=None) -> int:
     ap.add_argument("--proportions", choices=("training", "as-seen"), default="training",
                     help="streamer train --proportions (default training, as streamer train)")
     ap.add_argument("--either-hand", action="store_true", help="train with --either-hand")
+    ap.add_argument("--transforms", default=",".join(TRANSFORMS),
+                    help=f"comma-separated, of {', '.join(TRANSFORMS)} (default: all)")
     a = ap.parse_args(argv)
+    which = tuple(t for t in a.transforms.split(",") if t)
+    if not which or set(which) - set(TRANSFORMS):
+        ap.error(f"--transforms: unknown {sorted(set(which) - set(TRANSFORMS)) or 'none given'}; "
+                 f"valid: {', '.join(TRANSFORMS)}")
     import importlib.util
     spec = importlib.util.spec_from_file_location("eval_real", ROOT / "tools" / "eval_real.py")
     er = importlib.util.module_from_spec(spec)
@@ -94,7 +155,7 @@ def main(argv=None) -> int:
     acc = {}
     for name, f in er.SETS[a.dataset]["splits"].items():
         split = er.SPLITS / f
-        hits = dict.fromkeys(TRANSFORMS, 0)
+        hits = dict.fromkeys(which, 0)
         n = 0
         for k in range(1, len(load_split(split, "train").subjects) + 1):
             t = time.monotonic()
@@ -105,17 +166,17 @@ def main(argv=None) -> int:
             rng = np.random.default_rng(k)
             for c in test:
                 j = resample(c.joints, c.fps, m.fps)
-                for tn, x in transformed(j, m.fps, rng).items():
+                for tn, x in transformed(j, m.fps, rng, which).items():
                     hits[tn] += classify(m, x)[0] == c.label
                 n += 1
-            print(f"  {name} fold {k}: " + " ".join(f"{tn} {hits[tn]}" for tn in TRANSFORMS) + f" of {n} "
+            print(f"  {name} fold {k}: " + " ".join(f"{tn} {hits[tn]}" for tn in which) + f" of {n} "
                   f"({time.monotonic() - t:.0f} s)", flush=True)
-        acc[name] = {tn: hits[tn] / n for tn in TRANSFORMS}
+        acc[name] = {tn: hits[tn] / n for tn in which}
     print("\n| held-out clips | " + " | ".join(acc) + " | mean |\n|---|" + "---|" * (len(acc) + 1))
-    for tn in TRANSFORMS:
+    for tn in which:
         v = [acc[s][tn] for s in acc]
         print(f"| {tn} | " + " | ".join(f"{x:.1%}" for x in v) + f" | {np.mean(v):.1%} |")
-    print(f"\n{a.dataset}: " + " ".join(f"{tn} {np.mean([acc[s][tn] for s in acc]):.3f}" for tn in TRANSFORMS))
+    print(f"\n{a.dataset}: " + " ".join(f"{tn} {np.mean([acc[s][tn] for s in acc]):.3f}" for tn in which))
     return 0
 
 

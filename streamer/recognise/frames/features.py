@@ -32,7 +32,7 @@ from numba import njit
 
 from streamer.config import dataclass_from_dict
 from streamer.recognise.frames.kernels import ring_push, ring_slope
-from streamer.recognise.frames.proportions import PARENT_ARRAY, canonical_pose
+from streamer.recognise.frames.proportions import PARENT_ARRAY, canonical_pose, hold_joints
 from streamer.skeleton import JOINT_INDEX, N_JOINTS
 
 J = JOINT_INDEX
@@ -126,10 +126,7 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
     relative tolerance ``tol``) are updated in place."""
     P, CH, NE, HE, LHIP, RHIP, LSH, RSH, LHA, RHA = (idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6],
                                                      idx[7], idx[8], idx[9])
-    for k in range(j.shape[0]):
-        if np.isfinite(j[k, 0]) and np.isfinite(j[k, 1]) and np.isfinite(j[k, 2]):
-            held[k] = j[k]
-            seen[k] = True
+    hold_joints(j, PARENT_ARRAY, held, seen)
     for k in range(j.shape[0]):
         if not seen[k]:
             for m in range(3):

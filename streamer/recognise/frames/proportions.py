@@ -79,3 +79,25 @@ def canonical_pose(held, parents, ref, tol, size, blen, slot, filled, again, bme
         out[c, 0] = out[p, 0] + k * d0
         out[c, 1] = out[p, 1] + k * d1
         out[c, 2] = out[p, 2] + k * d2
+
+
+@njit(cache=True)
+def hold_joints(j, parents, held, seen):
+    """This frame's joints ``j`` (16, 3) m (NaN = missing) into ``held`` (16, 3): a seen joint at its
+    position; a missing one moved with its parent, so it keeps its last offset from it (a hand the
+    sensor lost goes on following the arm; a missing pelvis stays where it was, and with it a
+    wholly missing frame: every joint at its last position); ``seen`` (16,) bool, set once a joint
+    has been seen (the caller puts joints never seen at the pelvis)."""
+    moved = np.zeros((j.shape[0], 3))
+    for k in range(j.shape[0]):
+        p = parents[k]
+        if np.isfinite(j[k, 0]) and np.isfinite(j[k, 1]) and np.isfinite(j[k, 2]):
+            for m in range(3):
+                moved[k, m] = j[k, m] - held[k, m] if seen[k] else 0.0
+                held[k, m] = j[k, m]
+            seen[k] = True
+        elif p >= 0:
+            for m in range(3):
+                moved[k, m] = moved[p, m]
+                held[k, m] += moved[p, m]
+

@@ -127,10 +127,6 @@ def feature_step(j, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pel0, ri
     P, CH, NE, HE, LHIP, RHIP, LSH, RSH, LHA, RHA = (idx[0], idx[1], idx[2], idx[3], idx[4], idx[5], idx[6],
                                                      idx[7], idx[8], idx[9])
     hold_joints(j, PARENT_ARRAY, held, seen)
-    for k in range(j.shape[0]):
-        if not seen[k]:
-            for m in range(3):
-                held[k, m] = held[P, m] if seen[P] else 0.0
     first = st[0] == 0
     # size: running median of the pelvis–neck length; the pose in the reference proportions
     # (with reference proportions the medians are recomputed every st[2] frames, and every frame

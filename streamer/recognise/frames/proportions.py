@@ -86,8 +86,8 @@ def hold_joints(j, parents, held, seen):
     """This frame's joints ``j`` (16, 3) m (NaN = missing) into ``held`` (16, 3): a seen joint at its
     position; a missing one moved with its parent, so it keeps its last offset from it (a hand the
     sensor lost goes on following the arm; a missing pelvis stays where it was, and with it a
-    wholly missing frame: every joint at its last position); ``seen`` (16,) bool, set once a joint
-    has been seen (the caller puts joints never seen at the pelvis)."""
+    wholly missing frame: every joint at its last position); a joint never seen yet at the pelvis
+    (the origin while that is unseen too); ``seen`` (16,) bool, set once a joint has been seen."""
     moved = np.zeros((j.shape[0], 3))
     for k in range(j.shape[0]):
         p = parents[k]
@@ -100,4 +100,8 @@ def hold_joints(j, parents, held, seen):
             for m in range(3):
                 moved[k, m] = moved[p, m]
                 held[k, m] += moved[p, m]
+    for k in range(j.shape[0]):
+        if not seen[k]:
+            for m in range(3):
+                held[k, m] = held[0, m] if seen[0] else 0.0
 

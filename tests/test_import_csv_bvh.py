@@ -134,3 +134,30 @@ def test_utkinect_recording_as_csv_equals_the_utkinect_importer(shared_data, tmp
     b = load_kinect_csv(tmp_path / "s03.csv", fps=15.0)
     assert a.n_frames == b.n_frames
     np.testing.assert_allclose(b.joints, a.joints, atol=2e-5, equal_nan=True)
+
+
+def test_cli_reads_labels_and_subjects_from_a_folder_layout_and_never_overwrites(tmp_path, capsys):
+    """A data set laid out <subject>/<action>_<take>.csv: ``--pattern`` names every clip's action
+    and performer; the same file name in two folders gives two clips (before, the second
+    overwrote the first); a file off the pattern is one counted failure."""
+    from test_cli_errors import one_error_line
+    src = tmp_path / "set"
+    for subj in ("adult01", "child02"):
+        for take in ("drink_1", "drink_2", "wave_1"):
+            (src / subj).mkdir(parents=True, exist_ok=True)
+            _write_csv(src / subj / f"{take}.csv", np.arange(20) * 33.333)
+    _write_csv(src / "notes.csv", np.arange(20) * 33.333)
+    pat = r"(?P<subject>[^/]+)/(?P<label>[^/_]+)_\d+\.csv$"
+    assert main(["import-clips", "kinect-csv", str(src), str(tmp_path / "out"), "--pattern", pat]) == 0
+    out = capsys.readouterr().out
+    assert "wrote 6 clips" in out and "1 failed" in out and "notes.csv" in out and "does not match --pattern" in out
+    got = sorted((p.name, load_clip(p).label, load_clip(p).subject) for p in (tmp_path / "out").glob("*.npz"))
+    assert got == [(f"{s}_{t}.npz", t.split("_")[0], s) for s in ("adult01", "child02")
+                   for t in ("drink_1", "drink_2", "wave_1")]
+    assert main(["import-clips", "kinect-csv", str(src / "adult01"), str(tmp_path / "one")]) == 0   # unique: as before
+    assert sorted(p.name for p in (tmp_path / "one").glob("*.npz")) == ["drink_1.npz", "drink_2.npz", "wave_1.npz"]
+    capsys.readouterr()
+    for bad, part in ((["--pattern", "(?P<label>["], "--pattern"), (["--pattern", "[a-z]+"], "no (?P<label>"),
+                      (["--pattern", pat, "--label", "drink"], "--label 'drink' and a (?P<label>"),):
+        one_error_line(capsys, ["import-clips", "kinect-csv", src, tmp_path / "x", *bad], part)
+    one_error_line(capsys, ["import-clips", "msr", src, tmp_path / "x", "--pattern", pat], "--pattern with msr")

@@ -1,17 +1,23 @@
-"""``streamer import-clips FORMAT SRC... OUTDIR``: convert public skeleton data to clip files.
+r"""``streamer import-clips FORMAT SRC... OUTDIR``: convert public skeleton data to clip files.
 
 FORMAT: ``msr`` (MSR Action3D ``aXX_sYY_eZZ_skeleton3D.txt``), ``utkinect`` (``joints_sNN_eMM.txt``
 with ``actionLabel.txt`` beside them), ``amc`` (HDM05/CMU ASF/AMC; the ASF next to each AMC),
 ``bvh`` (Biovision hierarchy, :mod:`streamer.io.bvh`), ``kinect-csv`` (a CSV with one column per
 Kinect joint coordinate and a time column, :mod:`streamer.io.kinect_csv`). SRC may be files,
 directories (searched recursively) or globs. ``--label`` / ``--subject`` set a BVH or CSV clip's
-action (default: the file name; a CSV's ``label`` column makes a continuous clip) and performer.
+action (default: the file name; a CSV's ``label`` column makes a continuous clip) and performer;
+``--pattern REGEX`` reads them from each file's path instead, by the named groups ``label`` and
+``subject`` (a data set laid out ``adult03/drink_2.csv``: ``--pattern
+'(?P<subject>[^/]+)/(?P<label>[^/_]+)_\d+\.csv$'``). Files whose names repeat in different folders
+are written as ``<folder>_<name>.npz`` (never one over another).
 ``--units`` writes each labelled unit of a continuous recording as its own single-action clip
 (``<name>_uNN_<label>.npz``), with ``--context`` seconds of the recording on either side: the
 isolated-action protocol of a continuous data set, trimmed or untrimmed.
 """
 from __future__ import annotations
 
+import os
+import re
 from pathlib import Path
 
 from streamer.commands._common import progress_iter
@@ -33,6 +39,9 @@ def add_arguments(p) -> None:
     p.add_argument("--no-level", action="store_true", help="Kinect sets: keep the sensor's pitch")
     p.add_argument("--label", default="", help="bvh / kinect-csv: the clips' action label (default: file name)")
     p.add_argument("--subject", default="", help="bvh / kinect-csv: the performer (for subject splits)")
+    p.add_argument("--pattern", metavar="REGEX",
+                   help="bvh / kinect-csv: read the label and/or subject from each file's path by the named "
+                        "groups (?P<label>…) and (?P<subject>…), e.g. '(?P<subject>[^/]+)/(?P<label>[^/_]+)_\\d+\\.csv$'")
     p.add_argument("--up", choices=("y", "z"), default="y", help="bvh: the file's up axis (default y)")
     p.add_argument("--units", action="store_true", help="continuous recordings: one single-action clip per "
                                                           "labelled unit (<name>_uNN_<label>.npz)")
@@ -54,13 +63,50 @@ def _sources(fmt: str, src: list[str]) -> list[Path]:
     return sorted(out)
 
 
+def _pattern(args) -> re.Pattern | None:
+    if not args.pattern:
+        return None
+    if args.format not in ("bvh", "kinect-csv"):
+        raise ConfigError(f"--pattern with {args.format}", "the msr / utkinect / amc files name their own "
+                          "actions and subjects: leave --pattern out")
+    try:
+        rx = re.compile(args.pattern)
+    except re.error as e:
+        raise ConfigError(f"--pattern {args.pattern!r}: {e}", "give a Python regular expression") from None
+    groups = set(rx.groupindex) & {"label", "subject"}
+    if not groups:
+        raise ConfigError(f"--pattern {args.pattern!r} has no (?P<label>…) or (?P<subject>…) group",
+                          "name the parts of the path to read, e.g. (?P<label>[^/_]+)")
+    for g in groups:
+        if getattr(args, g):
+            raise ConfigError(f"--{g} {getattr(args, g)!r} and a (?P<{g}>…) group in --pattern",
+                              f"give the {g} one way")
+    return rx
+
+
+def _out_names(files: list[Path]) -> list[str]:
+    """Output stems: the file's own, or, when two files share it, its path below the files' common
+    folder joined by ``_`` (``drink/s01.csv`` → ``drink_s01``)."""
+    stems = [f.stem.replace("_skeleton3D", "") for f in files]
+    if len(set(stems)) == len(stems):
+        return stems
+    root = Path(os.path.commonpath([str(f.resolve().parent) for f in files]))
+    names = ["_".join(f.resolve().relative_to(root).with_suffix("").parts) for f in files]
+    if len(set(names)) < len(names):
+        raise ConfigError("the source files' names collide even with their folders", "import them in batches "
+                          "into separate output folders")
+    return names
+
+
 def run(args) -> int:
     from streamer.io.bvh import load_bvh
     from streamer.io.clips import cut_units, save_clip
     from streamer.io.importers import load_asf_amc, load_msr_action3d, load_utkinect
     from streamer.io.kinect_csv import load_kinect_csv
 
+    rx = _pattern(args)
     files = _sources(args.format, args.src)
+    names = _out_names(files)
     if args.labels and not Path(args.labels).is_file():
         raise ConfigError(f"--labels {args.labels!r} does not exist", "give the UTKinect actionLabel file")
     if not 0.0 <= args.context <= 3600.0 or (args.context and not args.units):
@@ -68,7 +114,14 @@ def run(args) -> int:
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     n, whole, failed = 0, 0, []
-    for f in progress_iter(files, f"importing {args.format}", unit="files"):
+    for f, stem in zip(progress_iter(files, f"importing {args.format}", unit="files"), names):
+        got = {}
+        if rx is not None:
+            m = rx.search(f.as_posix())
+            if m is None:
+                failed.append(f"{f.name}: its path {f.as_posix()!r} does not match --pattern")
+                continue
+            got = {k: v for k, v in m.groupdict().items() if k in ("label", "subject") and v}
         try:
             if args.format == "msr":
                 clip = load_msr_action3d(f, level=not args.no_level)
@@ -77,15 +130,14 @@ def run(args) -> int:
             elif args.format == "amc":
                 clip = load_asf_amc(f, fps=args.fps or 30.0)
             elif args.format == "bvh":
-                clip = load_bvh(f, up=args.up, label=args.label, fps=args.fps)
-                clip.subject = args.subject
+                clip = load_bvh(f, up=args.up, label=got.get("label", args.label), fps=args.fps)
+                clip.subject = got.get("subject", args.subject)
             else:
-                clip = load_kinect_csv(f, fps=args.fps, label=args.label, subject=args.subject,
-                                       level=not args.no_level)
+                clip = load_kinect_csv(f, fps=args.fps, label=got.get("label", args.label),
+                                       subject=got.get("subject", args.subject), level=not args.no_level)
         except SchemaError as e:
             failed.append(f"{f.name}: {e}")
             continue
-        stem = f.stem.replace("_skeleton3D", "")
         if args.units and clip.is_continuous:
             for u in cut_units(clip, args.context):
                 save_clip(out / f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz", u)

@@ -9,10 +9,11 @@ published as a unit grows, the final label when it closes::
 
     [nodes.params]
     model = "configs/model-default.npz"   # from `streamer train` (see streamer/recognise/model.py)
-    decoder = "connected"                 # segments: or "units" (the seed's literal unit rule)
-    rest_final = true                     # segments: final label as soon as every limb rests
     [nodes.inputs]
-    segments = "segment/segments"         # or joints = "pose/joints" for a frames model
+    joints = "pose/joints"                # a frames model (the shipped default); a segment-based one
+                                          # (configs/model-descriptor.npz) reads segments = "segment/segments"
+                                          # and takes decoder = "connected" | "units" (the seed's literal
+                                          # unit rule) and rest_final = true (final label once every limb rests)
 
 Segments of unknown limbs are counted (``unknown_limb``) and skipped. Joints with ``valid =
 False`` count as missing; frame numbers going back start a new stream (``frame_restart``).

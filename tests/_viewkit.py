@@ -21,7 +21,7 @@ import numpy as np
 
 from nodes.recognise import Recognise
 from nodes.segment import SegmentNode
-from streamer.commands.demo import default_model
+from streamer.commands.demo import descriptor_model
 from streamer.io.recording import RecordingWriter
 from streamer.messages import ActionLabel, Joints3D
 from streamer.runtime.node import NodeContext
@@ -36,7 +36,7 @@ def labelled_session(path: Path, n_units: int = 12, seed: int = 5, fps: float = 
     rng = np.random.default_rng(seed)
     perf = random_performer(rng)
     m = generate_session(random_script(rng, n_units), perf, rng, fps=fps, facing_deg=30.0)
-    model = str(default_model())
+    model = str(descriptor_model())     # segment → recognise on segments (the limb rows)
     seg = SegmentNode("segment", {"model": model}, NodeContext.for_tests("segment"))
     rec = Recognise("recognise", {"model": model}, NodeContext.for_tests("recognise"))
     seg.open()

@@ -239,7 +239,7 @@ def test_old_and_foreign_model_versions(tmp_path):
     from pathlib import Path
 
     from streamer.recognise.model import Model, load_model
-    default = Path(__file__).resolve().parents[1] / "configs" / "model-default.npz"
+    default = Path(__file__).resolve().parents[1] / "configs" / "model-descriptor.npz"
     assert isinstance(load_model(default), Model)            # a version-3 (segment-based) model still loads
     with np.load(default) as z:
         arrays = {k: z[k] for k in z.files}

@@ -15,7 +15,7 @@ from streamer.report.timeline import timeline_png
 from streamer.synth.motion import generate_session, random_performer
 
 REPO = Path(__file__).resolve().parents[1]
-MODEL = REPO / "configs" / "model-default.npz"
+MODEL = REPO / "configs" / "model-descriptor.npz"   # segment → recognise on segments
 
 
 def check_png(data: bytes | Path, min_w: int = 400, min_h: int = 150) -> np.ndarray:

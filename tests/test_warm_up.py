@@ -15,7 +15,7 @@ import pytest
 
 from nodes.pose import Pose
 from nodes.segment import SegmentNode
-from streamer.commands.demo import default_model
+from streamer.commands.demo import default_model, descriptor_model
 from streamer.io.recording import read_all
 from streamer.runtime.node import NodeContext, run_inline
 
@@ -30,7 +30,7 @@ def session(tmp_path_factory):
     subprocess.run([sys.executable, "-m", "streamer.cli", "synth", str(rec), "--units", "3", "--seed", "951",
                     "--marker-layout", "compact", "--resolution", "640x480", "--fps", "30", "--noise", "4"],
                    check=True, capture_output=True, cwd=REPO)
-    model = str(default_model())
+    model, frames_model = str(descriptor_model()), str(default_model())
     frames = [("frames", m.record) for m in read_all(rec)[0] if m.topic == "camera/frames"]
     pose = {"calibration_from_recording": str(rec), "policy": "all"}
     joints = [("joints", r) for _, r in run_inline(Pose("pose", pose, NodeContext.for_tests("pose", d)), frames)]
@@ -39,16 +39,18 @@ def session(tmp_path_factory):
                                                        joints)]
     assert len(joints) == len(frames) > 100 and len(segments) > 10
     cases = {}
-    for kind, params, inputs in (("pose", pose, frames), ("segment", seg, joints),
-                                 ("recognise", {"model": model}, segments)):
-        (d / f"{kind}.pkl").write_bytes(pickle.dumps(inputs))
-        cases[kind] = (json.dumps(params), str(d), str(d / f"{kind}.pkl"))
+    for case, params, inputs in (("pose", pose, frames), ("segment", seg, joints),
+                                 ("recognise", {"model": model}, segments),
+                                 ("recognise-frames", {"model": frames_model}, joints)):
+        (d / f"{case}.pkl").write_bytes(pickle.dumps(inputs))
+        cases[case] = (json.dumps(params), str(d), str(d / f"{case}.pkl"))
     return cases
 
 
-@pytest.mark.parametrize("kind", ["pose", "segment", "recognise"])
-def test_open_warms_up_every_kernel_the_node_calls(session, kind):
-    r = subprocess.run([sys.executable, str(REPO / "tests" / "kernel_calls.py"), kind, *session[kind]],
+@pytest.mark.parametrize("case", ["pose", "segment", "recognise", "recognise-frames"])
+def test_open_warms_up_every_kernel_the_node_calls(session, case):
+    kind = case.split("-")[0]          # recognise-frames: the recognise node with the default (frames) model
+    r = subprocess.run([sys.executable, str(REPO / "tests" / "kernel_calls.py"), kind, *session[case]],
                        capture_output=True, text=True, cwd=REPO, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     calls = json.loads(r.stdout.strip().splitlines()[-1])

@@ -43,7 +43,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from eval_live import run_live, truth_units
 
-from streamer.commands.demo import default_model
+from streamer.commands.demo import default_model, primitives_model, recognise_input
 from streamer.io.recording import RecordingReader
 from streamer.recognise.evaluation import assign
 
@@ -69,14 +69,14 @@ inputs = {{ frames = "camera/frames" }}
 [[nodes]]
 id = "segment"
 kind = "segment"
-params = {{ model = "{model}" }}
+params = {{ model = "{segment_model}" }}
 inputs = {{ joints = "pose/joints" }}
 
 [[nodes]]
 id = "recognise"
 kind = "recognise"
 params = {{ model = "{model}" }}
-inputs = {{ segments = "segment/segments" }}
+inputs = {{ {recognise_input} }}
 
 [[nodes]]
 id = "record"
@@ -103,6 +103,8 @@ def session(base: Path, seed: int, units: int, model: Path) -> dict:
     n_frames = sum(1 for m in RecordingReader(rec) if m.topic == "cam_0/frames")
     truth = truth_units(rec)
     cfg.write_text(PIPELINE.format(name=f"lat{seed}", rec=rec, model=model, out=out,
+                                   segment_model=primitives_model(model),
+                                   recognise_input=recognise_input(model, "pose/joints", comment=False),
                                    topics="[" + ", ".join(f'"{s}"' for s in STAGES) + "]"))
     print(f"  seed {seed}: rendered {n_frames} frame pairs, {len(truth)} units in {time.monotonic() - t:.0f} s",
           flush=True)

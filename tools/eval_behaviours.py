@@ -3,14 +3,14 @@
 Sessions come from :func:`streamer.synth.planted.planted_script` (default plants
 punch–uppercut–kick and march–march–bend–bend_up, placed with probability 0.35 among random
 units, never two in a row) performed by performers of held-out seeds (the default model was
-trained on seed 0's), skeleton level with 2 mm joint noise. True behaviours = the plants plus the
+trained on seeds 0 and 1's), skeleton level with 2 mm joint noise. True behaviours = the plants plus the
 structural pairs bend+bend_up and squat+squat_up (the generator always follows bend with bend_up).
 
 **Mining** (``--mine-sessions`` sessions from ``--mine-seed``): every session is segmented and
 recognised offline with the model (the recogniser's own final labels, not the truth) and mined
 (:func:`streamer.behaviours.mine.mine`, ``--support`` etc.; runs of one label fused into one
-unit, ``merge_repeats``, because the recogniser often labels one long march as two or three
-march units — the plants therefore repeat no unit; units whose posterior of their own label is
+unit, ``merge_repeats``, because the segment-based recogniser often labels one long march as two or
+three march units — the plants therefore repeat no unit; units whose posterior of their own label is
 below 0.99 are left out, ``min_confidence``: the recogniser often labels the start of a punch
 as a short uppercut, a recurring "uppercut+punch" of its output, and such fragments are less
 sure — on validation sessions (seeds 701-2001) the filter kept 98 % of the right labels and 19 %
@@ -50,7 +50,7 @@ from streamer.behaviours.mine import MineParams, mine
 from streamer.behaviours.score import f1, f1_counts, pattern_scores
 from streamer.behaviours.sets import dumps_behaviours
 from streamer.behaviours.timeline import Timeline, Unit, unit_of
-from streamer.commands.demo import default_model
+from streamer.commands.demo import default_model, primitives_model, recognise_input
 from streamer.io.recording import RecordingWriter
 from streamer.messages import Joints3D, TruthUnit
 from streamer.recognise.model import load_model
@@ -75,9 +75,13 @@ def make_session(seed: int, units: int, plant_prob: float, noise_mm: float, plan
 
 
 def recognised_timeline(model, clip, name: str) -> Timeline:
-    sc = segment(clip, model.fps)
-    rec = Recognizer(model, provisional=False)
-    labels = [lab for s in sc.segments for lab in rec.update(s)] + rec.flush()
+    if getattr(model, "feature_set", "") == "frames":       # skeletons in, as the live node reads them
+        from streamer.recognise.frames.recognizer import recognise_stream
+        labels = recognise_stream(model, clip.joints.astype(np.float64))
+    else:
+        sc = segment(clip, model.fps)
+        rec = Recognizer(model, provisional=False)
+        labels = [lab for s in sc.segments for lab in rec.update(s)] + rec.flush()
     return Timeline(name, [unit_of(lab) for lab in labels if lab.final])
 
 
@@ -144,7 +148,7 @@ speed = {speed}
 id = "segment"
 kind = "segment"
 [nodes.params]
-model = "{model}"
+model = "{segment_model}"
 [nodes.inputs]
 joints = "pose/joints"
 
@@ -154,7 +158,7 @@ kind = "recognise"
 [nodes.params]
 model = "{model}"
 [nodes.inputs]
-segments = "segment/segments"
+{recognise_input}
 
 [[nodes]]
 id = "behaviours"
@@ -173,7 +177,8 @@ def live_session(base: Path, seed: int, clip, occ, model_path: Path, bfile: Path
     rec, cfg = base / f"live{seed}.mcap", base / f"live{seed}.toml"
     write_joints_recording(rec, clip, occ)
     cfg.write_text(CONFIG.format(name=f"evalbeh{seed}", recording=rec, speed=float(speed), model=model_path,
-                                 behaviours=bfile))
+                                 segment_model=primitives_model(model_path),
+                                 recognise_input=recognise_input(model_path, "pose/joints"), behaviours=bfile))
     live = run_live(cfg, timeout_s=120, log_path=base / f"live{seed}.log", topics=TOPICS)
     labels = live.got.get("recognise/labels", [])
     unit_final = {r.unit_index: t for t, _, r in labels if r.final}

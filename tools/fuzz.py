@@ -77,6 +77,7 @@ class Fixtures:
                 w.write("tick/out", make_record("joints", i, 10**9 + i))
                 w.write("pose/out", make_record("joints", i, 10**9 + i))
         shutil.copy(REPO / "configs" / "model-default.npz", d / "model-default.npz")
+        shutil.copy(REPO / "configs" / "model-descriptor.npz", d / "model-descriptor.npz")
         from streamer.io.clips import Clip
         from streamer.recognise.training import segment
         self.joints = m.joints.astype(np.float32)
@@ -84,7 +85,7 @@ class Fixtures:
         self.segments = segment(self.clip, 30.0).segments
         self.params = {"pose": {"calibration": "calibration.toml"}, "recognise": {"model": "model-default.npz"},
                        "recorder": {"path": "out/rec.mcap", "topics": ["src/out"]},
-                       "replayer": {"path": "recordings/example.mcap"}, "segment": {"model": "model-default.npz"},
+                       "replayer": {"path": "recordings/example.mcap"}, "segment": {"model": "model-descriptor.npz"},
                        "camera": {"source": "recording", "path": "recordings/session.mcap"},
                        "behaviours": {"behaviours": str(REPO / "configs" / "behaviours-seed.toml"),
                                       "model": "model-default.npz"},
@@ -307,8 +308,10 @@ def _corpus() -> list[dict]:
         {"id": "camera", "kind": "replayer", "params": {"path": "recordings/session.mcap", "loop": True}},
         {"id": "pose", "kind": "pose", "params": {"calibration_from_recording": "recordings/session.mcap"},
          "inputs": {"frames": "camera/frames"}},
-        {"id": "segment", "kind": "segment", "params": {"model": "model-default.npz"}, "inputs": {"joints": "pose/joints"}},
+        {"id": "segment", "kind": "segment", "params": {"model": "model-descriptor.npz"}, "inputs": {"joints": "pose/joints"}},
         {"id": "recognise", "kind": "recognise", "params": {"model": "model-default.npz"},
+         "inputs": {"joints": "pose/joints"}},
+        {"id": "recognise_seg", "kind": "recognise", "params": {"model": "model-descriptor.npz"},
          "inputs": {"segments": "segment/segments"}},
         {"id": "monitor", "kind": "monitor", "params": {"score": True},
          "inputs": {"labels": "recognise/labels", "truth": "camera/truth_units"}},

@@ -312,14 +312,15 @@ def write_report(args, res, settings, sizes, elapsed, decoders):
             lines += [f"### {titles[dec]}", ""] + _table(res, settings, sizes, dec, True)
     best = max(res[(c, n, "given")][0] for c in settings for n in sizes)
     margin = min(res[(c, n, "given")][0] - SEED_TABLE[c][SIZES.index(n)] for c in settings for n in sizes)
-    lines += ["## Default model", "",
-              "`configs/model-default.npz` (the same method, all 40 training clips per class, 8 performers) is "
+    lines += ["## The shipped segment-based model", "",
+              "`configs/model-descriptor.npz` (the same method, all 40 training clips per class, 8 performers; "
+              "the default model until a frames model replaced it) is "
               "made with:", "", "```",
               "streamer synth-clips /tmp/sd/train --per-class 40 --performers 8 --noise-mm 2 --seed 0",
-              "streamer train --clips /tmp/sd/train --out configs/model-default.npz",
+              "streamer train --clips /tmp/sd/train --feature-set descriptor --out configs/model-descriptor.npz",
               "streamer synth-clips /tmp/sd/test --per-class 10 --performers 4 --continuous 10 --units 15 "
               "--noise-mm 2 --seed 1",
-              "streamer evaluate --model configs/model-default.npz --clips /tmp/sd/test   # held-out seed",
+              "streamer evaluate --model configs/model-descriptor.npz --clips /tmp/sd/test   # held-out seed",
               "```", "",
               "Summary line: protocol (a).", "", f"best: {best:.2f} worst_margin: {margin:.2f}"]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -295,8 +295,9 @@ def _soak(a, rng, launcher: Launcher, injector: Injector, stats: Stats, log, wor
     return _report(a, injector, stats, rss, t_ref - t0, kills, stops, restarts, work)
 
 
+#: the default model is a frames model: recognise reads pose/joints (a segment-based one: segment/segments)
 EDGES = [("camera", "frames", "pose", "frames", "fresh"), ("pose", "joints", "segment", "joints", "all"),
-         ("segment", "segments", "recognise", "segments", "all"), ("recognise", "labels", "monitor", "labels", "all"),
+         ("pose", "joints", "recognise", "joints", "all"), ("recognise", "labels", "monitor", "labels", "all"),
          ("camera", "units", "monitor", "truth", "all"), ("pose", "joints", "rec", "pose/joints", "all"),
          ("segment", "segments", "rec", "segment/segments", "all"),
          ("recognise", "labels", "rec", "recognise/labels", "all"), ("inject", "out", "rec", "inject/out", "all")]

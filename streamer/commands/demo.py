@@ -47,7 +47,7 @@ frames = "camera/frames"
 id = "segment"
 kind = "segment"
 [nodes.params]
-model = "{model}"
+model = "{segment_model}"     # its primitives label the segments (view, exports)
 [nodes.inputs]
 joints = "pose/joints"
 
@@ -99,24 +99,39 @@ def write_config(path: str | Path, recording: str | Path, model: str | Path, *, 
     path = Path(path)
     rin = recognise_input(model, "pose/joints")
     text = CONFIG_TEMPLATE.format(name=name, recording=str(recording), speed=float(speed),
-                                  model=Path(model).resolve(), provisional=str(bool(provisional)).lower(),
+                                  model=Path(model).resolve(), segment_model=primitives_model(model).resolve(),
+                                  provisional=str(bool(provisional)).lower(),
                                   ready_timeout_s=ready_timeout_s, recognise_input=rin)
     path.write_text(text + ("" if view_port is None else VIEW_TEMPLATE.format(port=int(view_port))))
     return path
 
 
-def recognise_input(model: str | Path, joints_topic: str) -> str:
+def recognise_input(model: str | Path, joints_topic: str, comment: bool = True) -> str:
     """The recognise node's input line for ``model``: a frames model reads the skeletons on
     ``joints_topic`` (the segmenter still runs for the view and exports), a segment-based one
-    the segmenter's segments."""
+    the segmenter's segments; ``comment=False`` for an inline table."""
     from streamer.recognise.model import model_feature_set
     if model_feature_set(model) == "frames":
-        return f'joints = "{joints_topic}"            # a frames model reads the skeletons'
+        return f'joints = "{joints_topic}"' + ("            # a frames model reads the skeletons" if comment else "")
     return 'segments = "segment/segments"'
 
 
 def default_model() -> Path:
+    """The shipped recognition model (a ``frames`` model of the synthetic world's eight actions)."""
     return Path(__file__).resolve().parents[2] / "configs" / "model-default.npz"
+
+
+def descriptor_model() -> Path:
+    """The shipped segment-based (``descriptor``) model: the report's recogniser, and the limb
+    primitives the segment node labels segments with."""
+    return Path(__file__).resolve().parents[2] / "configs" / "model-descriptor.npz"
+
+
+def primitives_model(model: str | Path) -> Path:
+    """The segment node's model beside recognition model ``model``: the model itself when it is
+    segment-based (its own primitives), else :func:`descriptor_model` (a frames model has none)."""
+    from streamer.recognise.model import model_feature_set
+    return Path(model) if model_feature_set(model) != "frames" else descriptor_model()
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,11 +1,8 @@
 """``streamer train``: clips → one model file (primitives + one HMM/MFS per class).
 
-The shipped default model ``configs/model-default.npz`` is made with::
-
-    streamer synth-clips /tmp/sd/train --per-class 40 --performers 8 --noise-mm 2 --seed 0
-    streamer train --clips /tmp/sd/train --out configs/model-default.npz
-
-(defaults: clusters 10,10,7,7, feature set ``descriptor``, 5 states, λ = 3, connected decoder).
+The shipped models ``configs/model-default.npz`` (frames) and ``configs/model-descriptor.npz``
+(segment-based) are made as :mod:`streamer.recognise.model` says (descriptor defaults: clusters
+10,10,7,7, 5 states, λ = 3, connected decoder).
 
 ``--feature-set`` picks the recogniser: ``frames`` (the default: per-frame features, per-stream
 LDA, multi-stream Gaussian HMMs with pooled variances and MMI, a background model from the

@@ -5,10 +5,17 @@ primitive centroids of each limb, one HMM/MFS per class, the unit/sampling param
 the frame rate, the class list, the training parameters and decoder settings. Anything
 wrong with the file (missing, truncated, corrupted, another version) → :class:`ModelError`.
 
-The committed default model ``configs/model-default.npz`` was made with::
+The committed models were made with::
 
-    streamer synth-clips /tmp/dtrain --per-class 40 --performers 8 --noise-mm 2 --seed 0
-    streamer train --clips /tmp/dtrain --out configs/model-default.npz
+    streamer synth-clips /tmp/dm/train --per-class 40 --performers 8 --noise-mm 2 --seed 0
+    streamer synth-clips /tmp/dm/sessions --per-class 0 --performers 8 --noise-mm 2 --seed 1 \
+        --continuous 12 --units 15 --rest-prob 0.3
+    streamer train --clips /tmp/dm/train /tmp/dm/sessions --speed-tolerance 1.33 --out configs/model-default.npz
+    streamer train --clips /tmp/dm/train --feature-set descriptor --out configs/model-descriptor.npz
+
+``model-default.npz`` is a ``frames`` model (the sessions' rests train its background);
+``model-descriptor.npz`` the segment-based recogniser of the report, whose primitives also label
+the segment node's segments.
 """
 from __future__ import annotations
 

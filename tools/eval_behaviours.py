@@ -54,8 +54,7 @@ from streamer.commands.demo import default_model, primitives_model, recognise_in
 from streamer.io.recording import RecordingWriter
 from streamer.messages import Joints3D, TruthUnit
 from streamer.recognise.model import load_model
-from streamer.recognise.recognizer import Recognizer
-from streamer.recognise.training import segment
+from streamer.recognise.training import recording_labels
 from streamer.synth.motion import corrupt, generate_session, random_performer
 from streamer.synth.planted import DEFAULT_PLANTS, STRUCTURAL, parse_plants, planted_script
 
@@ -75,14 +74,7 @@ def make_session(seed: int, units: int, plant_prob: float, noise_mm: float, plan
 
 
 def recognised_timeline(model, clip, name: str) -> Timeline:
-    if getattr(model, "feature_set", "") == "frames":       # skeletons in, as the live node reads them
-        from streamer.recognise.frames.recognizer import recognise_stream
-        labels = recognise_stream(model, clip.joints.astype(np.float64))
-    else:
-        sc = segment(clip, model.fps)
-        rec = Recognizer(model, provisional=False)
-        labels = [lab for s in sc.segments for lab in rec.update(s)] + rec.flush()
-    return Timeline(name, [unit_of(lab) for lab in labels if lab.final])
+    return Timeline(name, [unit_of(lab) for lab in recording_labels(model, clip.joints, clip.fps)])
 
 
 def truth_timeline(clip, name: str) -> Timeline:

@@ -53,10 +53,8 @@ from streamer.behaviours.timeline import load_timelines
 from streamer.codec import to_jsonable
 from streamer.io.clips import clip_units, load_clip, resample
 from streamer.recognise.evaluation import match_units
-from streamer.recognise.frames.recognizer import recognise_stream
 from streamer.recognise.model import load_model
-from streamer.recognise.recognizer import Recognizer
-from streamer.recognise.training import segment
+from streamer.recognise.training import recording_labels
 
 ORDER = ["walk", "sitDown", "standUp", "pickUp", "carry", "throw", "push", "pull", "waveHands", "clapHands"]
 #: the frames recogniser's settings for UTKinect (docs/real-data.md: chosen on its validation folds)
@@ -80,14 +78,8 @@ def label_fold(model_path: Path, clips: list[Path], out: Path) -> tuple[int, int
     correct = total = 0
     for c in clips:
         clip = load_clip(c)
-        if getattr(model, "feature_set", "") == "frames":    # streamed frame by frame, as the node does
-            j = resample(clip.joints, clip.fps, model.fps)
-            truth, finals = clip_units(clip, model.fps, len(j)), recognise_stream(model, j)
-        else:
-            sc = segment(clip, model.fps)
-            rec = Recognizer(model, provisional=False)
-            labels = [lab for s in sc.segments for lab in rec.update(s)] + rec.flush()
-            truth, finals = sc.truth, [lab for lab in labels if lab.final]
+        j = resample(clip.joints, clip.fps, model.fps)
+        truth, finals = clip_units(clip, model.fps, len(j)), recording_labels(model, j, model.fps)
         with open(out / (c.stem + ".jsonl"), "w") as f:
             for lab in finals:
                 f.write(json.dumps({"topic": "recognise/labels", **to_jsonable(lab)}) + "\n")

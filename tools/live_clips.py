@@ -74,17 +74,9 @@ def offline(clips: list[str], model, gap_s: float):
     """(stream, final ActionLabels) of the clips' timeline segmented and recognised in-process."""
     from streamer.io.clipstream import ClipStream
     from streamer.io.splits import select_clips
-    if getattr(model, "feature_set", "") == "frames":
-        from streamer.recognise.frames.recognizer import recognise_stream
-        stream = ClipStream(select_clips(clips).clips, model.fps, gap_s)
-        return stream, recognise_stream(model, stream.joints())
-    from streamer.recognise.training import recognise_labels
-    from streamer.segment.params import SegmentParams
-    from streamer.segment.segmenter import segment_clip
+    from streamer.recognise.training import recording_labels
     stream = ClipStream(select_clips(clips).clips, model.fps, gap_s)
-    names = set(SegmentParams.__dataclass_fields__)
-    params = SegmentParams.from_dict({k: v for k, v in (model.segment_params or {}).items() if k in names})
-    return stream, recognise_labels(model, segment_clip(stream.joints(), stream.fps, params))
+    return stream, recording_labels(model, stream.joints(), stream.fps)
 
 
 def analyse_clips(live, stream, off_labels, summary_re) -> dict:

@@ -135,6 +135,21 @@ def recognise_labels(model: Model, segments: list[LimbSegment], decoder: str | N
     return [l for l in out if l.final]
 
 
+def recording_labels(model, joints: np.ndarray, fps: float) -> list[ActionLabel]:
+    """Final ActionLabels of a recording (T, 16, 3) metres at ``fps``, recognised offline as the
+    live nodes do: a ``frames`` model on the skeletons frame by frame, a segment-based one on the
+    online segmenter's segments (with the model's segment settings, as the segment node)."""
+    j = resample(joints, fps, model.fps)
+    if getattr(model, "feature_set", "") == "frames":
+        from streamer.recognise.frames.recognizer import recognise_stream
+        return recognise_stream(model, j)
+    from streamer.segment.params import SegmentParams
+    from streamer.segment.segmenter import segment_clip
+    names = set(SegmentParams.__dataclass_fields__)
+    params = SegmentParams.from_dict({k: v for k, v in (model.segment_params or {}).items() if k in names})
+    return recognise_labels(model, segment_clip(j, model.fps, params))
+
+
 def recognise(model: Model, segments: list[LimbSegment], decoder: str | None = None,
               primitives=None, **kw) -> list[tuple[int, int, str]]:
     """Final labels (start, end, class) of a segment stream replayed in order (as :func:`recognise_labels`)."""

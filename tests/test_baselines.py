@@ -55,3 +55,23 @@ def test_both_baselines_tell_two_actions_apart(B):
     assert B.lr_baseline(train, test) == truth
     assert B.hmm_baseline(train, test, 30.0) == truth
     assert B.lr_features(train[0][0]).shape == (2 * 20 * 45,)
+
+
+def test_streamed_lr_finds_the_units_of_a_held_out_session(B):
+    """The sliding-window logistic regression (the streamed baseline of UTKinect) trained on
+    sessions with rests finds a held-out session's units: their classes in order, each label
+    overlapping its unit and final after the unit's start, rests left unlabelled."""
+    from streamer.synth.motion import generate_session, random_performer
+    rng = np.random.default_rng(5)
+    script = ["kick", "rest", "punch", "rest", "kick", "rest", "punch", "rest"]
+
+    def session():
+        m = generate_session(script, random_performer(rng), rng, rest_s=(2.0, 3.0))
+        return m.joints, m.units
+    train = [session() for _ in range(4)]
+    (test, truth), = [session()]
+    units, = B.lr_streamed(train, [test], 30.0, window_s=1.0, hop_s=0.2, smooth=3, min_windows=2)
+    assert [c for *_, c, _ in units] == [c for *_, c in truth]
+    for (s, e, _, done), (ts, te, _) in zip(units, truth):
+        assert min(e, te) - max(s, ts) > 0 and ts < done <= len(test)
+    assert B._mode(["a", "b", "b", "a"], "a") == "a" and B._mode(["a", "b", "b"], "a") == "b"

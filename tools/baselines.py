@@ -98,3 +98,61 @@ def hmm_baseline(train: list[tuple[np.ndarray, str]], test: list[tuple[np.ndarra
         f = (frame_features(j, fps) - mu) / sd
         out.append(max(models, key=lambda c: models[c].score(f)))
     return out
+
+
+def lr_windows(j: np.ndarray, fps: float, window_s: float, hop_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """LR features of the windows ``[e − W, e)`` ending every ``hop_s`` (from the first full
+    window) of a recording (T, 16, 3) at ``fps``: (features (n, 1800), window ends (n,) frames)."""
+    w, h = max(2, round(window_s * fps)), max(1, round(hop_s * fps))
+    ends = np.arange(w, len(j) + 1, h)
+    return (np.array([lr_features(j[e - w:e]) for e in ends]) if len(ends) else np.zeros((0, 1800))), ends
+
+
+def _mode(labels: list[str], own: str) -> str:
+    """The most frequent of ``labels``; on a tie ``own`` if it is among the most frequent."""
+    return max(sorted(set(labels)), key=lambda c: (labels.count(c), c == own))
+
+
+def lr_streamed(train: list[tuple[np.ndarray, list[tuple[int, int, str]]]], test: list[np.ndarray], fps: float,
+                window_s: float = 2.0, hop_s: float = 0.2, smooth: int = 1, min_windows: int = 2) -> list[list[tuple]]:
+    """The logistic regression run over whole recordings as a streaming recogniser: the same
+    features on a sliding window (``window_s``, every ``hop_s``), trained on the training
+    recordings' windows — a window's class is the unit covering at least half of it, else
+    ``background``; each test window gets the most frequent prediction of the ``smooth`` windows
+    centred on it (a delay of ``smooth // 2`` hops) and a run of ≥
+    ``min_windows`` windows of one class (not background) is a unit from its first window's
+    start to its last window's end, final when the run ends. ``train``: (joints, true units as
+    (start, end, class) frames); returns per test recording its units (start, end, class,
+    frame at which the label is final)."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import StandardScaler
+    w = max(2, round(window_s * fps))
+    X, y = [], []
+    for j, units in train:
+        f, ends = lr_windows(j, fps, window_s, hop_s)
+        cover = np.zeros((len(ends), len(units)))
+        for k, (s, e, _) in enumerate(units):
+            cover[:, k] = np.clip(np.minimum(ends, e) - np.maximum(ends - w, s), 0, None) / w
+        best = cover.argmax(1) if units else np.zeros(len(ends), int)
+        ok = cover[np.arange(len(ends)), best] >= 0.5 if units else np.zeros(len(ends), bool)
+        X.append(f)
+        y += [units[b][2] if o else "background" for b, o in zip(best, ok)]
+    X = np.concatenate(X)
+    sc = StandardScaler().fit(X)
+    m = LogisticRegression(C=1.0, max_iter=3000).fit(sc.transform(X), y)
+    out = []
+    for j in test:
+        f, ends = lr_windows(j, fps, window_s, hop_s)
+        raw, h = (list(m.predict(sc.transform(f))) if len(f) else []), smooth // 2
+        pred = [_mode(raw[max(0, i - h):i + h + 1], r) for i, r in enumerate(raw)]
+        units, k = [], 0
+        while k < len(pred):
+            r = k
+            while r + 1 < len(pred) and pred[r + 1] == pred[k]:
+                r += 1
+            if pred[k] != "background" and r - k + 1 >= min_windows:
+                done = int(ends[min(r + 1 + h, len(ends) - 1)]) if r + 1 < len(ends) else len(j)
+                units.append((int(ends[k] - w), int(ends[r]), pred[k], done))
+            k = r + 1
+        out.append(units)
+    return out

@@ -17,7 +17,9 @@ per-frame features) trained and tested on the same clips.
   equal to the live processes; ``--live`` runs ``tools/eval_live.py --clips`` for real). The
   decoder's class grammar is uniform (any class may follow any other with equal weight): nothing
   about the recordings' order is learned. Labels: ``actionLabel_modified.txt`` (the author's
-  corrections; ``--labels original`` for the first file). The baselines get the true units cut out.
+  corrections; ``--labels original`` for the first file). The baselines get the true units cut out;
+  the logistic regression also runs streamed over the whole recordings (a sliding window with a
+  background class, ``LR_STREAMED``), scored one-to-one as ours.
 * ``utkinect-units``: the same recordings as isolated actions (``streamer import-clips --units``):
   train on the training subjects' labelled units, test on the held-out subjects' units cut with
   ``--context`` seconds of the recording on either side (0 = trimmed; > 0 = untrimmed: whatever
@@ -53,6 +55,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SPLITS = ROOT / "configs" / "splits"
+#: the streamed logistic regression's settings, chosen on the UTKinect validation folds for the
+#: most units (docs/real-data.md): 2 s windows every 0.2 s, no smoothing, runs of ≥ 2 windows
+LR_STREAMED = {"window_s": 2.0, "hop_s": 0.2, "smooth": 1, "min_windows": 2}
 SETS = {
     "msr": {"title": "MSR Action3D, cross-subject (s1 3 5 7 9 train, s2 4 6 8 10 test), 557-sequence list",
             "import": ["msr", "msr-action3d/real_world_coordinates"],
@@ -146,7 +151,23 @@ def run_fold(clips_dir: Path, split: Path, fold: int | None, work: Path, args, l
     r["hmm"] = (sum(p == y for p, y in zip(B.hmm_baseline(tr, te, train[0].fps), truth)), len(te))
     if test[0].is_continuous:
         r["streamed"] = streamed(test, model)
+        r["lr_streamed"] = lr_streamed(B, train, test)
     return r
+
+
+def lr_streamed(B, train, test):
+    """The logistic regression over the test recordings as a streaming recogniser (sliding
+    window, ``LR_STREAMED``), scored as ours: one-to-one, F1, insertions, latency."""
+    from streamer.io.clips import clip_units
+    from streamer.recognise.evaluation import UnitScore, match_units
+    fps = train[0].fps
+    rec = [(c.joints, clip_units(c, c.fps, c.n_frames)) for c in train]
+    sc = UnitScore()
+    for c, units in zip(test, B.lr_streamed(rec, [c.joints for c in test], fps, **LR_STREAMED)):
+        truth = clip_units(c, c.fps, c.n_frames)
+        sc.extend(match_units(truth, [u[:3] for u in units], label_times=[u[3] / fps for u in units],
+                              truth_times=[(e - 1) / fps for _, e, _ in truth]))
+    return sc
 
 
 def streamed(test, model_path: Path):
@@ -164,14 +185,16 @@ def streamed(test, model_path: Path):
 
 def pooled(results: list[dict]) -> dict:
     from streamer.recognise.evaluation import UnitScore
-    ours, st = UnitScore(), UnitScore()
+    ours, st, lrs = UnitScore(), UnitScore(), UnitScore()
     for r in results:
         ours.extend(r["ours"])
         if "streamed" in r:
             st.extend(r["streamed"])
+            lrs.extend(r["lr_streamed"])
     lr = [sum(r["lr"][i] for r in results) for i in (0, 1)]
     hm = [sum(r["hmm"][i] for r in results) for i in (0, 1)]
-    return {"ours": ours, "streamed": st if st.n else None, "lr": lr[0] / lr[1], "hmm": hm[0] / hm[1],
+    return {"ours": ours, "streamed": st if st.n else None, "lr_streamed": lrs if lrs.n else None,
+            "lr": lr[0] / lr[1], "hmm": hm[0] / hm[1],
             "train_s": max(r["train_s"] for r in results), "n_train": results[0]["n_train"],
             "n_test": sum(r["n_test"] for r in results), "folds": len(results)}
 
@@ -260,21 +283,25 @@ def main(argv=None) -> int:
     return 0
 
 
+def _streamed_cell(s) -> str:
+    return (f"{s.accuracy:.1%} ({s.correct}/{s.n}), F1 {s.f1_score(0.5):.3f}, {s.insertions_per_unit:.2f}, "
+            f"{s.latency_quantile(0.5):.2f} s")
+
+
 def table(rows: dict, a) -> list[str]:
     cont = any(r["streamed"] is not None for r in rows.values())
     head = "| split | train / test clips | ours | logistic regression | Gaussian HMM | train time |"
     if cont:
         head = ("| split | train / test recordings | ours streamed: units, F1@0.5, insertions/unit, latency p50 | "
-                "ours per recording (streamer evaluate) | LR (true units) | Gaussian HMM (true units) | train time |")
+                "ours per recording (streamer evaluate) | LR streamed (sliding window), the same | "
+                "LR (true units) | Gaussian HMM (true units) | train time |")
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for name, r in rows.items():
         o = r["ours"]
         cells = [name, f"{r['n_train']} / {r['n_test']}" + (f" ({r['folds']} folds)" if r["folds"] > 1 else "")]
         if cont:
-            s = r["streamed"]
-            cells += [f"{s.accuracy:.1%} ({s.correct}/{s.n}), F1 {s.f1_score(0.5):.3f}, {s.insertions_per_unit:.2f}, "
-                      f"{s.latency_quantile(0.5):.2f} s", f"{o.accuracy:.1%}, F1 {o.f1_score(0.5):.3f}, "
-                      f"{o.insertions_per_unit:.2f}"]
+            cells += [_streamed_cell(r["streamed"]), f"{o.accuracy:.1%}, F1 {o.f1_score(0.5):.3f}, "
+                      f"{o.insertions_per_unit:.2f}", _streamed_cell(r["lr_streamed"])]
         else:
             cells.append(f"{o.accuracy:.1%} ({o.correct}/{o.n})")
         cells += [f"{r['lr']:.1%}", f"{r['hmm']:.1%}", f"{r['train_s']:.0f} s"]

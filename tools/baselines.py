@@ -18,6 +18,7 @@ clip's median pelvis–neck distance.
 """
 from __future__ import annotations
 
+import itertools
 import logging
 
 import numpy as np
@@ -64,14 +65,20 @@ def lr_features(j: np.ndarray, n: int = 20) -> np.ndarray:
     return np.concatenate([r.ravel(), np.diff(r, axis=0, prepend=r[:1]).ravel()])
 
 
-def lr_baseline(train: list[tuple[np.ndarray, str]], test: list[tuple[np.ndarray, str]]) -> list[str]:
-    """Predicted labels of ``test`` units ((T, 16, 3) joints, label) after fitting on ``train``."""
+def _fit_lr(X: np.ndarray, y: list[str]):
+    """The standardised multinomial L2 logistic regression (C = 1) fitted on (X, y): its predict
+    function of a feature matrix."""
     from sklearn.linear_model import LogisticRegression
     from sklearn.preprocessing import StandardScaler
-    X = np.array([lr_features(j) for j, _ in train])
     sc = StandardScaler().fit(X)
-    m = LogisticRegression(C=1.0, max_iter=3000).fit(sc.transform(X), [y for _, y in train])
-    return list(m.predict(sc.transform(np.array([lr_features(j) for j, _ in test]))))
+    m = LogisticRegression(C=1.0, max_iter=3000).fit(sc.transform(X), y)
+    return lambda F: list(m.predict(sc.transform(F))) if len(F) else []
+
+
+def lr_baseline(train: list[tuple[np.ndarray, str]], test: list[tuple[np.ndarray, str]]) -> list[str]:
+    """Predicted labels of ``test`` units ((T, 16, 3) joints, label) after fitting on ``train``."""
+    predict = _fit_lr(np.array([lr_features(j) for j, _ in train]), [y for _, y in train])
+    return predict(np.array([lr_features(j) for j, _ in test]))
 
 
 def frame_features(j: np.ndarray, fps: float) -> np.ndarray:
@@ -113,46 +120,42 @@ def _mode(labels: list[str], own: str) -> str:
     return max(sorted(set(labels)), key=lambda c: (labels.count(c), c == own))
 
 
+def _window_classes(ends: np.ndarray, w: int, units: list[tuple[int, int, str]]) -> list[str]:
+    """Training class of each window ``[e − w, e)``: the unit covering at least half of it, else
+    ``background``."""
+    cover = np.zeros((len(ends), len(units) + 1))
+    cover[:, -1] = 0.5                        # background unless a unit covers at least as much
+    for k, (s, e, _) in enumerate(units):
+        cover[:, k] = np.clip(np.minimum(ends, e) - np.maximum(ends - w, s), 0, None) / w
+    names = [c for *_, c in units] + ["background"]
+    return [names[k] for k in cover.argmax(1)]
+
+
 def lr_streamed(train: list[tuple[np.ndarray, list[tuple[int, int, str]]]], test: list[np.ndarray], fps: float,
                 window_s: float = 2.0, hop_s: float = 0.2, smooth: int = 1, min_windows: int = 2) -> list[list[tuple]]:
     """The logistic regression run over whole recordings as a streaming recogniser: the same
     features on a sliding window (``window_s``, every ``hop_s``), trained on the training
-    recordings' windows — a window's class is the unit covering at least half of it, else
-    ``background``; each test window gets the most frequent prediction of the ``smooth`` windows
-    centred on it (a delay of ``smooth // 2`` hops) and a run of ≥
-    ``min_windows`` windows of one class (not background) is a unit from its first window's
-    start to its last window's end, final when the run ends. ``train``: (joints, true units as
-    (start, end, class) frames); returns per test recording its units (start, end, class,
-    frame at which the label is final)."""
-    from sklearn.linear_model import LogisticRegression
-    from sklearn.preprocessing import StandardScaler
-    w = max(2, round(window_s * fps))
-    X, y = [], []
-    for j, units in train:
-        f, ends = lr_windows(j, fps, window_s, hop_s)
-        cover = np.zeros((len(ends), len(units)))
-        for k, (s, e, _) in enumerate(units):
-            cover[:, k] = np.clip(np.minimum(ends, e) - np.maximum(ends - w, s), 0, None) / w
-        best = cover.argmax(1) if units else np.zeros(len(ends), int)
-        ok = cover[np.arange(len(ends)), best] >= 0.5 if units else np.zeros(len(ends), bool)
-        X.append(f)
-        y += [units[b][2] if o else "background" for b, o in zip(best, ok)]
-    X = np.concatenate(X)
-    sc = StandardScaler().fit(X)
-    m = LogisticRegression(C=1.0, max_iter=3000).fit(sc.transform(X), y)
+    recordings' windows (:func:`_window_classes`); each test window gets the most frequent
+    prediction of the ``smooth`` windows centred on it (a delay of ``smooth // 2`` hops) and a
+    run of ≥ ``min_windows`` windows of one class (not background) is a unit from its first
+    window's start to its last window's end, final when the run ends. ``train``: (joints, true
+    units as (start, end, class) frames); returns per test recording its units (start, end,
+    class, frame at which the label is final)."""
+    w, h = max(2, round(window_s * fps)), smooth // 2
+    windows = [(lr_windows(j, fps, window_s, hop_s), units) for j, units in train]
+    predict = _fit_lr(np.concatenate([f for (f, _), _ in windows]),
+                      [c for (_, ends), units in windows for c in _window_classes(ends, w, units)])
     out = []
     for j in test:
         f, ends = lr_windows(j, fps, window_s, hop_s)
-        raw, h = (list(m.predict(sc.transform(f))) if len(f) else []), smooth // 2
+        raw = predict(f)
         pred = [_mode(raw[max(0, i - h):i + h + 1], r) for i, r in enumerate(raw)]
-        units, k = [], 0
-        while k < len(pred):
-            r = k
-            while r + 1 < len(pred) and pred[r + 1] == pred[k]:
-                r += 1
-            if pred[k] != "background" and r - k + 1 >= min_windows:
+        units = []
+        for lab, run in itertools.groupby(range(len(pred)), key=pred.__getitem__):
+            idx = list(run)
+            k, r = idx[0], idx[-1]
+            if lab != "background" and len(idx) >= min_windows:
                 done = int(ends[min(r + 1 + h, len(ends) - 1)]) if r + 1 < len(ends) else len(j)
-                units.append((int(ends[k] - w), int(ends[r]), pred[k], done))
-            k = r + 1
+                units.append((int(ends[k] - w), int(ends[r]), lab, done))
         out.append(units)
     return out

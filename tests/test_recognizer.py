@@ -238,12 +238,12 @@ def _observations(rng, model, n_units=6):
 
 
 def test_connected_viterbi_equals_hmmlearn_on_the_composed_hmm(model):
-    """Oracle: our Viterbi kernels (log_emissions + viterbi_step + traceback) over the grammar
+    """Oracle: our Viterbi kernels (log_emissions + viterbi_step_sparse + traceback) over the grammar
     HMM give hmmlearn's Viterbi path (``hmmlearn._hmmc.viterbi``) on the same start and
     transition probabilities and per-frame log emissions."""
     from hmmlearn import _hmmc
 
-    from streamer.recognise.grammar import connected_hmm, log_emissions, viterbi_step
+    from streamer.recognise.grammar import connected_hmm, log_emissions, predecessors, viterbi_step_sparse
     rng = np.random.default_rng(11)
     obs = _observations(rng, model)
     bank = model.bank()
@@ -255,7 +255,7 @@ def test_connected_viterbi_equals_hmmlearn_on_the_composed_hmm(model):
     delta, backs = np.zeros(M), []
     for t in range(len(obs)):
         backs.append(np.empty(M, np.int64))
-        viterbi_step(delta, log_trans, log_start, frame[t], t == 0, backs[-1])
+        viterbi_step_sparse(delta, *predecessors(log_trans), log_start, frame[t], t == 0, backs[-1])
     path = [int(np.argmax(delta))]
     for b in reversed(backs[1:]):
         path.append(int(b[path[-1]]))

@@ -19,7 +19,7 @@ a Viterbi step of the grammar HMM and the forward step of the open unit
 against hmmlearn ``GaussianHMM.score`` of the prefix (one class, diagonal covariances).
 
 Last line: ``us_per_frame: A forward_speedup_vs_hmmlearn: B``.
-Usage: ``python tools/bench_recognise.py [--model MODEL] [--units 15]``.
+Usage: ``python tools/bench_recognise.py [--model MODEL] [--units 15] [--either-hand]``.
 """
 from __future__ import annotations
 
@@ -131,8 +131,8 @@ def bench_frames(model, units: int, seed: int) -> np.ndarray:
 def bench_frames_forward(model, T: int, reps: int) -> tuple[float, float]:
     from hmmlearn.hmm import GaussianHMM
 
+    from streamer.recognise.frames.decoder import FramesForward
     from streamer.recognise.frames.model import FramesModel
-    from streamer.recognise.frames.recognizer import FramesForward
     one = FramesModel(classes=model.classes[:1], fps=model.fps, proj=model.proj, stream_of=model.stream_of,
                       weights=np.ones_like(model.weights), means=model.means[:1], var=model.var,
                       startprob=model.startprob[:1], transmat=model.transmat[:1], exitprob=model.exitprob[:1],
@@ -180,9 +180,16 @@ def main(argv=None) -> int:
     ap.add_argument("--prefix", type=int, default=30, help="observations per unit for the forward benchmark")
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--latency-sessions", type=int, default=4, help="sessions for the latency measurement (0 = skip)")
+    ap.add_argument("--either-hand", action="store_true",
+                    help="frames model: decode as trained --either-hand (mirrored chain copies, 2 feature passes)")
     args = ap.parse_args(argv)
     from streamer.recognise.model import load_model
     model = load_model(args.model)
+    if args.either_hand:
+        if getattr(model, "feature_set", "") != "frames":
+            print("error: --either-hand needs a frames model — pass one with --model", file=sys.stderr)
+            return 2
+        model.either_hand = True
     if getattr(model, "feature_set", "") == "frames":
         return main_frames(model, args)
     cost, rcost = bench_pipeline(model, args.units, args.seed)

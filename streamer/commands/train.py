@@ -63,8 +63,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="frames: a class's chain still fits a performer X times faster than its 10th-percentile "
                         "training unit (default 1: no faster than that; docs/frames.md)")
     p.add_argument("--either-hand", action="store_true",
-                   help="frames: classify isolated clips as recorded and mirrored (left ↔ right), the better "
-                        "per class — left-handed performers of actions trained right-handed (docs/frames.md)")
+                   help="frames: score as recorded and mirrored (left ↔ right) — isolated clips the better per "
+                        "class, streams over mirrored chain copies — left-handed performers of actions trained "
+                        "right-handed (docs/frames.md)")
     p.add_argument("--proportions", choices=("training", "as-seen"), default=None,
                    help="frames: map every performer onto the training clips' median body proportions, each "
                         "bone to within ±10 %% (training, the default: children and adults alike) or use them "

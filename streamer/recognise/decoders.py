@@ -23,7 +23,7 @@ from collections import Counter, deque
 import numpy as np
 
 from streamer.messages import ActionLabel
-from streamer.recognise.grammar import connected_hmm, log_emissions, viterbi_step
+from streamer.recognise.grammar import connected_hmm, log_emissions, predecessors, viterbi_step_sparse
 from streamer.recognise.hmm import ForwardState, softmax
 from streamer.recognise.params import DECODERS, DecoderParams
 
@@ -126,17 +126,19 @@ class ConnectedDecoder(UnitLabels):
     def __init__(self, model, params: DecoderParams, provisional: bool, stats: Counter | None):
         super().__init__(model, params, provisional, stats)
         self.log_start, self.log_trans, self.log_exit = self.grammar()
-        self.n_class_states = len(self.classes) * self.n_states   # states beyond: background (no unit)
+        self.preds = predecessors(self.log_trans)           # the grammar's finite transitions
+        self.n_class_states = self.n_chains * self.n_states   # states beyond: background (no unit)
         M = self.log_start.shape[0]
         self.delta, self.logb = np.zeros(M), np.zeros(M)
         self.restart()
 
     def grammar(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(log start (M,), log transitions (M, M), log P(unit ends | state) (M,)) of the grammar
-        HMM; sets ``n_states`` (states per class)."""
+        HMM; sets ``n_states`` (states per chain) and ``n_chains`` (class chains: one per class)."""
         model, params = self.model, self.p
         log_start, log_trans = connected_hmm(model, float(params.switch_penalty), params.exit_last)
         self.n_states = N = self.bank.startprob.shape[1]
+        self.n_chains = len(self.classes)
         ex = np.concatenate([h.exitprob if h.exitprob is not None else np.full(N, 1.0 / N) for h in model.hmms])
         with np.errstate(divide="ignore"):
             return log_start, log_trans, np.log(np.maximum(ex, 1e-12))
@@ -171,16 +173,20 @@ class ConnectedDecoder(UnitLabels):
             self.last_final = (self.classes.index(out[-1].label), out[-1].end_frame - self.model.lam)
         return out
 
+    def class_of(self, state: int) -> int:
+        """The class index of a class state of the grammar HMM."""
+        return state // self.n_states
+
     def unit_class(self, ll: np.ndarray) -> str:
         if self.prev_state >= 0:
-            return self.classes[self.prev_state // self.n_states]
+            return self.classes[self.class_of(self.prev_state)]
         return super().unit_class(ll)
 
     def viterbi(self, t: int, obs: np.ndarray) -> None:
         """One Viterbi step on observation ``obs`` at frame ``t``; its back-pointers are buffered."""
         self.emissions(obs, self.logb)
         back = np.empty(self.delta.shape[0], np.int64)
-        viterbi_step(self.delta, self.log_trans, self.log_start, self.logb, self.vt == 0, back)
+        viterbi_step_sparse(self.delta, *self.preds, self.log_start, self.logb, self.vt == 0, back)
         self.vt += 1
         self.backs.append((t, obs, back))
         self.last_t = t
@@ -227,24 +233,25 @@ class ConnectedDecoder(UnitLabels):
                 out += self.close(t)
             self.prev_state = -1
             return out
-        new_unit = prev < 0 or state // N != prev // N or (state % N < prev % N and not self.p.repeats_one_unit)
+        c = self.class_of(state)
+        new_unit = prev < 0 or c != self.class_of(prev) or (state % N < prev % N and not self.p.repeats_one_unit)
         if new_unit and prev >= 0:
             out += self.close(t)
         self.prev_state = state
         if self.unit_start is None:
             self.unit_start = t
-            self.finalised = self.resumes(state // N, t)   # the same action going on: labelled already
+            self.finalised = self.resumes(c, t)   # the same action going on: labelled already
         ll = self.fs.update(obs)
         if self.finalised:
-            self.last_final = (state // N, t)
+            self.last_final = (c, t)
             return out
         if self.p.early_final and self.fs.t >= self.min_obs and state % N == N - 1:
-            out.append(self.label(self.unit_start, t + self.model.lam, self.classes[state // N], True, ll))
+            out.append(self.label(self.unit_start, t + self.model.lam, self.classes[c], True, ll))
             self.unit_index += 1
             self.finalised = True
-            self.last_final = (state // N, t)
+            self.last_final = (c, t)
         elif self.provisional and not final_flush:
-            out.append(self.label(self.unit_start, t + self.model.lam, self.classes[state // N], False, ll))
+            out.append(self.label(self.unit_start, t + self.model.lam, self.classes[c], False, ll))
         return out
 
 

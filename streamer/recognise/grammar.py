@@ -13,12 +13,26 @@ from streamer.recognise.hmm import emission
 from streamer.recognise.model import Model
 
 
-@njit(cache=True)
-def viterbi_step(delta, log_trans, log_start, logb, first, back):
-    """One Viterbi step over M states (in place): δ_t(j) = max_i δ_{t-1}(i) + log a_ij + log b_j.
+def predecessors(log_trans: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The finite entries of ``log_trans`` (M, M) by column, for :func:`viterbi_step_sparse`:
+    (indptr (M + 1,), indices (nnz,) predecessor states i in increasing order, values (nnz,)
+    log a_ij); predecessors of j are ``indices[indptr[j]:indptr[j + 1]]``."""
+    cols = np.ascontiguousarray(log_trans.T)
+    ok = np.isfinite(cols)
+    indptr = np.concatenate([[0], np.cumsum(ok.sum(1))]).astype(np.int64)
+    rows = np.nonzero(ok)
+    return indptr, rows[1].astype(np.int64), np.ascontiguousarray(cols[rows], np.float64)
 
-    delta (M,) float64 in/out; log_trans (M, M); log_start (M,); logb (M,);
-    back (M,) int64 out — argmax predecessor (−1 at the first step). Returns max δ_t.
+
+@njit(cache=True)
+def viterbi_step_sparse(delta, indptr, indices, values, log_start, logb, first, back):
+    """One Viterbi step over M states (in place): δ_t(j) = max_i δ_{t-1}(i) + log a_ij + log b_j,
+    over the finite transitions only (:func:`predecessors`; O(nnz) instead of O(M²): a grammar
+    HMM is sparse, left-to-right chains joined through their first states).
+
+    delta (M,) float64 in/out (kept bounded: max δ_t subtracted, argmax unchanged); log_start (M,);
+    logb (M,); back (M,) int64 out — argmax predecessor, ties to the lowest (−1 at the first
+    step). Returns max δ_t.
     """
     M = delta.shape[0]
     new = np.empty(M)
@@ -28,15 +42,15 @@ def viterbi_step(delta, log_trans, log_start, logb, first, back):
             back[j] = -1
             continue
         best, arg = -np.inf, 0
-        for i in range(M):
-            v = delta[i] + log_trans[i, j]
+        for k in range(indptr[j], indptr[j + 1]):
+            v = delta[indices[k]] + values[k]
             if v > best:
-                best, arg = v, i
+                best, arg = v, indices[k]
         new[j] = best + logb[j]
         back[j] = arg
     m = np.max(new)
     for j in range(M):
-        delta[j] = new[j] - m      # keep δ bounded (argmax unchanged)
+        delta[j] = new[j] - m
     return m
 
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.decoders import DECODERS, STRATEGIES, DecoderParams
-from streamer.recognise.grammar import log_emissions, viterbi_step
+from streamer.recognise.grammar import log_emissions, viterbi_step_sparse
 from streamer.recognise.model import Model
 from streamer.recognise.units import UnitTracker
 from streamer.skeleton import LIMB_INDEX
@@ -151,4 +151,4 @@ def warm_up(model: Model) -> None:
     d = ConnectedDecoder(model, model.decoder, False, None)
     b = d.bank
     log_emissions(b.emis, b.n_symbols, np.zeros(b.emis.shape[1], np.int64), b.floor, d.logb)
-    viterbi_step(d.delta, d.log_trans, d.log_start, d.logb, True, np.empty(len(d.delta), np.int64))
+    viterbi_step_sparse(d.delta, *d.preds, d.log_start, d.logb, True, np.empty(len(d.delta), np.int64))

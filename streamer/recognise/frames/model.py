@@ -32,8 +32,9 @@ class FramesModel:
     transmat (C, N, N) and exitprob (C, N) (each row of transmat plus its exit sums to 1);
     bg_means (B, Dz), bg_logw (B,): the background (rest / unlabelled motion) mixture, B = 0
     when none was learnt; bg_exit: probability per observation of leaving the background;
-    either_hand: isolated clips are scored as recorded and mirrored (left ↔ right), the better of
-    the two per class (:func:`~streamer.recognise.frames.recognizer.classify`).
+    either_hand: scored as recorded and mirrored (left ↔ right): isolated clips the better of the
+    two per class (:func:`~streamer.recognise.frames.recognizer.classify`), streams over a mirrored
+    copy of every class chain (:mod:`~streamer.recognise.frames.decoder`).
     """
 
     classes: tuple[str, ...]

@@ -15,12 +15,17 @@ observation z = f · P (per-stream LDA). Two uses:
   probability) into the first state of any class or the background with equal weight; the
   background stays with 1 − ``bg_exit`` and leaves into any class with equal weight. One
   Viterbi step per observation; a step is committed as soon as every surviving path (within
-  :data:`BEAM` of the best) agrees on it — the decision full Viterbi would take — and at the
+  ``BEAM`` of the best) agrees on it — the decision full Viterbi would take — and at the
   latest ``lag`` observations later (the bound on the decision lag). A unit = a run of one
   class's committed states; the incremental forward algorithm scores the open unit under
   every class (provisional labels with posteriors as it grows); its final label is published
   when the committed path enters the class's last state (``early_final``). A unit whose path
   never reached its last state (an abandoned start) gets no label (``incomplete_units``).
+  The decoder is :mod:`~streamer.recognise.frames.decoder`.
+
+A model trained ``either_hand`` is scored both ways in either use: an isolated clip as recorded
+and mirrored (the better per class), a stream over chain copies fed the mirror image's features
+as well, so a left-handed performance of an action trained right-handed keeps its class live.
 """
 from __future__ import annotations
 
@@ -29,18 +34,16 @@ from collections import Counter
 import numpy as np
 
 from streamer.messages import ActionLabel
-from streamer.recognise.decoders import ConnectedDecoder
+from streamer.recognise.frames.decoder import FramesDecoder
 from streamer.recognise.frames.features import FrameFeatures, clip_features, observation_frames
 from streamer.recognise.frames.filler import filler_loglik
-from streamer.recognise.frames.kernels import finish, forward_loglik, forward_step, gauss_logb, mixture_logb
+from streamer.recognise.frames.kernels import forward_loglik
 from streamer.recognise.frames.kernels import warm_up as kernels_warm_up
 from streamer.recognise.frames.model import FramesModel
-from streamer.recognise.grammar import viterbi_step
+from streamer.recognise.grammar import predecessors, viterbi_step_sparse
 from streamer.recognise.params import DecoderParams
 from streamer.skeleton import mirrored
 
-#: survivors of the Viterbi search: states within this many nats of the best
-BEAM = 200.0
 #: a frame more than this many seconds after the last one starts a new stream
 MAX_JUMP_S = 10.0
 
@@ -85,122 +88,6 @@ def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool) -> np.nda
     return ll
 
 
-class FramesForward:
-    """Incremental forward algorithm of every class over one unit (``update(z) -> (C,)``
-    log-likelihoods of the prefix, ``reset()``): the provisional labels' posteriors."""
-
-    def __init__(self, model: FramesModel):
-        self.m = model
-        C, N, _ = model.means.shape
-        self.alpha = np.zeros((C, N))
-        self.logb = np.zeros(C * N)
-        self.loglik = np.zeros(C)
-        self.t = 0
-
-    def reset(self) -> None:
-        self.alpha[:] = 0.0
-        self.loglik[:] = 0.0
-        self.t = 0
-
-    def update(self, z: np.ndarray) -> np.ndarray:
-        m = self.m
-        gauss_logb(z, m.flat_means, m.wiv, m.c, self.logb)
-        forward_step(self.alpha, m.log_trans, m.log_start, self.logb.reshape(self.alpha.shape), self.t == 0)
-        finish(self.alpha, np.zeros_like(m.log_end), self.loglik)     # the unit may go on: no end constraint
-        self.t += 1
-        return self.loglik.copy()
-
-
-def super_emissions(m: FramesModel, n: int, tmp: np.ndarray, z: np.ndarray, out: np.ndarray) -> None:
-    """log b of the n class states and the background state (if any) → out."""
-    gauss_logb(z, m.flat_means, m.wiv, m.c, out[:n])
-    if len(out) > n:
-        out[n] = mixture_logb(z, m.bg_means, m.bg_logw, m.wiv, m.c, tmp)
-
-
-class FramesDecoder(ConnectedDecoder):
-    """:class:`ConnectedDecoder` over the Gaussian class HMMs + the background state."""
-
-    def forward_state(self):
-        return FramesForward(self.model)
-
-    def grammar(self):
-        m = self.model
-        C, N, _ = m.means.shape
-        B = 1 if m.has_background else 0
-        M = C * N + B
-        self.n_states = N
-        entry = np.zeros(M)
-        first = np.arange(C) * N + np.argmax(m.startprob, 1)               # each class's first state
-        entry[first] = np.exp(-float(self.p.switch_penalty))               # uniform class grammar
-        if B:
-            entry[C * N] = 1.0
-        entry /= entry.sum()
-        A = np.zeros((M, M))
-        exits = np.zeros(M)
-        for c in range(C):
-            sl = slice(c * N, (c + 1) * N)
-            A[sl, sl] = m.transmat[c]
-            A[sl] += m.exitprob[c][:, None] * entry[None]
-            exits[sl] = m.exitprob[c]
-        if B:
-            A[C * N, C * N] = 1.0 - m.bg_exit
-            A[C * N, first] = m.bg_exit / C
-            exits[C * N] = 1.0
-        A /= A.sum(1, keepdims=True)
-        self._tmp = np.zeros(max(1, len(m.bg_logw)))
-        with np.errstate(divide="ignore"):
-            return np.log(entry), np.log(A), np.log(np.maximum(exits, 1e-12))
-
-    def restart(self) -> None:
-        super().restart()
-        self.complete = False         # the open unit's committed path reached its last state
-
-    def obs(self, t: int, z: np.ndarray) -> list[ActionLabel]:
-        """One observation: a Viterbi step, then commit every buffered step on which all
-        surviving paths (within ``BEAM`` of the best) agree — exact Viterbi decisions — and
-        any step older than ``lag`` observations (the bound on the decision lag)."""
-        self.viterbi(t, z)
-        out: list[ActionLabel] = []
-        while self.backs and (len(self.backs) > self.p.lag or self._converged()):
-            out += self.decide()
-        return out
-
-    def _converged(self) -> bool:
-        """Whether every surviving state traces back to one state at the oldest buffered step."""
-        if len(self.backs) < 2:
-            return False
-        idx = np.flatnonzero(self.delta > np.max(self.delta) - BEAM)
-        for _, _, back in reversed(list(self.backs)[1:]):
-            idx = np.unique(back[idx])
-            if len(idx) == 1:
-                return True
-        return False
-
-    def close(self, end: int) -> list[ActionLabel]:
-        """Close the open unit: a final label only if its decided path reached the class's last
-        state (a complete action); an abandoned one is counted ``incomplete_units``."""
-        if not self.finalised and self.unit_start is not None and not self.complete and self.fs.t > 0:
-            self.stats["incomplete_units"] += 1
-            self.fs.reset()
-            self.unit_start = None
-            return []
-        self.complete = False
-        return super().close(end)
-
-    def emissions(self, z: np.ndarray, out: np.ndarray) -> None:
-        super_emissions(self.model, self.n_class_states, self._tmp, z, out)
-
-    def decide(self, final_flush: bool = False, end_state: int | None = None) -> list[ActionLabel]:
-        """Commit the oldest buffered step (as :class:`ConnectedDecoder`); note whether the open
-        unit reached its class's last state."""
-        out = super().decide(final_flush, end_state)
-        N = self.n_states
-        if 0 <= self.decided < self.n_class_states and self.decided % N == N - 1:
-            self.complete = True
-        return out
-
-
 class FramesRecognizer:
     """``update(joints, frame, stamp_ns) -> [ActionLabel]``, ``flush()``, ``reset()``.
 
@@ -218,6 +105,8 @@ class FramesRecognizer:
         self.stats = stats if stats is not None else Counter()
         self.dec = FramesDecoder(model, self.params, provisional, self.stats)
         self.feat = FrameFeatures(model.fps, model.features)
+        # either hand: the mirror image's features too (the decoder's mirrored chain copies)
+        self.feat_m = FrameFeatures(model.fps, model.features) if model.either_hand else None
         self.lam = model.lam
         self.max_jump = max(1, int(MAX_JUMP_S * model.fps))
         self.reset()
@@ -229,6 +118,8 @@ class FramesRecognizer:
     def reset(self) -> None:
         self.dec.reset()
         self.feat.reset()
+        if self.feat_m is not None:
+            self.feat_m.reset()
         self.last_frame: int | None = None
 
     def update(self, joints: np.ndarray, frame: int, stamp_ns: int = 0) -> list[ActionLabel]:
@@ -256,9 +147,11 @@ class FramesRecognizer:
     def _frame(self, j: np.ndarray, frame: int, stamp_ns: int) -> list[ActionLabel]:
         self.last_frame, self.last_stamp, self.last_joints = frame, stamp_ns, j
         z = self.feat.update(j)
+        if self.feat_m is not None:
+            z = np.concatenate([z, self.feat_m.update(mirrored(j))])
         self.dec.ref, self.dec.stamp = (frame, stamp_ns), stamp_ns
         if self.feat.n_frames % self.lam == 0:
-            return self.dec.obs(frame - self.lam + 1, z @ self.model.proj)
+            return self.dec.obs(frame - self.lam + 1, (z.reshape(-1, self.model.proj.shape[0]) @ self.model.proj).ravel())
         return []
 
     def flush(self) -> list[ActionLabel]:
@@ -282,7 +175,7 @@ def warm_up(model: FramesModel | None = None) -> None:
     kernels_warm_up()
     FrameFeatures(30.0).batch(np.zeros((3, 16, 3)))
     d = np.zeros(3)
-    viterbi_step(d, np.zeros((3, 3)), np.zeros(3), np.zeros(3), True, np.zeros(3, np.int64))
+    viterbi_step_sparse(d, *predecessors(np.zeros((3, 3))), np.zeros(3), np.zeros(3), True, np.zeros(3, np.int64))
     if model is not None:
         rec = FramesRecognizer(model, provisional=True)
         for t in range(3 * model.lam):

@@ -71,7 +71,8 @@ SETS = {
     "utkinect": {"title": "UTKinect-Action3D, continuous recordings, odd subjects train, even test, online",
                  "import": ["utkinect", "utkinect-action3d/joints"], "splits": {"continuous": "utkinect.toml"},
                  # chosen on the validation folds (docs/real-data.md); the MSR/HDM05 defaults give 78 % there
-                 "train_args": "--states 12 --lda-dims 12 --mmi-iters 0 --repeats-one-unit --merge-gap 30 --proportions as-seen",
+                 "train_args": "--states 12 --lda-dims 12 --mmi-iters 0 --repeats-one-unit --merge-gap 30 --proportions as-seen "
+                               "--either-hand",
                  "published": "HOJ3D 90.92 % (Xia et al. 2012; offline, leave-one-sequence-out over the 199 "
                               "action instances, boundaries given: not comparable)"},
     "utkinect-units": {"title": "UTKinect-Action3D, the labelled units as isolated clips, odd subjects train, even test",

@@ -147,11 +147,11 @@ class FramesRecognizer:
     def _frame(self, j: np.ndarray, frame: int, stamp_ns: int) -> list[ActionLabel]:
         self.last_frame, self.last_stamp, self.last_joints = frame, stamp_ns, j
         z = self.feat.update(j)
-        if self.feat_m is not None:
-            z = np.concatenate([z, self.feat_m.update(mirrored(j))])
+        zm = None if self.feat_m is None else self.feat_m.update(mirrored(j))
         self.dec.ref, self.dec.stamp = (frame, stamp_ns), stamp_ns
         if self.feat.n_frames % self.lam == 0:
-            return self.dec.obs(frame - self.lam + 1, (z.reshape(-1, self.model.proj.shape[0]) @ self.model.proj).ravel())
+            P = self.model.proj
+            return self.dec.obs(frame - self.lam + 1, z @ P if zm is None else np.concatenate([z @ P, zm @ P]))
         return []
 
     def flush(self) -> list[ActionLabel]:

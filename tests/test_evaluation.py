@@ -52,6 +52,34 @@ def test_labels_outside_units_are_insertions_and_gaps_are_not_scored():
     assert sc.f1[0.5] == [2, 2, 0]
 
 
+def test_partial_labels_leave_out_labels_in_unlabelled_time_only():
+    truth = [(10, 20, "a"), (40, 50, "b")]
+    labels = [(0, 5, "a"), (10, 20, "a"), (25, 35, "b"), (19, 30, "b"), (40, 50, "b")]
+    strict = match_units(truth, labels, label_times=[1, 2, 3, 4, 5], truth_times=[1.5, 4.5])
+    sc = match_units(truth, labels, label_times=[1, 2, 3, 4, 5], truth_times=[1.5, 4.5], partial=True)
+    # (0, 5) and (25, 35) touch no unit: left out; (19, 30) overlaps unit a by one frame: an insertion
+    assert (sc.outside, sc.insertions, sc.split, sc.labels) == (2, 1, 1, 3)
+    assert (strict.outside, strict.insertions, strict.labels) == (0, 3, 5)
+    assert sc.pred == strict.pred == ["a", "b"] and sc.latency_s == strict.latency_s == [0.5, 0.5]
+    assert sc.f1[0.5] == [2, 1, 0] and strict.f1[0.5] == [2, 3, 0]
+    assert sc.frames_correct == strict.frames_correct
+    assert match_units(truth, labels, segmental=False, partial=True).outside == 0   # single-action: no effect
+    total = match_units(truth, labels, partial=True)
+    total.extend(sc)
+    assert total.outside == 4 and total.summary()["outside"] == 4
+    assert type(total).from_dict(json.loads(json.dumps(total.to_dict()))) == total
+
+
+def test_partial_labels_never_change_unit_accuracy():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        truth = _random_intervals(rng, int(rng.integers(0, 5)))
+        labels = _random_intervals(rng, int(rng.integers(0, 7)))
+        a, b = match_units(truth, labels), match_units(truth, labels, partial=True)
+        assert a.pred == b.pred and a.insertions == b.insertions + b.outside
+        assert b.f1[0.5][0] == a.f1[0.5][0] and b.f1[0.5][2] == a.f1[0.5][2]
+
+
 def test_no_labels_and_no_truth():
     sc = match_units([(0, 10, "a")], [])
     assert sc.accuracy == 0.0 and sc.pred == [""] and sc.f1[0.1] == [0, 0, 1] and sc.f1_score(0.1) == 0.0

@@ -78,3 +78,28 @@ def test_resample_and_concat():
     out = concat_segments([([seg], 12), ([seg.replace(start_frame=2, end_frame=8)], 9)], 30.0)
     assert [(s.start_frame, s.end_frame, s.seg_index) for s in out] == [(0, 10, 0), (14, 20, 1)]
     assert out[1].end_ns == int(20 * 1e9 / 30.0)
+
+
+def test_evaluate_partial_labels_leaves_out_labels_in_unlabelled_time(clips, tmp_path, capsys):
+    import json
+
+    from streamer.io.clips import load_clip
+    model = tmp_path / "p.npz"
+    assert main(["train", "--clips", str(clips / "train"), "--out", str(model), "--states", "3", "--iters", "5",
+                 "--mmi-iters", "0", "--lda-dims", "3"]) == 0
+    c = load_clip(clips / "test" / "s.npz")
+    keep = [k for k, lab in enumerate(c.segment_labels) if lab in ("kick", "squat")]   # labelled in part
+    c.segments, c.segment_labels = c.segments[keep], tuple(c.segment_labels[k] for k in keep)
+    (tmp_path / "t").mkdir()
+    save_clip(tmp_path / "t" / "s.npz", c)
+    res = {}
+    for flag in ([], ["--partial-labels"]):
+        capsys.readouterr()
+        assert main(["evaluate", "--model", str(model), "--clips", str(tmp_path / "t"),
+                     "--json", str(tmp_path / f"r{len(flag)}.json"), *flag]) == 0
+        res[bool(flag)] = (json.loads((tmp_path / f"r{len(flag)}.json").read_text()), capsys.readouterr().out)
+    (strict, out_s), (part, out_p) = res[False], res[True]
+    assert part["outside"] >= 1 and strict["outside"] == 0            # the labels of the unlabelled tail
+    assert strict["insertions"] == part["insertions"] + part["outside"]
+    assert strict["accuracy"] == part["accuracy"] and part["f1_50"] >= strict["f1_50"]
+    assert "not scored" in out_p and "not scored" not in out_s

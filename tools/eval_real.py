@@ -19,7 +19,9 @@ per-frame features) trained and tested on the same clips.
   about the recordings' order is learned. Labels: ``actionLabel_modified.txt`` (the author's
   corrections; ``--labels original`` for the first file). The baselines get the true units cut out;
   the logistic regression also runs streamed over the whole recordings (a sliding window with a
-  background class, ``LR_STREAMED``), scored one-to-one as ours.
+  background class, ``LR_STREAMED``), scored one-to-one as ours. Both streamed scores are
+  printed again with the labels taken as partial (``match_units(partial=True)``: final labels
+  that overlap no labelled unit are not scored), as UTKinect labels one instance of each action.
 * ``utkinect-units``: the same recordings as isolated actions (``streamer import-clips --units``):
   train on the training subjects' labelled units, test on the held-out subjects' units cut with
   ``--context`` seconds of the recording on either side (0 = trimmed; > 0 = untrimmed: whatever
@@ -151,24 +153,33 @@ def run_fold(clips_dir: Path, split: Path, fold: int | None, work: Path, args, l
     r["lr"] = (sum(p == y for p, y in zip(B.lr_baseline(tr, te), truth)), len(te))
     r["hmm"] = (sum(p == y for p, y in zip(B.hmm_baseline(tr, te, train[0].fps), truth)), len(te))
     if test[0].is_continuous:
-        r["streamed"] = streamed(test, model)
-        r["lr_streamed"] = lr_streamed(B, train, test)
+        r["streamed"], r["streamed_partial"] = streamed(test, model)
+        r["lr_streamed"], r["lr_streamed_partial"] = lr_streamed(B, train, test)
     return r
+
+
+def both(truth, labels, label_times, truth_times):
+    """(every label scored, labels overlapping no true unit left out: partial annotation)."""
+    from streamer.recognise.evaluation import match_units
+    return tuple(match_units(truth, labels, label_times=label_times, truth_times=truth_times, partial=p)
+                 for p in (False, True))
 
 
 def lr_streamed(B, train, test):
     """The logistic regression over the test recordings as a streaming recogniser (sliding
-    window, ``LR_STREAMED``), scored as ours: one-to-one, F1, insertions, latency."""
+    window, ``LR_STREAMED``), scored as ours: one-to-one, F1, insertions, latency; (strict,
+    partial) as :func:`both`."""
     from streamer.io.clips import clip_units
-    from streamer.recognise.evaluation import UnitScore, match_units
+    from streamer.recognise.evaluation import UnitScore
     fps = train[0].fps
     rec = [(c.joints, clip_units(c, c.fps, c.n_frames)) for c in train]
-    sc = UnitScore()
+    out = (UnitScore(), UnitScore())
     for c, units in zip(test, B.lr_streamed(rec, [c.joints for c in test], fps, **LR_STREAMED)):
         truth = clip_units(c, c.fps, c.n_frames)
-        sc.extend(match_units(truth, [u[:3] for u in units], label_times=[u[3] / fps for u in units],
-                              truth_times=[(e - 1) / fps for _, e, _ in truth]))
-    return sc
+        for sc, s in zip(out, both(truth, [u[:3] for u in units], [u[3] / fps for u in units],
+                                   [(e - 1) / fps for _, e, _ in truth])):
+            sc.extend(s)
+    return out
 
 
 def streamed(test, model_path: Path):
@@ -178,23 +189,23 @@ def streamed(test, model_path: Path):
     lc = _tool("live_clips")
     model = load_model(model_path)
     stream, labels = lc.offline([c.path for c in test], model, 1.0)
-    from streamer.recognise.evaluation import match_units
-    return match_units(stream.truth(), [(r.start_frame, r.end_frame, r.label) for r in labels],
-                       label_times=[r.stamp_ns / 1e9 for r in labels],
-                       truth_times=[(e - 1) / stream.fps for _, e, _ in stream.truth()])
+    return both(stream.truth(), [(r.start_frame, r.end_frame, r.label) for r in labels],
+                [r.stamp_ns / 1e9 for r in labels], [(e - 1) / stream.fps for _, e, _ in stream.truth()])
 
 
 def pooled(results: list[dict]) -> dict:
     from streamer.recognise.evaluation import UnitScore
-    ours, st, lrs = UnitScore(), UnitScore(), UnitScore()
+    ours, st, lrs, stp, lrp = (UnitScore() for _ in range(5))
     for r in results:
         ours.extend(r["ours"])
         if "streamed" in r:
-            st.extend(r["streamed"])
-            lrs.extend(r["lr_streamed"])
+            for pool, k in ((st, "streamed"), (lrs, "lr_streamed"), (stp, "streamed_partial"),
+                            (lrp, "lr_streamed_partial")):
+                pool.extend(r[k])
     lr = [sum(r["lr"][i] for r in results) for i in (0, 1)]
     hm = [sum(r["hmm"][i] for r in results) for i in (0, 1)]
     return {"ours": ours, "streamed": st if st.n else None, "lr_streamed": lrs if lrs.n else None,
+            "streamed_partial": stp if stp.n else None, "lr_streamed_partial": lrp if lrp.n else None,
             "lr": lr[0] / lr[1], "hmm": hm[0] / hm[1],
             "train_s": max(r["train_s"] for r in results), "n_train": results[0]["n_train"],
             "n_test": sum(r["n_test"] for r in results), "folds": len(results)}
@@ -289,6 +300,10 @@ def _streamed_cell(s) -> str:
             f"{s.latency_quantile(0.5):.2f} s")
 
 
+def _partial_cell(s) -> str:
+    return f"{s.accuracy:.1%}, F1 {s.f1_score(0.5):.3f}, {s.insertions_per_unit:.2f}, {s.outside} left out"
+
+
 def table(rows: dict, a) -> list[str]:
     cont = any(r["streamed"] is not None for r in rows.values())
     head = "| split | train / test clips | ours | logistic regression | Gaussian HMM | train time |"
@@ -307,6 +322,12 @@ def table(rows: dict, a) -> list[str]:
             cells.append(f"{o.accuracy:.1%} ({o.correct}/{o.n})")
         cells += [f"{r['lr']:.1%}", f"{r['hmm']:.1%}", f"{r['train_s']:.0f} s"]
         out.append("| " + " | ".join(cells) + " |")
+    if cont:
+        out += ["", "the same with the labels taken as partial (final labels that overlap no labelled unit "
+                "not scored, `streamer evaluate --partial-labels`): units, F1@0.5, insertions/unit, labels left out",
+                "", "| split | ours streamed | LR streamed |", "|---|---|---|"]
+        out += [f"| {name} | {_partial_cell(r['streamed_partial'])} | {_partial_cell(r['lr_streamed_partial'])} |"
+                for name, r in rows.items()]
     own = [rows[k] for k in SETS[a.dataset]["splits"]]
     if len(own) > 1:
         m = [np.mean([r[k] if k != "ours" else r["ours"].accuracy for r in own]) for k in ("ours", "lr", "hmm")]

@@ -36,25 +36,28 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", metavar="OUT", help="also write the results as JSON")
     p.add_argument("--decoder", choices=DECODERS, default=None, help="override the model's decoder")
     p.add_argument("--plots", metavar="DIR", help="write confusion.png and a timeline PNG per continuous clip here")
+    p.add_argument("--partial-labels", action="store_true",
+                   help="the continuous clips' labels mark some instances only: final labels that overlap no "
+                        "labelled unit are not scored (reported as 'outside'), instead of counting as insertions")
     add_split(p)
 
 
-def score_clip(model, clip, decoder: str | None = None):
+def score_clip(model, clip, decoder: str | None = None, partial: bool = False):
     """Segment and recognise one clip at the model's frame rate → (SegmentedClip, its score,
-    final labels (start, end, class))."""
+    final labels (start, end, class)); ``partial``: :func:`match_units`' partial annotation."""
     from streamer.recognise.training import recognise_labels, segment
     if getattr(model, "feature_set", "") == "frames":
-        return _score_frames(model, clip)
+        return _score_frames(model, clip, partial)
     sc = segment(clip, model.fps)     # resampled to the model's fps; NaNs handled by the segmenter
     labs = recognise_labels(model, sc.segments, decoder=decoder)
     intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
     if not sc.continuous:             # single action: the label covering most of the clip
         return sc, match_units(sc.truth, intervals, segmental=False), intervals
     return sc, match_units(sc.truth, intervals, label_times=[l.stamp_ns / 1e9 for l in labs],
-                           truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth]), intervals
+                           truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth], partial=partial), intervals
 
 
-def _score_frames(model, clip):
+def _score_frames(model, clip, partial: bool = False):
     """``score_clip`` of a frames model: an isolated clip is classified whole (forward
     log-likelihoods, argmax); a continuous one streamed frame by frame through the online
     recogniser (the live node's code)."""
@@ -69,7 +72,7 @@ def _score_frames(model, clip):
     labs = recognise_stream(model, j)
     intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
     return sc, match_units(sc.truth, intervals, label_times=[l.stamp_ns / 1e9 for l in labs],
-                           truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth]), intervals
+                           truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth], partial=partial), intervals
 
 
 def _num(x: float) -> float | None:
@@ -95,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         warm_numba(model.fps)
     bar = Progress("evaluating", len(sel.clips), "clips")
     for clip in sel.clips:
-        sc, s, labels = score_clip(model, clip, args.decoder)
+        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels)
         total.extend(s)
         per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions,
                          "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})

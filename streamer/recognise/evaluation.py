@@ -32,6 +32,13 @@ we score the unit lists themselves, so such a merge still costs a false negative
 unit's class (frames outside every true unit are not scored; where labels overlap, the later
 one wins). **Final-label latency**: for each matched pair, the time the label was decided minus
 the time the true unit ended (callers give both clocks: stream time offline, arrival times live).
+
+**Partial annotation** (``partial=True``; ``streamer evaluate --partial-labels``): when the clips'
+labels mark some instances of the actions only (UTKinect marks one of each; a lab may annotate
+the takes it cares about), a final label that overlaps no true unit lies in time nobody labelled
+and says nothing about the recogniser. It is then left out (counted as ``outside``) instead of
+being an insertion and a false positive. A label that overlaps a true unit by one frame is still
+scored. Unit accuracy is the same either way (a label that overlaps no unit is never matched).
 """
 from __future__ import annotations
 
@@ -151,12 +158,14 @@ class UnitScore:
     frames_correct: int = 0
     frames_total: int = 0
     latency_s: list[float] = field(default_factory=list)   # per matched unit (when times were given)
+    outside: int = 0         # final labels overlapping no true unit, left out (``partial`` scoring only)
 
     def extend(self, other: UnitScore) -> None:
         self.truth += other.truth
         self.pred += other.pred
         self.matched += other.matched
-        for k in ("insertions", "merged", "split", "labels", "segmental_units", "frames_correct", "frames_total"):
+        for k in ("insertions", "merged", "split", "labels", "segmental_units", "frames_correct", "frames_total",
+                  "outside"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
         for t, c in other.f1.items():
             mine = self.f1.setdefault(t, [0, 0, 0])
@@ -220,23 +229,31 @@ class UnitScore:
                 "segmental_units": self.segmental_units, "insertions_per_unit": self.insertions_per_unit,
                 **{f"f1_{round(100 * t):02d}": self.f1_score(t) for t in sorted(self.f1)},
                 "frame_accuracy": self.frame_accuracy, "latency_p50_s": self.latency_quantile(0.5),
-                "latency_p90_s": self.latency_quantile(0.9)}
+                "latency_p90_s": self.latency_quantile(0.9), "outside": self.outside}
 
 
 def match_units(truth: list[Interval], labels: list[Interval], *, segmental: bool = True,
-                label_times: list[float] | None = None, truth_times: list[float] | None = None) -> UnitScore:
+                label_times: list[float] | None = None, truth_times: list[float] | None = None,
+                partial: bool = False) -> UnitScore:
     """Score one clip: ``truth`` units and final ``labels`` as (start, end, class) frame intervals.
 
     ``segmental`` = False scores units only (single-action clips: the clip's label is the
     label covering most of it; no insertions, F1 or frame counts). ``label_times`` (per label)
     and ``truth_times`` (per unit), in seconds on one clock, give the final-label latency of
-    every matched unit.
+    every matched unit. ``partial``: the truth marks some instances only; labels that overlap no
+    true unit are left out (``outside``) rather than scored as insertions.
     """
     truth = [(int(s), int(e), str(c)) for s, e, c in truth]
     labels = [(int(s), int(e), str(c)) for s, e, c in labels]
+    outside = 0
+    if partial and segmental:
+        keep = [k for k, (s, e, _) in enumerate(labels) if any(s < te and ts < e for ts, te, _ in truth)]
+        outside = len(labels) - len(keep)
+        labels = [labels[k] for k in keep]
+        label_times = None if label_times is None else [label_times[k] for k in keep]
     m = assign(truth, labels)
     sc = UnitScore(truth=[c for *_, c in truth], pred=[labels[k][2] if k >= 0 else "" for k in m],
-                   matched=m.tolist(), labels=len(labels) if segmental else 0)
+                   matched=m.tolist(), labels=len(labels) if segmental else 0, outside=outside)
     if label_times is not None and truth_times is not None:
         sc.latency_s = [float(label_times[k]) - float(truth_times[i]) for i, k in enumerate(m) if k >= 0]
     if not segmental:
@@ -271,6 +288,8 @@ def format_summary(sc: UnitScore) -> list[str]:
         out.append(f"insertions: {sc.insertions} ({sc.insertions_per_unit:.3f} per true unit; {sc.split} inside "
                    f"units labelled already = splits)  merged: {sc.merged} (units whose label was "
                    f"credited to a neighbour)")
+        if sc.outside:
+            out.append(f"partial labels: {sc.outside} final labels overlap no labelled unit and are not scored")
         if sc.latency_s:
             out.append(f"final-label latency after the true unit's end: median {sc.latency_quantile(0.5):.3f} s, "
                        f"p90 {sc.latency_quantile(0.9):.3f} s ({len(sc.latency_s)} matched units)")

@@ -14,6 +14,10 @@ published as a unit grows, the final label when it closes::
                                           # (configs/model-descriptor.npz) reads segments = "segment/segments"
                                           # and takes decoder = "connected" | "units" (the seed's literal
                                           # unit rule) and rest_final = true (final label once every limb rests)
+    early_final = false                   # optional: a unit's final label when the unit ends, spanning it
+                                          # whole (offline labelling, exports), not as soon as its class is
+                                          # sure (the model's default: a long action's label then covers its
+                                          # first cycles, published ~1 s sooner)
 
 Segments of unknown limbs are counted (``unknown_limb``) and skipped. Joints with ``valid =
 False`` count as missing; frame numbers going back start a new stream (``frame_restart``).
@@ -42,6 +46,8 @@ class Recognise(Node):
         "provisional": Param(bool, True, "publish provisional labels while a unit grows"),
         "rest_final": Param(bool, None, "override the model's rest_final: true = a unit's final label as "
                             "soon as every limb rests (low latency), false = when the next unit begins"),
+        "early_final": Param(bool, None, "override the model's early_final: false = a unit's final label when "
+                             "the unit ends, spanning it whole; true = as soon as its class is decided"),
     }
 
     @classmethod
@@ -61,11 +67,13 @@ class Recognise(Node):
                 raise ConfigError(f"decoder {dec!r}: a frames model decodes with the connected decoder only",
                                   "leave decoder out, or use a segment-based model")
             frames_warm_up(self.model)
-            self.rec = FramesRecognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats)
+            self.rec = FramesRecognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
+                                        early_final=self.p["early_final"])
             return
         warm_up(self.model)
         self.rec = Recognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
-                              decoder=dec, rest_final=self.p["rest_final"])
+                              decoder=dec, rest_final=self.p["rest_final"],
+                              early_final=self.p["early_final"])
 
     def _out(self, labels):
         for lab in labels:

@@ -382,3 +382,29 @@ def test_filler_chains_contain_the_plain_chain(isolated_model):
     short = clips[0].joints[:4].astype(float)
     label, ll = classify(isolated_model, short)
     assert label in isolated_model.classes and np.isfinite(ll).any()
+
+
+def test_recognise_node_early_final_false_labels_the_whole_unit(tiny_model, tmp_path):
+    """The node's early_final = false: the same class, published later, its end at the unit's end
+    (not where the class was decided); the default takes the model's (early)."""
+    from nodes import node_class
+    from streamer.messages import Joints3D
+    from streamer.recognise.model import save_model
+    from streamer.runtime.node import NodeContext, run_inline
+    m, clips = tiny_model
+    save_model(tmp_path / "f.npz", m)
+    cont = clips[-1]
+    recs = [("joints", Joints3D(stamp_ns=round(k * 1e9 / 30), frame_index=k, joints=np.asarray(j, np.float32),
+                                valid=np.ones(16, bool), flags=np.zeros(16, np.uint8),
+                                reproj_px=np.full(16, np.nan, np.float32))) for k, j in enumerate(cont.joints)]
+    finals = {}
+    for ef in (None, False):
+        params = {"model": str(tmp_path / "f.npz"), **({} if ef is None else {"early_final": ef})}
+        node = node_class("recognise")("rec", params, NodeContext.for_tests())
+        out = run_inline(node, recs)
+        finals[ef] = [lab for _, lab in out if lab.final]
+    (early,), (whole,) = finals[None], finals[False]
+    assert early.label == whole.label == "kick" and early.start_frame == whole.start_frame
+    e = cont.segments[0][1]
+    assert whole.end_frame > early.end_frame and abs(whole.end_frame - e) < abs(early.end_frame - e)
+    assert whole.stamp_ns > early.stamp_ns

@@ -47,7 +47,7 @@ class Recognise(Node):
         "rest_final": Param(bool, None, "override the model's rest_final: true = a unit's final label as "
                             "soon as every limb rests (low latency), false = when the next unit begins"),
         "early_final": Param(bool, None, "override the model's early_final: false = a unit's final label when "
-                             "the unit ends, spanning it whole; true = as soon as its class is decided"),
+                             "the unit ends, spanning it whole; true = as soon as its class is decided (connected decoder)"),
     }
 
     @classmethod

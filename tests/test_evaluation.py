@@ -70,14 +70,29 @@ def test_partial_labels_leave_out_labels_in_unlabelled_time_only():
     assert type(total).from_dict(json.loads(json.dumps(total.to_dict()))) == total
 
 
-def test_partial_labels_never_change_unit_accuracy():
+def test_partial_labels_match_exactly_as_complete_scoring():
+    # overlapping labels (a streamed sliding window's units overlap) and tied overlaps: the
+    # matching must not change when labels in unlabelled time are left out
+    truth = [(7, 8, "b"), (8, 13, "a"), (18, 23, "a")]
+    labels = [(3, 6, "b"), (4, 11, "a"), (11, 15, "b"), (15, 17, "a"), (16, 17, "a"), (20, 26, "b")]
     rng = np.random.default_rng(3)
-    for _ in range(200):
-        truth = _random_intervals(rng, int(rng.integers(0, 5)))
-        labels = _random_intervals(rng, int(rng.integers(0, 7)))
-        a, b = match_units(truth, labels), match_units(truth, labels, partial=True)
-        assert a.pred == b.pred and a.insertions == b.insertions + b.outside
-        assert b.f1[0.5][0] == a.f1[0.5][0] and b.f1[0.5][2] == a.f1[0.5][2]
+    cases = [(truth, labels)]
+    for _ in range(2000):
+        truth = _random_intervals(rng, int(rng.integers(0, 5)), length=40)
+        starts = rng.integers(0, 38, int(rng.integers(0, 8)))
+        labels = [(int(s), int(s + rng.integers(1, 8)), str(rng.choice(list("ab")))) for s in starts]
+        cases.append((truth, labels))
+    for truth, labels in cases:
+        t = [float(k) for k in range(len(labels))]
+        a = match_units(truth, labels, label_times=t, truth_times=[0.0] * len(truth))
+        b = match_units(truth, labels, label_times=t, truth_times=[0.0] * len(truth), partial=True)
+        assert (a.pred, a.matched, a.latency_s, a.split, a.merged) == (b.pred, b.matched, b.latency_s, b.split, b.merged)
+        assert a.insertions == b.insertions + b.outside and a.labels == b.labels + b.outside
+        assert (a.frames_correct, a.frames_total) == (b.frames_correct, b.frames_total)
+        for tau in a.f1:
+            assert b.f1[tau] == [a.f1[tau][0], a.f1[tau][1] - b.outside, a.f1[tau][2]]
+        assert b.f1[0.1] == list(f1_counts(truth, [x for x in labels if any(x[0] < e and s < x[1]
+                                                                              for s, e, _ in truth)], 0.1))
 
 
 def test_no_labels_and_no_truth():

@@ -322,16 +322,16 @@ def table(rows: dict, a) -> list[str]:
             cells.append(f"{o.accuracy:.1%} ({o.correct}/{o.n})")
         cells += [f"{r['lr']:.1%}", f"{r['hmm']:.1%}", f"{r['train_s']:.0f} s"]
         out.append("| " + " | ".join(cells) + " |")
+    own = [rows[k] for k in SETS[a.dataset]["splits"]]
+    if len(own) > 1:
+        m = [np.mean([r[k] if k != "ours" else r["ours"].accuracy for r in own]) for k in ("ours", "lr", "hmm")]
+        out.append(f"| mean of {', '.join(SETS[a.dataset]['splits'])} | | {m[0]:.1%} | {m[1]:.1%} | {m[2]:.1%} | |")
     if cont:
         out += ["", "the same with the labels taken as partial (final labels that overlap no labelled unit "
                 "not scored, `streamer evaluate --partial-labels`): units, F1@0.5, insertions/unit, labels left out",
                 "", "| split | ours streamed | LR streamed |", "|---|---|---|"]
         out += [f"| {name} | {_partial_cell(r['streamed_partial'])} | {_partial_cell(r['lr_streamed_partial'])} |"
                 for name, r in rows.items()]
-    own = [rows[k] for k in SETS[a.dataset]["splits"]]
-    if len(own) > 1:
-        m = [np.mean([r[k] if k != "ours" else r["ours"].accuracy for r in own]) for k in ("ours", "lr", "hmm")]
-        out.append(f"| mean of {', '.join(SETS[a.dataset]['splits'])} | | {m[0]:.1%} | {m[1]:.1%} | {m[2]:.1%} | |")
     if not a.validation:
         out.append(f"\npublished: {SETS[a.dataset]['published']} (as listed in ../shared/data/README.md and the issue)")
     if any("live" in r for r in rows.values()):

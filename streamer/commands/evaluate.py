@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     for clip in sel.clips:
         sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels)
         total.extend(s)
-        per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions,
+        per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions, "outside": s.outside,
                          "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})
         if plots is not None and sc.continuous:
             p = clip.path

@@ -38,7 +38,9 @@ labels mark some instances of the actions only (UTKinect marks one of each; a la
 the takes it cares about), a final label that overlaps no true unit lies in time nobody labelled
 and says nothing about the recogniser. It is then left out (counted as ``outside``) instead of
 being an insertion and a false positive. A label that overlaps a true unit by one frame is still
-scored. Unit accuracy is the same either way (a label that overlaps no unit is never matched).
+scored. The matching is the one of complete scoring (such a label is never matched), so unit
+accuracy, latency, splits, merges, frame accuracy and F1's true positives and false negatives
+are the same either way; only insertions and false positives lose the labels left out.
 """
 from __future__ import annotations
 
@@ -245,15 +247,9 @@ def match_units(truth: list[Interval], labels: list[Interval], *, segmental: boo
     """
     truth = [(int(s), int(e), str(c)) for s, e, c in truth]
     labels = [(int(s), int(e), str(c)) for s, e, c in labels]
-    outside = 0
-    if partial and segmental:
-        keep = [k for k, (s, e, _) in enumerate(labels) if any(s < te and ts < e for ts, te, _ in truth)]
-        outside = len(labels) - len(keep)
-        labels = [labels[k] for k in keep]
-        label_times = None if label_times is None else [label_times[k] for k in keep]
     m = assign(truth, labels)
     sc = UnitScore(truth=[c for *_, c in truth], pred=[labels[k][2] if k >= 0 else "" for k in m],
-                   matched=m.tolist(), labels=len(labels) if segmental else 0, outside=outside)
+                   matched=m.tolist(), labels=len(labels) if segmental else 0)
     if label_times is not None and truth_times is not None:
         sc.latency_s = [float(label_times[k]) - float(truth_times[i]) for i, k in enumerate(m) if k >= 0]
     if not segmental:
@@ -268,6 +264,14 @@ def match_units(truth: list[Interval], labels: list[Interval], *, segmental: boo
     for t in IOU_THRESHOLDS:
         sc.f1[t] = list(f1_counts(truth, labels, t))
     sc.frames_correct, sc.frames_total = frame_counts(truth, labels)
+    if partial:       # scored as complete, then the labels overlapping no unit taken out of the counts:
+        # such a label is never matched, never a split, a false positive at every τ > 0, and covers
+        # no frame of a unit, so the matching and everything else stay exactly as they are
+        sc.outside = sum(not any(s < te and ts < e for ts, te, _ in truth) for s, e, _ in labels)
+        sc.insertions -= sc.outside
+        sc.labels -= sc.outside
+        for t in sc.f1:
+            sc.f1[t][1] -= sc.outside
     return sc
 
 

@@ -267,7 +267,7 @@ def match_units(truth: list[Interval], labels: list[Interval], *, segmental: boo
     if partial:       # scored as complete, then the labels overlapping no unit taken out of the counts:
         # such a label is never matched, never a split, a false positive at every τ > 0, and covers
         # no frame of a unit, so the matching and everything else stay exactly as they are
-        sc.outside = sum(not any(s < te and ts < e for ts, te, _ in truth) for s, e, _ in labels)
+        sc.outside = int((overlaps(truth, labels).sum(0) == 0).sum())
         sc.insertions -= sc.outside
         sc.labels -= sc.outside
         for t in sc.f1:

@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from streamer.errors import ConfigError
+from streamer.io.atomic import atomic_write
 from streamer.messages import ActionLabel, BehaviourLabel, FrameSet, Heartbeat, Joints3D, LimbSegment
 from streamer.runtime.node import Input, Node, Param
 from streamer.view.server import ViewServer
@@ -78,7 +79,7 @@ class View(Node):
                                  window=self.p["window"], max_pages=self.p["max_pages"])
         url = self.server.start()
         self.server.publish_state(self.state.state(time.time_ns()))
-        (Path(self.ctx.run_dir) / f"{self.id}.url").write_text(url + "\n")
+        atomic_write(Path(self.ctx.run_dir) / f"{self.id}.url", url + "\n")   # never seen empty by a poller
         sys.stdout.write(f"view: open {url} in a browser\n")
         sys.stdout.flush()
 

@@ -25,8 +25,6 @@ known values in ``tests/test_oak_calibration.py``):
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -36,6 +34,7 @@ import numpy as np
 
 from streamer.calib.solve import CalibrationError
 from streamer.geometry.camera import Camera, dumps_calibration
+from streamer.io.atomic import atomic_write
 
 #: camera0-level: x_w = x_c, y_w = z_c, z_w = −y_c (see streamer.calib.rig); camera-0 point = LEVEL.T @ world
 LEVEL = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
@@ -135,10 +134,7 @@ def device_calibration_path(run_dir: str | Path, camera_id: str) -> Path:
 def write_device_calibration(path: Path, cams: list[Camera], metadata: dict[str, Any]) -> None:
     """Write atomically (a reader never sees half a file)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(dumps_calibration(cams, metadata))
-    os.replace(tmp, path)
+    atomic_write(path, dumps_calibration(cams, metadata))
 
 
 def device_calibration_cameras(pipeline_text: str) -> dict[str, str]:

@@ -12,9 +12,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from streamer.errors import ConfigError
+from streamer.io.atomic import atomic_write
 
 HELP = "behaviour units: mine recurring sequences of action units, check behaviour files, label offline"
 
@@ -72,7 +72,7 @@ def _mine(args) -> int:
     tls = load_timelines(args.src, args.topic)
     bs = mine(tls, p)
     bs.mining["sources"] = [t.source for t in tls][:50]
-    Path(args.out).write_text(dumps_behaviours(bs, "streamer behaviours mine " + " ".join(sys.argv[3:])))
+    atomic_write(args.out, dumps_behaviours(bs, "streamer behaviours mine " + " ".join(sys.argv[3:])))
     m = bs.mining
     print(f"{m['timelines']} timelines, {m['units']} units, {m['seconds']:.0f} s; support ≥ {m['support']}, "
           f"gap ≤ {p.max_gap_s:g} s, skip ≤ {p.max_skip}, length {p.min_length}..{p.max_length}: "

@@ -328,20 +328,24 @@ def isolated_model():
 
 
 def test_untrimmed_isolated_clips_keep_their_class(isolated_model):
-    """Three seconds of standing before and after an action: the filler states take them (the
-    chains alone misplace a third of these clips); trimmed clips are classified as before."""
+    """Three seconds of standing before and after an action: the filler states take them, and so
+    does the endpoint detection on its own (the chains alone misplace a third of these clips);
+    trimmed clips are classified as before."""
     from streamer.recognise.frames.recognizer import classify
     clips, rng = _synthetic_actions(7, 4)
-    hits = {"trimmed": 0, "padded": 0, "padded, no filler": 0}
+    ways = {"padded": {"trim": True}, "padded, filler only": {}, "padded, trim only": {"filler": False, "trim": True},
+            "padded, neither": {"filler": False}}
+    hits = dict.fromkeys(["trimmed", *ways], 0)
     for c in clips:
         j = c.joints.astype(float)
         pad = np.concatenate([j[:1].repeat(90, 0), j, j[-1:].repeat(90, 0)])
         pad = pad + rng.normal(0.0, 0.003, pad.shape)
         hits["trimmed"] += classify(isolated_model, j)[0] == c.label
-        hits["padded"] += classify(isolated_model, pad)[0] == c.label
-        hits["padded, no filler"] += classify(isolated_model, pad, filler=False)[0] == c.label
-    assert hits["trimmed"] == hits["padded"] == len(clips), hits
-    assert hits["padded, no filler"] < len(clips), hits          # the case the filler is for
+        for name, kw in ways.items():
+            hits[name] += classify(isolated_model, pad, **kw)[0] == c.label
+    n = len(clips)
+    assert hits["trimmed"] == hits["padded"] == hits["padded, filler only"] == hits["padded, trim only"] == n, hits
+    assert hits["padded, neither"] < n, hits          # the case both are for
 
 
 def test_either_hand_classify_is_mirror_invariant():
@@ -408,3 +412,26 @@ def test_recognise_node_early_final_false_labels_the_whole_unit(tiny_model, tmp_
     e = cont.segments[0][1]
     assert whole.end_frame > early.end_frame and abs(whole.end_frame - e) < abs(early.end_frame - e)
     assert whole.stamp_ns > early.stamp_ns
+
+
+def test_evaluate_trims_the_still_ends_of_single_action_clips_when_told(tiny_model, tmp_path, monkeypatch, capsys):
+    """`streamer evaluate` classifies single-action clips whole, and with `--trim-still-ends` without
+    their still ends; the two agree on a clip that is already trimmed."""
+    import streamer.recognise.frames.recognizer as rec
+    from streamer.cli import main
+    from streamer.io.clips import save_clip
+    from streamer.recognise.model import save_model
+    m, clips = tiny_model
+    save_model(tmp_path / "f.npz", m)
+    (tmp_path / "c").mkdir()
+    one = next(c for c in clips if not c.is_continuous)
+    save_clip(tmp_path / "c" / "one.npz", one)
+    seen = []
+    real = rec.classify
+    monkeypatch.setattr(rec, "classify", lambda *a, **k: seen.append(k.get("trim", False)) or real(*a, **k))
+    out = {}
+    for flag in ([], ["--trim-still-ends"]):
+        assert main(["evaluate", "--model", str(tmp_path / "f.npz"), "--clips", str(tmp_path / "c"), *flag]) == 0
+        out[bool(flag)] = capsys.readouterr().out.strip().splitlines()[-1]
+    assert seen == [False, True]
+    assert out[False] == out[True]

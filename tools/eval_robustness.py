@@ -17,12 +17,15 @@ transformed:
   15 % of the frames (a Kinect losing track of the limb ends);
 * ``glitches``: 2 % of the (frame, limb-end joint) entries thrown 0.3 m away;
 * ``swaps``: the left and right knee + foot swapped in such spans (a Kinect's leg confusion).
+* ``idle``: the clip not trimmed — 2 s of standing before and after it (its first and last pose
+  held, with a slow sway and 8 mm of per-frame jitter: :func:`idle`).
 
 ``--transforms recorded,swaps`` runs some of them only.
 
     python tools/eval_robustness.py --dataset msr
     python tools/eval_robustness.py --dataset msr --proportions as-seen    # the performers' own proportions
     python tools/eval_robustness.py --dataset hdm05 --either-hand
+    python tools/eval_robustness.py --dataset msr --transforms recorded,idle --trim-still-ends
 
 Prints per transform the accuracy per split and their mean; last line ``<dataset>: recorded X
 child Y ...``.
@@ -43,7 +46,7 @@ CHILD_BONES = {"head": 1.35, "l_elbow": 0.92, "l_hand": 0.92, "r_elbow": 0.92, "
                "l_foot": 0.82, "r_knee": 0.82, "r_foot": 0.82, "l_hip": 0.9, "r_hip": 0.9, "l_shoulder": 0.9,
                "r_shoulder": 0.9}
 TRANSFORMS = ("recorded", "child", "faster", "noise", "mirrored", "child+faster+noise", "dropouts", "glitches",
-              "swaps")
+              "swaps", "idle")
 #: the limb-end joints a Kinect loses or confuses most: elbows, hands, knees, feet
 _ENDS = ("l_elbow", "l_hand", "r_elbow", "r_hand", "l_knee", "l_foot", "r_knee", "r_foot")
 
@@ -104,6 +107,20 @@ def swaps(joints: np.ndarray, fps: float, rng) -> np.ndarray:
     return out
 
 
+def idle(joints: np.ndarray, fps: float, rng, seconds: float = 2.0) -> np.ndarray:
+    """``seconds`` of standing before and after the clip: its first and last pose held, the whole
+    body swaying (1 cm at 0.25 Hz, random phase) and every joint jittering 8 mm per coordinate."""
+    n = max(1, round(seconds * fps))
+    t = np.arange(n) / fps
+
+    def stand(pose):
+        sway = 0.01 * np.sin(2 * np.pi * 0.25 * t + rng.uniform(0, 2 * np.pi))
+        out = np.repeat(pose[None], n, 0)
+        out[..., 0] += sway[:, None]
+        return out + rng.normal(0.0, 0.008, out.shape)
+    return np.concatenate([stand(joints[0]), joints, stand(joints[-1])])
+
+
 def transformed(joints: np.ndarray, fps: float, rng, which=TRANSFORMS) -> dict[str, np.ndarray]:
     """The transforms ``which`` (of :data:`TRANSFORMS`) of one clip (T, 16, 3) at ``fps``."""
     from streamer.io.clips import resample
@@ -114,7 +131,7 @@ def transformed(joints: np.ndarray, fps: float, rng, which=TRANSFORMS) -> dict[s
             "child+faster+noise": lambda: (f := resample(child(joints), fps * 1.3, fps)) + rng.normal(0.0, 0.015,
                                                                                                         f.shape),
             "dropouts": lambda: dropouts(joints, fps, rng), "glitches": lambda: glitches(joints, rng),
-            "swaps": lambda: swaps(joints, fps, rng)}
+            "swaps": lambda: swaps(joints, fps, rng), "idle": lambda: idle(joints, fps, rng)}
     return {t: make[t]() for t in which}
 
 
@@ -125,6 +142,8 @@ def main(argv=None) -> int:
     ap.add_argument("--proportions", choices=("training", "as-seen"), default="training",
                     help="streamer train --proportions (default training, as streamer train)")
     ap.add_argument("--either-hand", action="store_true", help="train with --either-hand")
+    ap.add_argument("--trim-still-ends", action="store_true",
+                    help="classify with the still ends left out (streamer evaluate --trim-still-ends)")
     ap.add_argument("--transforms", default=",".join(TRANSFORMS),
                     help=f"comma-separated, of {', '.join(TRANSFORMS)} (default: all)")
     a = ap.parse_args(argv)
@@ -151,7 +170,8 @@ def main(argv=None) -> int:
     paths = expand_clip_paths([str(cache)])
     params = FramesTrainParams(proportions=a.proportions == "training")
     print(f"{er.SETS[a.dataset]['title']}\nVALIDATION folds, held-out clips transformed; proportions "
-          f"{'of the training clips' if params.proportions else 'as seen'}{'; either hand' if a.either_hand else ''}")
+          f"{'of the training clips' if params.proportions else 'as seen'}{'; either hand' if a.either_hand else ''}"
+          f"{'; still ends trimmed' if a.trim_still_ends else ''}")
     acc = {}
     for name, f in er.SETS[a.dataset]["splits"].items():
         split = er.SPLITS / f
@@ -167,7 +187,7 @@ def main(argv=None) -> int:
             for c in test:
                 j = resample(c.joints, c.fps, m.fps)
                 for tn, x in transformed(j, m.fps, rng, which).items():
-                    hits[tn] += classify(m, x)[0] == c.label
+                    hits[tn] += classify(m, x, trim=a.trim_still_ends)[0] == c.label
                 n += 1
             print(f"  {name} fold {k}: " + " ".join(f"{tn} {hits[tn]}" for tn in which) + f" of {n} "
                   f"({time.monotonic() - t:.0f} s)", flush=True)

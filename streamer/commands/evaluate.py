@@ -39,15 +39,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--partial-labels", action="store_true",
                    help="the continuous clips' labels mark some instances only: final labels that overlap no "
                         "labelled unit are not scored (reported as 'outside'), instead of counting as insertions")
+    p.add_argument("--trim-still-ends", action="store_true",
+                   help="frames models, single-action clips: leave out an end of the clip where the performer "
+                        "stands still for 1 s or more (clips not cut to the action; docs/frames.md)")
     add_split(p)
 
 
-def score_clip(model, clip, decoder: str | None = None, partial: bool = False):
+def score_clip(model, clip, decoder: str | None = None, partial: bool = False, trim: bool = False):
     """Segment and recognise one clip at the model's frame rate → (SegmentedClip, its score,
-    final labels (start, end, class)); ``partial``: :func:`match_units`' partial annotation."""
+    final labels (start, end, class)); ``partial``: :func:`match_units`' partial annotation;
+    ``trim``: a frames model scores a single-action clip without its still ends."""
     from streamer.recognise.training import recognise_labels, segment
     if getattr(model, "feature_set", "") == "frames":
-        return _score_frames(model, clip, partial)
+        return _score_frames(model, clip, partial, trim)
     sc = segment(clip, model.fps)     # resampled to the model's fps; NaNs handled by the segmenter
     labs = recognise_labels(model, sc.segments, decoder=decoder)
     intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
@@ -57,7 +61,7 @@ def score_clip(model, clip, decoder: str | None = None, partial: bool = False):
                            truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth], partial=partial), intervals
 
 
-def _score_frames(model, clip, partial: bool = False):
+def _score_frames(model, clip, partial: bool = False, trim: bool = False):
     """``score_clip`` of a frames model: an isolated clip is classified whole (forward
     log-likelihoods, argmax); a continuous one streamed frame by frame through the online
     recogniser (the live node's code)."""
@@ -67,7 +71,7 @@ def _score_frames(model, clip, partial: bool = False):
     j = resample(clip.joints, clip.fps, model.fps)
     sc = SegmentedClip([], clip_units(clip, model.fps, len(j)), len(j), model.fps, clip.is_continuous, clip.path)
     if not clip.is_continuous:
-        intervals = [(0, len(j), classify(model, j)[0])]
+        intervals = [(0, len(j), classify(model, j, trim=trim)[0])]
         return sc, match_units(sc.truth, intervals, segmental=False), intervals
     labs = recognise_stream(model, j)
     intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
@@ -98,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
         warm_numba(model.fps)
     bar = Progress("evaluating", len(sel.clips), "clips")
     for clip in sel.clips:
-        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels)
+        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels, args.trim_still_ends)
         total.extend(s)
         per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions, "outside": s.outside,
                          "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})

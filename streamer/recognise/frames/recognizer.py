@@ -7,6 +7,7 @@ observation z = f · P (per-stream LDA). Two uses:
 * **isolated clips** (:func:`classify`): the forward log-likelihood of the whole clip under
   every class HMM (ending in its last state) between two filler states, so idling or other
   motion before and after the action costs nothing (:mod:`~streamer.recognise.frames.filler`),
+  and the still frames at either end are not scored (:mod:`~streamer.recognise.frames.endpoints`),
   label = argmax;
 * **streams** (:class:`FramesRecognizer`, live and continuous clips): the
   :class:`~streamer.recognise.decoders.ConnectedDecoder` strategy over a grammar HMM of every
@@ -35,6 +36,7 @@ import numpy as np
 
 from streamer.messages import ActionLabel
 from streamer.recognise.frames.decoder import FramesDecoder
+from streamer.recognise.frames.endpoints import action_span
 from streamer.recognise.frames.features import FrameFeatures, clip_features, observation_frames
 from streamer.recognise.frames.filler import filler_loglik
 from streamer.recognise.frames.kernels import forward_loglik
@@ -46,6 +48,8 @@ from streamer.skeleton import mirrored
 
 #: a frame more than this many seconds after the last one starts a new stream
 MAX_JUMP_S = 10.0
+#: a clip's span between its still ends is scored if it holds this many observations, else the whole clip
+MIN_SPAN_OBS = 3
 
 
 def observations(model: FramesModel, joints: np.ndarray) -> np.ndarray:
@@ -68,20 +72,25 @@ def class_loglik(model: FramesModel, Z: np.ndarray) -> np.ndarray:
 
 
 def classify(model: FramesModel, joints: np.ndarray, filler: bool = True,
-             either_hand: bool | None = None) -> tuple[str, np.ndarray]:
+             either_hand: bool | None = None, trim: bool = False) -> tuple[str, np.ndarray]:
     """Label of an isolated clip (joints (T, 16, 3) at the model's fps) and its (C,) log-likelihoods;
     ``filler``: the class chains between filler states (an untrimmed clip), else the chains alone
     (a clip shorter than the chains falls back to :func:`class_loglik`); ``either_hand`` (default:
     the model's): per class the better of the clip and its mirror image, so a left-handed
-    performance of an action trained right-handed keeps its class."""
-    ll = _clip_loglik(model, joints, filler)
+    performance of an action trained right-handed keeps its class; ``trim``: the still frames at
+    either end are not scored (:func:`~streamer.recognise.frames.endpoints.action_span`)."""
+    span = action_span(joints, model.fps) if trim else (0, len(joints))
+    ll = _clip_loglik(model, joints, filler, span)
     if model.either_hand if either_hand is None else either_hand:
-        ll = np.maximum(ll, _clip_loglik(model, mirrored(joints), filler))
+        ll = np.maximum(ll, _clip_loglik(model, mirrored(joints), filler, span))
     return model.classes[int(np.argmax(ll))], ll
 
 
-def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool) -> np.ndarray:
-    Z = observations(model, joints)
+def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool, span: tuple[int, int]) -> np.ndarray:
+    f = clip_features(joints, model.fps, model.features)      # over the whole clip (running medians)
+    frames = observation_frames(len(f), model.lam)
+    inside = frames[(frames >= span[0]) & (frames < span[1])]
+    Z = f[inside if len(inside) >= MIN_SPAN_OBS else frames] @ model.proj
     ll = filler_loglik(model, Z) if filler else np.full(len(model.classes), -np.inf)
     if not np.isfinite(ll).any():
         ll = class_loglik(model, Z)

@@ -1,0 +1,105 @@
+"""Endpoint detection of isolated clips (streamer.recognise.frames.endpoints) against clips whose
+still and moving frames are known by construction."""
+import numpy as np
+
+from streamer.recognise.frames.endpoints import STILL_MARGIN_S, STILL_MIN_S, action_span, still_frames
+from streamer.skeleton import JOINT_INDEX, N_JOINTS, NECK, PELVIS
+
+FPS = 30.0
+
+
+def _standing(rng, n, size=0.5, jitter=0.008):
+    """(n, 16, 3) a body of pelvis–neck ``size`` m standing, with per-frame jitter [m]."""
+    pose = rng.normal(0.0, 0.3 * size, (N_JOINTS, 3))
+    pose[PELVIS] = [0.0, 0.0, 1.0 * size]
+    pose[NECK] = pose[PELVIS] + [0.0, 0.0, size]
+    return pose[None].repeat(n, 0) + rng.normal(0.0, jitter, (n, N_JOINTS, 3))
+
+
+def _clip(rng, still_before=60, moving=45, still_after=75, size=0.5, jitter=0.008):
+    """Still, then both arms and a leg moving at ≈ 1.5 body lengths / s, then still again."""
+    j = _standing(rng, still_before + moving + still_after, size, jitter)
+    t = np.arange(moving) / FPS
+    for name in ("l_hand", "r_hand", "l_foot"):
+        k = JOINT_INDEX[name]
+        path = 0.5 * size * np.sin(2 * np.pi * 1.0 * t)[:, None] * np.array([1.0, 0.3, 0.2])
+        j[still_before:still_before + moving, k] += path
+        j[still_before + moving:, k] += path[-1]
+    return j
+
+
+def test_the_span_is_the_motion_with_the_margin_either_side():
+    rng = np.random.default_rng(0)
+    j = _clip(rng)
+    a, b = action_span(j, FPS)
+    m = round(STILL_MARGIN_S * FPS)
+    # the 0.5 s moving average spreads the motion by a quarter second (8 frames) either way
+    assert 60 - m - 9 <= a <= 60 - m + 1, a
+    assert 105 + m - 1 <= b <= 105 + m + 9, b
+    s = still_frames(j, FPS)
+    assert s[:40].all() and s[-50:].all() and s[70:95].sum() <= 3   # (the turns of the swing may be slow)
+
+
+def test_a_rest_shorter_than_the_minimum_is_the_clips_own():
+    rng = np.random.default_rng(4)
+    short = round(0.8 * STILL_MIN_S * FPS)                       # 0.8 s of rest before, 2.5 s after
+    a, b = action_span(_clip(rng, still_before=short), FPS)
+    assert a == 0 and b < short + 45 + 75 - 30, (a, b)
+
+
+def test_a_child_stands_as_still_and_moves_as_much_in_its_own_lengths():
+    rng = np.random.default_rng(1)
+    adult, child = action_span(_clip(rng), FPS), action_span(_clip(rng, size=0.3, jitter=0.005), FPS)
+    assert abs(adult[0] - child[0]) <= 3 and abs(adult[1] - child[1]) <= 3, (adult, child)
+
+
+def test_glitching_joints_are_no_motion():
+    rng = np.random.default_rng(2)
+    j = _standing(rng, 120)
+    for name in ("r_hand", "r_elbow"):                 # a whole forearm thrown 40 cm every 7th frame
+        j[3::7, JOINT_INDEX[name]] += 0.4
+    assert still_frames(j, FPS).all()
+    assert action_span(j, FPS) == (0, 120)             # never moves: the whole clip
+
+
+def test_a_one_arm_action_is_motion():
+    rng = np.random.default_rng(5)
+    j = _standing(rng, 150)
+    w = 2 * np.pi * np.arange(45) / 45                 # one circle in 1.5 s, back where it began
+    for name, r in (("r_hand", 0.25), ("r_elbow", 0.12)):  # only the right forearm moves
+        j[60:105, JOINT_INDEX[name]] += r * np.stack([np.cos(w) - 1, np.sin(w), 0 * w], 1)
+    s = still_frames(j, FPS)
+    assert s[:40].all() and s[-30:].all() and not s[66:100].any()
+
+
+def test_missing_joints_hold_and_degenerate_clips_are_whole():
+    rng = np.random.default_rng(3)
+    j = _clip(rng)
+    gappy = j.copy()
+    gappy[10:20, JOINT_INDEX["l_hand"]] = np.nan       # lost while still: no motion made of it
+    gappy[:5, JOINT_INDEX["r_foot"]] = np.nan          # not seen at first
+    assert action_span(gappy, FPS) == action_span(j, FPS)
+    assert action_span(np.zeros((0, N_JOINTS, 3)), FPS) == (0, 0)
+    assert action_span(np.full((10, N_JOINTS, 3), np.nan), FPS) == (0, 10)
+    assert action_span(j[:1], FPS) == (0, 1)
+
+
+def test_the_idle_transform_of_eval_robustness_is_trimmed_back_to_the_clip():
+    """tools/eval_robustness.py's ``idle`` (2 s of standing either side) keeps the clip in the middle;
+    the endpoint detection finds the clip again (within the smoothing and the margin)."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "tools" / "eval_robustness.py"
+    spec = importlib.util.spec_from_file_location("eval_robustness", path)
+    er = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(er)
+    rng = np.random.default_rng(6)
+    j = _clip(rng, still_before=6, still_after=6, jitter=0.0)
+    x = er.idle(j, FPS, rng)
+    n = round(2.0 * FPS)
+    assert x.shape == (len(j) + 2 * n, N_JOINTS, 3)
+    np.testing.assert_array_equal(x[n:n + len(j)], j)
+    assert np.abs(x[:n] - j[0]).max() < 0.05 and np.abs(x[-n:] - j[-1]).max() < 0.05
+    a, b = action_span(x, FPS)
+    m = round(STILL_MARGIN_S * FPS)
+    assert n - m - 9 <= a <= n and n + len(j) <= b <= n + len(j) + m + 9, (a, b)

@@ -113,3 +113,4 @@ class View(Node):
         server = getattr(self, "server", None)
         if server is not None:
             server.stop()
+            (Path(self.ctx.run_dir) / f"{self.id}.url").unlink(missing_ok=True)   # no stale address for the next run

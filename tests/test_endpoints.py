@@ -45,6 +45,19 @@ def test_a_rest_shorter_than_the_minimum_is_the_clips_own():
     short = round(0.8 * STILL_MIN_S * FPS)                       # 0.8 s of rest before, 2.5 s after
     a, b = action_span(_clip(rng, still_before=short), FPS)
     assert a == 0 and b < short + 45 + 75 - 30, (a, b)
+    j = _clip(rng, still_after=short)                            # 2 s before, 0.8 s after
+    a, b = action_span(j, FPS)
+    assert a > 20 and b == len(j), (a, b)
+
+
+def test_a_twitch_in_the_standing_is_no_action():
+    """Absolute Kinect jitter (1 cm) on a child-sized body, and a 0.2 s twitch of both hands in
+    the standing before the action: the ends are still trimmed."""
+    rng = np.random.default_rng(7)
+    j = _clip(rng, still_before=90, size=0.3, jitter=0.01)
+    j[20:26, [JOINT_INDEX["l_hand"], JOINT_INDEX["r_hand"]]] += 0.1
+    a, b = action_span(j, FPS)
+    assert 90 - 20 <= a <= 90 and b < len(j) - 30, (a, b)
 
 
 def test_a_child_stands_as_still_and_moves_as_much_in_its_own_lengths():
@@ -79,6 +92,9 @@ def test_missing_joints_hold_and_degenerate_clips_are_whole():
     gappy[10:20, JOINT_INDEX["l_hand"]] = np.nan       # lost while still: no motion made of it
     gappy[:5, JOINT_INDEX["r_foot"]] = np.nan          # not seen at first
     assert action_span(gappy, FPS) == action_span(j, FPS)
+    late = j.copy()
+    late[:5] = np.nan                                  # the body picked up late: no jump into view
+    assert action_span(late, FPS) == action_span(j, FPS)
     assert action_span(np.zeros((0, N_JOINTS, 3)), FPS) == (0, 0)
     assert action_span(np.full((10, N_JOINTS, 3), np.nan), FPS) == (0, 10)
     assert action_span(j[:1], FPS) == (0, 1)

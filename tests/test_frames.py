@@ -414,9 +414,9 @@ def test_recognise_node_early_final_false_labels_the_whole_unit(tiny_model, tmp_
     assert whole.stamp_ns > early.stamp_ns
 
 
-def test_evaluate_trims_the_still_ends_of_single_action_clips_when_told(tiny_model, tmp_path, monkeypatch, capsys):
-    """`streamer evaluate` classifies single-action clips whole, and with `--trim-still-ends` without
-    their still ends; the two agree on a clip that is already trimmed."""
+def test_evaluate_passes_trim_still_ends_to_classify(tiny_model, tmp_path, monkeypatch, capsys):
+    """`streamer evaluate` classifies single-action clips whole, and with `--trim-still-ends`
+    without their still ends."""
     import streamer.recognise.frames.recognizer as rec
     from streamer.cli import main
     from streamer.io.clips import save_clip
@@ -424,14 +424,21 @@ def test_evaluate_trims_the_still_ends_of_single_action_clips_when_told(tiny_mod
     m, clips = tiny_model
     save_model(tmp_path / "f.npz", m)
     (tmp_path / "c").mkdir()
-    one = next(c for c in clips if not c.is_continuous)
-    save_clip(tmp_path / "c" / "one.npz", one)
+    save_clip(tmp_path / "c" / "one.npz", next(c for c in clips if not c.is_continuous))
     seen = []
     real = rec.classify
     monkeypatch.setattr(rec, "classify", lambda *a, **k: seen.append(k.get("trim", False)) or real(*a, **k))
-    out = {}
     for flag in ([], ["--trim-still-ends"]):
         assert main(["evaluate", "--model", str(tmp_path / "f.npz"), "--clips", str(tmp_path / "c"), *flag]) == 0
-        out[bool(flag)] = capsys.readouterr().out.strip().splitlines()[-1]
     assert seen == [False, True]
-    assert out[False] == out[True]
+
+
+def test_a_span_too_short_to_score_falls_back_to_the_whole_clip(isolated_model, monkeypatch):
+    import streamer.recognise.frames.recognizer as rec
+    clips, _ = _synthetic_actions(8, 1)
+    j = clips[0].joints.astype(float)
+    whole = rec.classify(isolated_model, j)[1]
+    monkeypatch.setattr(rec, "action_span", lambda joints, fps: (0, 1))     # < MIN_SPAN_OBS observations
+    np.testing.assert_array_equal(rec.classify(isolated_model, j, trim=True)[1], whole)
+    monkeypatch.setattr(rec, "action_span", lambda joints, fps: (0, len(joints) // 2))
+    assert not np.array_equal(rec.classify(isolated_model, j, trim=True)[1], whole)

@@ -43,6 +43,10 @@ def test_train_then_evaluate(clips, tmp_path, capsys):
     import json
     r = json.loads((tmp_path / "r.json").read_text())
     assert r["units"] == 4 + 1 and r["accuracy"] == pytest.approx(acc, abs=1e-4)
+    capsys.readouterr()
+    assert main(["evaluate", "--model", str(out), "--clips", str(clips / "test"), "--trim-still-ends"]) == 2
+    err = capsys.readouterr().err
+    assert "--trim-still-ends: for frames models only" in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_decoder_settings_are_stored_in_the_model(clips, tmp_path):

@@ -131,7 +131,9 @@ def transformed(joints: np.ndarray, fps: float, rng, which=TRANSFORMS) -> dict[s
             "child+faster+noise": lambda: (f := resample(child(joints), fps * 1.3, fps)) + rng.normal(0.0, 0.015,
                                                                                                         f.shape),
             "dropouts": lambda: dropouts(joints, fps, rng), "glitches": lambda: glitches(joints, rng),
-            "swaps": lambda: swaps(joints, fps, rng), "idle": lambda: idle(joints, fps, rng)}
+            "swaps": lambda: swaps(joints, fps, rng),
+            # its own draws: adding it leaves the other transforms' draws as they were
+            "idle": lambda: idle(joints, fps, np.random.default_rng([len(joints), 1]))}
     return {t: make[t]() for t in which}
 
 

@@ -98,6 +98,9 @@ def run(args: argparse.Namespace) -> int:
         if args.decoder and args.decoder != "connected":
             raise ConfigError(f"--decoder {args.decoder}: a frames model has the connected decoder only",
                               "leave --decoder out, or evaluate a segment-based model")
+    elif args.trim_still_ends:
+        raise ConfigError("--trim-still-ends: for frames models only (this model recognises segments)",
+                          "leave --trim-still-ends out, or evaluate a frames model (`streamer train`'s default feature set)")
     else:
         warm_numba(model.fps)
     bar = Progress("evaluating", len(sel.clips), "clips")

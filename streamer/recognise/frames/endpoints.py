@@ -40,17 +40,21 @@ STILL_SMOOTH_S = 0.5
 STILL_MARGIN_S = 0.3
 #: an end is trimmed only if it stands still this long [s]: a shorter rest is part of the clip
 STILL_MIN_S = 1.0
+#: a burst of motion shorter than this [s] is jitter, not the action
+STILL_BURST_S = 0.25
 #: a body length below this [m] (no body seen) counts as this
 MIN_SIZE_M = 0.05
 FALLBACK_SIZE_M = 0.5
 
 
 def held(joints: np.ndarray) -> np.ndarray:
-    """(T, J, 3) with each missing (NaN) entry holding its last seen value (0 before it is seen)."""
+    """(T, J, 3) with each missing (NaN) entry holding its last seen value, and before it is first
+    seen its first seen value (a body picked up late does not jump into view); 0 if never seen."""
     x = np.array(joints, np.float64)
-    for t in range(1, len(x)):
-        bad = np.isnan(x[t])
-        x[t][bad] = x[t - 1][bad]
+    for order in (range(1, len(x)), range(len(x) - 2, -1, -1)):
+        for t in order:
+            bad = np.isnan(x[t])
+            x[t][bad] = x[t - 1 if order.step == 1 else t + 1][bad]
     return np.nan_to_num(x)
 
 
@@ -70,7 +74,8 @@ def still_frames(joints: np.ndarray, fps: float) -> np.ndarray:
     hi = np.clip(np.arange(T) + w - w // 2, 0, T)
     smooth = (c[hi] - c[lo]) / (hi - lo)[:, None, None]
     speed = np.linalg.norm(np.diff(smooth, axis=0, prepend=smooth[:1]), axis=-1) * fps   # (T, J) m/s
-    lengths = np.linalg.norm(np.asarray(joints, np.float64)[:, NECK] - joints[:, PELVIS], axis=-1)
+    j = np.asarray(joints, np.float64)
+    lengths = np.linalg.norm(j[:, NECK] - j[:, PELVIS], axis=-1)
     lengths = lengths[np.isfinite(lengths)]
     size = float(np.median(lengths)) if len(lengths) else 0.0
     if size < MIN_SIZE_M:
@@ -79,11 +84,21 @@ def still_frames(joints: np.ndarray, fps: float) -> np.ndarray:
     return -np.sort(-speed, axis=1)[:, k - 1] < STILL_SPEED * size
 
 
+def _without_bursts(moving: np.ndarray, shortest: int) -> np.ndarray:
+    """``moving`` (T,) bool without its runs shorter than ``shortest`` frames."""
+    out = moving.copy()
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], moving, [False]]).astype(np.int8)))
+    for a, b in zip(edges[::2], edges[1::2]):
+        if b - a < shortest:
+            out[a:b] = False
+    return out
+
+
 def action_span(joints: np.ndarray, fps: float) -> tuple[int, int]:
     """Frames [a, b) of ``joints`` (T, 16, 3) [m] at ``fps`` [Hz] to score: an end that stands still
     for ``STILL_MIN_S`` or longer is cut to ``STILL_MARGIN_S`` before the first (after the last)
     moving frame, a shorter one kept; the whole clip when it never moves."""
-    moving = np.flatnonzero(~still_frames(joints, fps))
+    moving = np.flatnonzero(_without_bursts(~still_frames(joints, fps), round(STILL_BURST_S * fps)))
     if len(moving) == 0:
         return 0, len(joints)
     m, least = round(STILL_MARGIN_S * fps), STILL_MIN_S * fps

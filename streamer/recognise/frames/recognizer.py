@@ -7,7 +7,8 @@ observation z = f · P (per-stream LDA). Two uses:
 * **isolated clips** (:func:`classify`): the forward log-likelihood of the whole clip under
   every class HMM (ending in its last state) between two filler states, so idling or other
   motion before and after the action costs nothing (:mod:`~streamer.recognise.frames.filler`),
-  and the still frames at either end are not scored (:mod:`~streamer.recognise.frames.endpoints`),
+  and, if asked (``trim``), the still frames at either end not scored
+  (:mod:`~streamer.recognise.frames.endpoints`),
   label = argmax;
 * **streams** (:class:`FramesRecognizer`, live and continuous clips): the
   :class:`~streamer.recognise.decoders.ConnectedDecoder` strategy over a grammar HMM of every

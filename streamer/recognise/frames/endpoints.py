@@ -5,7 +5,7 @@ for seconds before and after it. The filler states (:mod:`.filler`) take frames 
 explains, but a still pose is explained well by every class's first and last states (they model
 the rest pose the training clips start and end in), each a little differently, and over seconds
 of standing those small differences outweigh the action (MSR Action3D validation, 2 s of
-standing added either side: 90.7 → 78.2 %; with the ends trimmed 90.4 %). As a speech recogniser
+standing added either side: 90.7 → 78.2 %; with the ends trimmed 90.7 %). As a speech recogniser
 drops the silence around an utterance (voice activity detection), :func:`action_span` finds the
 still frames at either end of a clip, and
 :func:`~streamer.recognise.frames.recognizer.classify` with ``trim=True`` (``streamer evaluate

@@ -201,6 +201,12 @@ def test_mine_check_and_label_on_planted_clips(tmp_path):
     r = cli("behaviours", "label", tmp_path / "c", "--behaviours", tmp_path / "b.toml")
     assert r.returncode == 0, r.stderr
     rows = [json.loads(x) for x in r.stdout.splitlines()]
+    to_file = cli("behaviours", "label", tmp_path / "c", "--behaviours", tmp_path / "b.toml", "--out", tmp_path / "o.jsonl")
+    assert to_file.returncode == 0 and (tmp_path / "o.jsonl").read_text() == r.stdout, to_file.stderr
+    before = (tmp_path / "b.toml").read_text()
+    one_error(cli("behaviours", "label", tmp_path / "c", "--behaviours", tmp_path / "b.toml", "--out", tmp_path / "b.toml"),
+              "is also an input")
+    assert (tmp_path / "b.toml").read_text() == before            # the behaviour file is not destroyed
     names = {"+".join(g) for g in got}
     for k in range(3):
         truth = [(s, e, n) for n, s, e in man["behaviours"][f"session_{k:03d}.npz"]]

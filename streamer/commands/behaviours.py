@@ -10,11 +10,12 @@ checking the file against the classes of ``--model`` or, without it, of the reco
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 
 from streamer.errors import ConfigError
-from streamer.io.atomic import atomic_write
+from streamer.io.atomic import atomic_path, atomic_write, refuse_overwrite
 
 HELP = "behaviour units: mine recurring sequences of action units, check behaviour files, label offline"
 
@@ -69,6 +70,7 @@ def _mine(args) -> int:
                    merge_repeats=args.merge_repeats, max_behaviours=args.max_behaviours,
                    min_duration_s=args.min_duration, adjacent_steps=args.adjacent_steps)
     p.check()
+    refuse_overwrite(args.out, args.src)
     tls = load_timelines(args.src, args.topic)
     bs = mine(tls, p)
     bs.mining["sources"] = [t.source for t in tls][:50]
@@ -104,15 +106,19 @@ def _label(args) -> int:
     from streamer.behaviours.timeline import load_timelines
     from streamer.behaviours.tracker import BehaviourTracker
     from streamer.codec import to_jsonable
+    refuse_overwrite(args.out, [*args.src, args.behaviours, *([args.model] if args.model else [])])
     tls = load_timelines(args.src, args.topic)
     bs = None
     for classes, source in _known_classes(tls, args.model):
         bs = load_behaviours(args.behaviours, classes, source)
     bs = bs or load_behaviours(args.behaviours)
     tp = TrackerParams(merge_repeats=bool(bs.mining.get("merge_repeats", False)))
-    f = open(args.out, "w") if args.out else sys.stdout
     n = 0
-    try:
+    # to a file: through a temporary name, kept up to where it stopped if interrupted (JSON lines)
+    with contextlib.ExitStack() as stack:
+        f = open(stack.enter_context(atomic_path(args.out, keep_partial=True)), "w") if args.out else sys.stdout
+        if args.out:
+            stack.callback(f.close)
         for tl in tls:
             tr = BehaviourTracker(bs, tp)
             out = []
@@ -123,9 +129,6 @@ def _label(args) -> int:
                 if b.final or args.provisional:
                     f.write(json.dumps({"source": tl.name, **to_jsonable(b)}) + "\n")
                     n += b.final
-    finally:
-        if args.out:
-            f.close()
     if args.out:
         print(f"{n} final behaviours from {len(tls)} timelines -> {args.out}", file=sys.stderr)
     return 0

@@ -62,8 +62,8 @@ def score_clip(model, clip, decoder: str | None = None, partial: bool = False, t
 
 
 def _score_frames(model, clip, partial: bool = False, trim: bool = False):
-    """``score_clip`` of a frames model: an isolated clip is classified whole (forward
-    log-likelihoods, argmax); a continuous one streamed frame by frame through the online
+    """``score_clip`` of a frames model: an isolated clip is classified whole, or without its
+    still ends with ``trim`` (forward log-likelihoods, argmax); a continuous one streamed frame by frame through the online
     recogniser (the live node's code)."""
     from streamer.io.clips import clip_units, resample
     from streamer.recognise.frames.recognizer import classify, recognise_stream

@@ -116,9 +116,8 @@ def _label(args) -> int:
     n = 0
     # to a file: through a temporary name, kept up to where it stopped if interrupted (JSON lines)
     with contextlib.ExitStack() as stack:
-        f = open(stack.enter_context(atomic_path(args.out, keep_partial=True)), "w") if args.out else sys.stdout
-        if args.out:
-            stack.callback(f.close)
+        f = stack.enter_context(open(stack.enter_context(atomic_path(args.out, keep_partial=True)), "w")) \
+            if args.out else sys.stdout
         for tl in tls:
             tr = BehaviourTracker(bs, tp)
             out = []

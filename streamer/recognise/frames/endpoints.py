@@ -51,10 +51,12 @@ def held(joints: np.ndarray) -> np.ndarray:
     """(T, J, 3) with each missing (NaN) entry holding its last seen value, and before it is first
     seen its first seen value (a body picked up late does not jump into view); 0 if never seen."""
     x = np.array(joints, np.float64)
-    for order in (range(1, len(x)), range(len(x) - 2, -1, -1)):
-        for t in order:
-            bad = np.isnan(x[t])
-            x[t][bad] = x[t - 1 if order.step == 1 else t + 1][bad]
+    for t in range(1, len(x)):                 # forward: the last seen value
+        bad = np.isnan(x[t])
+        x[t][bad] = x[t - 1][bad]
+    for t in range(len(x) - 2, -1, -1):        # backward, for what was missing from the start
+        bad = np.isnan(x[t])
+        x[t][bad] = x[t + 1][bad]
     return np.nan_to_num(x)
 
 

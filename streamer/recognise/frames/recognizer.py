@@ -53,10 +53,16 @@ MAX_JUMP_S = 10.0
 MIN_SPAN_OBS = 3
 
 
-def observations(model: FramesModel, joints: np.ndarray) -> np.ndarray:
-    """Projected observations z (n, Dz) of a clip at the model's fps, from a fresh stream."""
+def observations(model: FramesModel, joints: np.ndarray, span: tuple[int, int] | None = None) -> np.ndarray:
+    """Projected observations z (n, Dz) of a clip at the model's fps, from a fresh stream; with
+    ``span`` (frames [a, b)) those inside it only, if there are ``MIN_SPAN_OBS`` (the features
+    are computed over the whole clip either way: their running medians see all of it)."""
     f = clip_features(joints, model.fps, model.features)
-    return f[observation_frames(len(f), model.lam)] @ model.proj
+    frames = observation_frames(len(f), model.lam)
+    if span is not None:
+        inside = frames[(frames >= span[0]) & (frames < span[1])]
+        frames = inside if len(inside) >= MIN_SPAN_OBS else frames
+    return f[frames] @ model.proj
 
 
 def class_loglik(model: FramesModel, Z: np.ndarray) -> np.ndarray:
@@ -80,18 +86,15 @@ def classify(model: FramesModel, joints: np.ndarray, filler: bool = True,
     the model's): per class the better of the clip and its mirror image, so a left-handed
     performance of an action trained right-handed keeps its class; ``trim``: the still frames at
     either end are not scored (:func:`~streamer.recognise.frames.endpoints.action_span`)."""
-    span = action_span(joints, model.fps) if trim else (0, len(joints))
+    span = action_span(joints, model.fps) if trim else None
     ll = _clip_loglik(model, joints, filler, span)
     if model.either_hand if either_hand is None else either_hand:
         ll = np.maximum(ll, _clip_loglik(model, mirrored(joints), filler, span))
     return model.classes[int(np.argmax(ll))], ll
 
 
-def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool, span: tuple[int, int]) -> np.ndarray:
-    f = clip_features(joints, model.fps, model.features)      # over the whole clip (running medians)
-    frames = observation_frames(len(f), model.lam)
-    inside = frames[(frames >= span[0]) & (frames < span[1])]
-    Z = f[inside if len(inside) >= MIN_SPAN_OBS else frames] @ model.proj
+def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool, span: tuple[int, int] | None) -> np.ndarray:
+    Z = observations(model, joints, span)
     ll = filler_loglik(model, Z) if filler else np.full(len(model.classes), -np.inf)
     if not np.isfinite(ll).any():
         ll = class_loglik(model, Z)

@@ -24,6 +24,7 @@ from streamer.behaviours.sets import BehaviourSet, load_behaviours
 from streamer.behaviours.timeline import unit_of
 from streamer.behaviours.tracker import BehaviourTracker
 from streamer.messages import ActionLabel, BehaviourLabel
+from streamer.recognise.labels import Finals
 from streamer.runtime.node import Input, Node, Param
 
 _D = TrackerParams()
@@ -71,6 +72,7 @@ class Behaviours(Node):
                                                       "max_insertions")}, merge_repeats=merge)
         self.tracker = BehaviourTracker(self.bset, tp, stats=self.ctx.stats)
         self._checked: tuple[str, ...] | None = None
+        self.fin = Finals()
 
     def _check(self, classes: tuple[str, ...]) -> None:
         if classes == self._checked:
@@ -94,6 +96,8 @@ class Behaviours(Node):
         self._check(record.classes)
         unit = unit_of(record)
         if record.final:
+            if self.fin.add(record) == "revised":        # a unit's end (recognise.labels): seen already
+                return out
             return out + list(self._out(self.tracker.update(unit, record.stamp_ns)))
         if not self.p["provisional"]:
             return out
@@ -102,6 +106,7 @@ class Behaviours(Node):
     def on_upstream_restart(self, name: str) -> None:
         self._pending = list(self._out(self.tracker.flush()))   # unit numbering restarts: start afresh
         self.tracker.reset()
+        self.fin.restart()
         self.count("upstream_restart")
 
     def flush(self):

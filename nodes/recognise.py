@@ -14,10 +14,11 @@ published as a unit grows, the final label when it closes::
                                           # (configs/model-descriptor.npz) reads segments = "segment/segments"
                                           # and takes decoder = "connected" | "units" (the seed's literal
                                           # unit rule) and rest_final = true (final label once every limb rests)
-    early_final = false                   # optional: a unit's final label when the unit ends, spanning it
-                                          # whole (offline labelling, exports), not as soon as its class is
-                                          # sure (the model's default: a long action's label then covers its
-                                          # first cycles, published ~1 s sooner)
+    revise_end = false                    # optional: no revisions (below)
+
+A final label is published as soon as its class is decided (``early_final``); when its unit
+ends later (a long carry or walk), the label is published again with the unit's end: a
+*revision*, the same ``unit_index`` as the final before it (:mod:`streamer.recognise.labels`).
 
 Segments of unknown limbs are counted (``unknown_limb``) and skipped. Joints with ``valid =
 False`` count as missing; frame numbers going back start a new stream (``frame_restart``).
@@ -48,6 +49,8 @@ class Recognise(Node):
                             "soon as every limb rests (low latency), false = when the next unit begins"),
         "early_final": Param(bool, None, "override the model's early_final: false = a unit's final label when "
                              "the unit ends, spanning it whole; true = as soon as its class is decided (connected decoder)"),
+        "revise_end": Param(bool, None, "override the model's revise_end: false = a final label published "
+                            "before its unit ended is not published again with the unit's end"),
     }
 
     @classmethod
@@ -57,6 +60,7 @@ class Recognise(Node):
         return {"segments": Input(LimbSegment, "all")}
 
     def open(self) -> None:
+        self._last_final: int | None = None        # unit_index of the last final label out
         dec = self.p["decoder"] or None
         self.model = load_model(self.p["model"])
         self.frames = getattr(self.model, "feature_set", "") == "frames"
@@ -68,16 +72,20 @@ class Recognise(Node):
                                   "leave decoder out, or use a segment-based model")
             frames_warm_up(self.model)
             self.rec = FramesRecognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
-                                        early_final=self.p["early_final"])
+                                        early_final=self.p["early_final"], revise_end=self.p["revise_end"])
             return
         warm_up(self.model)
         self.rec = Recognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
                               decoder=dec, rest_final=self.p["rest_final"],
-                              early_final=self.p["early_final"])
+                              early_final=self.p["early_final"], revise_end=self.p["revise_end"])
 
     def _out(self, labels):
-        for lab in labels:
-            self.count("final_labels" if lab.final else "provisional_labels")
+        for lab in labels:       # a revision (the last final's unit_index): the decoder counts it
+            if not lab.final:
+                self.count("provisional_labels")
+            elif lab.unit_index != self._last_final:
+                self.count("final_labels")
+                self._last_final = lab.unit_index
             yield "labels", lab
 
     def on_input(self, name, record):
@@ -102,6 +110,7 @@ class Recognise(Node):
         # frame numbering restarts with the producer: close what we have, start afresh
         self._pending = list(self._out(self.rec.flush()))
         self.rec.reset()
+        self._last_final = None
         self.count("upstream_restart")
 
     def flush(self):

@@ -24,6 +24,7 @@ from nodes.segment import SegmentNode
 from streamer.commands.demo import descriptor_model
 from streamer.io.recording import RecordingWriter
 from streamer.messages import ActionLabel, Joints3D
+from streamer.recognise.labels import Finals
 from streamer.runtime.node import NodeContext
 from streamer.skeleton import N_JOINTS
 from streamer.synth.motion import generate_session, random_performer, random_script
@@ -42,12 +43,13 @@ def labelled_session(path: Path, n_units: int = 12, seed: int = 5, fps: float = 
     seg.open()
     rec.open()
     finals: list[tuple[int, str]] = []
+    fin = Finals()
     joints = m.joints.astype(np.float32)
     with RecordingWriter(path, flush_every=1000) as w:
         def labels(items):
             for _o, lab in items:
                 w.write("recognise/labels", lab)
-                if isinstance(lab, ActionLabel) and lab.final:
+                if isinstance(lab, ActionLabel) and fin.add(lab) == "new":     # a unit once, not its revision
                     finals.append((lab.unit_index, lab.label))
 
         for k, j in enumerate(joints):

@@ -99,6 +99,37 @@ def test_timelines_from_recordings_label_outputs_and_clips(tmp_path):
     assert [t.name for t in load_timelines([str(tmp_path)])] == ["c", "s.jsonl", "s.mcap"]   # all three
 
 
+def revised(labs: list[ActionLabel], extra: int = 6) -> list[ActionLabel]:
+    """``labs`` with a revision (streamer.recognise.labels) after every final label: its end
+    ``extra`` frames later."""
+    out = []
+    for lab in labs:
+        out.append(lab)
+        if lab.final:
+            d = extra * 33_333_333
+            out.append(lab.replace(stamp_ns=lab.stamp_ns + d, end_frame=lab.end_frame + extra, end_ns=lab.end_ns + d))
+    return out
+
+
+def test_timelines_apply_revisions(tmp_path):
+    """A revision moves its unit's end in every timeline source; true units are never merged."""
+    labs = revised(labels())
+    with RecordingWriter(tmp_path / "s.mcap") as w:
+        for lab in labs:
+            w.write("recognise/labels", lab)
+        for _ in range(2):       # two true units in a row: no unit_index, never a revision
+            w.write("truth/units", TruthUnit(10**18, 0, 30, 10**18, 10**18 + 10**9, "kick"))
+    with open(tmp_path / "s.jsonl", "w") as f:
+        for lab in labs:
+            f.write(json.dumps({"topic": "recognise/labels", **to_jsonable(lab)}) + "\n")
+    for src in ("s.mcap", "s.jsonl"):
+        tl = load_timeline(tmp_path / src)
+        assert tl.labels() == SEQ
+        assert [u.end_frame for u in tl.units] == [i * 39 + 36 for i in range(len(SEQ))]
+        assert tl.units[0].end_ns == 10**18 + 36 * 33_333_333
+    assert load_timeline(tmp_path / "s.mcap", topic="truth/units").labels() == ["kick", "kick"]
+
+
 def test_empty_and_unreadable_timelines_are_one_line(tmp_path):
     (tmp_path / "e.jsonl").write_text("")
     with pytest.raises(SchemaError, match="no ActionLabel"):
@@ -127,6 +158,15 @@ def test_node_in_process_equals_the_tracker(bfile, tmp_path):
     tr = BehaviourTracker(load_behaviours(bfile))
     ref = [b for lab in labels(provisional=False) for b in tr.update(unit_of(lab), lab.stamp_ns)] + tr.flush()
     assert [(b.name, b.start_ns, b.end_ns) for b in out if b.final] == [(b.name, b.start_ns, b.end_ns) for b in ref if b.final]
+
+
+def test_node_ignores_revisions(bfile):
+    """A revision after every final label changes no behaviour and counts no unit twice."""
+    outs = []
+    for labs in (labels(), revised(labels())):
+        node = Behaviours("behaviours", {"behaviours": str(bfile)}, NodeContext.for_tests())
+        outs.append([(b.name, b.final, b.unit_indices.tolist()) for _, b in run_inline(node, [("labels", x) for x in labs])])
+    assert outs[0] == outs[1] and any(f for _, f, _ in outs[0])
 
 
 def test_node_keeps_a_behaviour_through_one_wrong_label(bfile):

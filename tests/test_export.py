@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 
 from streamer.cli import main
+from streamer.codec import to_jsonable
 from streamer.export import export_session, load_session
 from streamer.export.bvh import HIERARCHY, TO_FILE, bvh_joint_positions, format_bvh, solve_bvh
 from streamer.export.mocap import TRC_FROM_WORLD, c3d_bytes, trc_text
 from streamer.io.atomic import atomic_write
 from streamer.io.clips import Clip, save_clip
-from streamer.io.recording import RecordingWriter
+from streamer.io.recording import RecordingReader, RecordingWriter
 from streamer.messages import ActionLabel, Joints3D, LimbSegment, TruthUnit
 from streamer.skeleton import JOINT_INDEX, JOINT_NAMES
 from streamer.synth.motion import generate_session, random_performer
@@ -187,9 +188,10 @@ def test_c3d_round_trips_through_ezc3d(motion, tmp_path):
     assert np.nanmax(np.abs(P - want)) == 0.0                          # float32 in, float32 out
 
 
-def _write_session(path, joints, units, provisional=True):
+def _write_session(path, joints, units, provisional=True, early=0):
     """A recording like the replay config records: pose/joints (with one dropped frame and an
-    invalid joint), segments (one superseded provisional record), labels, true units."""
+    invalid joint), segments (one superseded provisional record), labels, true units. ``early``
+    > 0: each final label is published that many frames before its unit's end, then revised."""
     rng = np.random.default_rng(0)
     classes = ("bend", "kick", "punch", "squat")
     with RecordingWriter(path) as w:
@@ -216,10 +218,11 @@ def _write_session(path, joints, units, provisional=True):
                     descriptor=np.zeros(0, np.float32)))
         for k, (a, b, lab) in enumerate(units):
             post = rng.dirichlet(np.ones(len(classes)))
-            for final in (False, True):
+            ends = [(b - early, False), (b - early, True)] + ([(b, True)] if early else [])
+            for e, final in ends:
                 w.write("recognise/labels", ActionLabel(
-                    stamp_ns=ns(b), unit_index=k, start_frame=100 + a, end_frame=100 + b,
-                    start_ns=ns(a), end_ns=ns(b), label=lab if final else "kick", final=final,
+                    stamp_ns=ns(e), unit_index=k, start_frame=100 + a, end_frame=100 + e,
+                    start_ns=ns(a), end_ns=ns(e), label=lab if final else "kick", final=final,
                     classes=classes, posterior=post, log_likelihood=np.log(post)))
             w.write("truth/units", TruthUnit(stamp_ns=ns(b), start_frame=a, end_frame=b,
                                              start_ns=ns(a), end_ns=ns(b), label=lab))
@@ -247,6 +250,22 @@ def test_session_reads_joints_gaps_and_annotations(recording):
     assert [(i.tier, i.end_frame, i.label) for i in prims] == [
         ("left_arm", 40, "1"), ("left_arm", 90, "2"), ("right_leg", 40, "1"), ("right_leg", 90, "2")]
     assert [(i.start_frame, i.label) for i in s.level("truth_unit")] == [(a, lab) for a, _, lab in units]
+
+
+def test_revised_labels_export_with_their_units_end(motion, tmp_path):
+    """Final labels published 20 frames early and revised at their units' ends export as one
+    annotation per unit, spanning it, from the recording and from a label output alike."""
+    exact, _, _ = motion
+    units = [(5, 60, "punch"), (60, 120, "squat"), (130, 180, "bend")]
+    _write_session(tmp_path / "r.mcap", exact[:200], units, early=20)
+    s = load_session([str(tmp_path / "r.mcap")])
+    assert [(i.start_frame, i.end_frame, i.label) for i in s.level("action_unit")] == units
+    with open(tmp_path / "r.jsonl", "w") as f:
+        for m in RecordingReader(tmp_path / "r.mcap"):
+            if m.topic == "recognise/labels":
+                f.write(json.dumps({"topic": m.topic, **to_jsonable(m.record)}) + "\n")
+    only = load_session([str(tmp_path / "r.jsonl")])
+    assert [(i.start_frame - 100, i.end_frame - 100, i.label) for i in only.level("action_unit")] == units
 
 
 def test_export_cli_writes_every_format_atomically(recording, tmp_path, capsys):

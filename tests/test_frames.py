@@ -390,7 +390,8 @@ def test_filler_chains_contain_the_plain_chain(isolated_model):
 
 def test_recognise_node_early_final_false_labels_the_whole_unit(tiny_model, tmp_path):
     """The node's early_final = false: the same class, published later, its end at the unit's end
-    (not where the class was decided); the default takes the model's (early)."""
+    (not where the class was decided); the default takes the model's (early), and its revision
+    then publishes the same end at the same time as early_final = false."""
     from nodes import node_class
     from streamer.messages import Joints3D
     from streamer.recognise.model import save_model
@@ -407,11 +408,12 @@ def test_recognise_node_early_final_false_labels_the_whole_unit(tiny_model, tmp_
         node = node_class("recognise")("rec", params, NodeContext.for_tests())
         out = run_inline(node, recs)
         finals[ef] = [lab for _, lab in out if lab.final]
-    (early,), (whole,) = finals[None], finals[False]
-    assert early.label == whole.label == "kick" and early.start_frame == whole.start_frame
+    (early, revision), (whole,) = finals[None], finals[False]
+    assert early.label == whole.label == revision.label == "kick" and early.start_frame == whole.start_frame
     e = cont.segments[0][1]
     assert whole.end_frame > early.end_frame and abs(whole.end_frame - e) < abs(early.end_frame - e)
-    assert whole.stamp_ns > early.stamp_ns
+    assert whole.stamp_ns > early.stamp_ns and revision.unit_index == early.unit_index
+    assert (revision.end_frame, revision.stamp_ns) == (whole.end_frame, whole.stamp_ns)
 
 
 def test_evaluate_passes_trim_still_ends_to_classify(tiny_model, tmp_path, monkeypatch, capsys):

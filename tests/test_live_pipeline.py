@@ -75,11 +75,11 @@ def test_final_labels_are_ordered_and_cover_the_session(session):
 
 
 def test_live_equals_offline_when_pose_keeps_up(session):
-    _ev, _truth, live, offline, a, n_frames = session
+    _ev, _truth, live, _offline, a, n_frames = session
     processed = a["pose_recv"]                         # frames pose took (the others were dropped)
     assert processed + a["pose_dropped"] == n_frames
     live_finals = [(r.start_frame, r.end_frame, r.label) for _, r in live.finals()]
-    off_finals = [(d["start_frame"], d["end_frame"], d["label"]) for d in offline if d["final"]]
+    off_finals = a["offline_labels"]                   # streamer label's, revisions applied
     if processed == n_frames:
         assert live_finals == off_finals
         assert a["offline_accuracy"] == a["accuracy"]

@@ -5,6 +5,7 @@ import pytest
 from streamer.messages import LimbSegment
 from streamer.recognise.evaluation import match_units
 from streamer.recognise.hmm_train import TrainParams, fit
+from streamer.recognise.labels import settled, settled_with
 from streamer.recognise.model import Model
 from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import LimbPrimitives, PrimitiveModel
@@ -151,7 +152,8 @@ def test_recognise_node_inline(model, tmp_path):
 
 def test_early_final_labels_same_units_sooner(model):
     """early_final: one final label per unit, the same classes, each published no later
-    (in segments consumed) than without it, and earlier on average."""
+    (in segments consumed) than without it, and earlier on average; with its revisions the
+    same extents as the labels published at the units' ends."""
     rng = np.random.default_rng(4)
     order = rng.integers(0, 3, 12)
     segs, truth = stream(rng, order)
@@ -160,14 +162,15 @@ def test_early_final_labels_same_units_sooner(model):
         rec = Recognizer(model, decoder="connected", early_final=ef)
         finals = []
         for i, r in enumerate(records(segs)):
-            finals += [(i, l) for l in rec.update(r) if l.final]
-        finals += [(len(segs), l) for l in rec.flush() if l.final]
+            finals += [(i, l) for l in rec.update(r)]
+        finals = settled_with(finals + [(len(segs), l) for l in rec.flush()])
         res[ef] = finals
         idx = [l.unit_index for _, l in finals]
         assert idx == list(range(len(finals)))
+        assert ef or rec.stats["revised_labels"] == 0
+    assert rec.stats["revised_labels"] > 0
     a, b = res[False], res[True]
-    assert [l.label for _, l in a] == [l.label for _, l in b]
-    assert [l.start_frame for _, l in a] == [l.start_frame for _, l in b]
+    assert [(l.label, l.start_frame, l.end_frame) for _, l in a] == [(l.label, l.start_frame, l.end_frame) for _, l in b]
     assert all(ib <= ia for (ia, _), (ib, _) in zip(a, b))
     assert np.mean([ia - ib for (ia, _), (ib, _) in zip(a, b)]) > 0
     assert match_units(truth, [(l.start_frame, l.end_frame, l.label) for _, l in b]).accuracy >= 0.9
@@ -294,7 +297,7 @@ def test_connected_decoder_units_follow_the_viterbi_path(model):
 
 def _forced_finals(model, path, **kw):
     """Final labels (class, start frame) of the connected decoder committing the given grammar
-    states one by one (early final labels, units of < 3 observations get none)."""
+    states one by one (early final labels, units of < 3 observations get none; revisions applied)."""
     from streamer.recognise.decoders import ConnectedDecoder
     dec = ConnectedDecoder(model, DecoderParams(lag=10_000, rest_final=False, min_obs=3, **kw), False, None)
     out = []
@@ -302,7 +305,7 @@ def _forced_finals(model, path, **kw):
         dec.backs.append((i * model.lam, np.zeros(4, np.int64), np.arange(dec.log_start.shape[0])))
         out += dec.decide(end_state=s)
     out += dec.close(len(path) * model.lam)
-    return [(x.label, x.start_frame // model.lam) for x in out if x.final]
+    return [(x.label, x.start_frame // model.lam) for x in settled(out)]
 
 
 def test_merge_gap_makes_a_resumed_action_one_unit(model):
@@ -319,6 +322,43 @@ def test_merge_gap_makes_a_resumed_action_one_unit(model):
     # the same with final labels at the units' ends (no early_final)
     assert _forced_finals(model, path, merge_gap=3, early_final=False) == [("a", 0)]
     assert _forced_finals(model, path, early_final=False) == [("a", 0), ("a", 6)]
+
+
+def _forced_records(model, path, **kw):
+    """Every final record (unit, class, start, end in observations) of the connected decoder
+    committing the given grammar states, as :func:`_forced_finals`."""
+    from streamer.recognise.decoders import ConnectedDecoder
+    dec = ConnectedDecoder(model, DecoderParams(lag=10_000, rest_final=False, min_obs=3, **kw), False, None)
+    out = []
+    for i, s in enumerate(path):
+        dec.backs.append((i * model.lam, np.zeros(4, np.int64), np.arange(dec.log_start.shape[0])))
+        out += dec.decide(end_state=s)
+    out += dec.close(len(path) * model.lam)
+    return [(x.unit_index, x.label, x.start_frame // model.lam, x.end_frame // model.lam) for x in out if x.final], dec
+
+
+def test_revise_end_publishes_the_unit_end_after_an_early_final(model):
+    """An early final label (at a's last state, observation 2) is published again when its unit
+    closes, with the unit's end: same unit_index, class and start; a unit that ends where its
+    final label did gets no revision; revise_end = false publishes none."""
+    a, b = [0, 1, 2, 2, 2], [3, 4, 5]
+    recs, dec = _forced_records(model, a + b)
+    assert recs == [(0, "a", 0, 3), (0, "a", 0, 5), (1, "b", 5, 8)]
+    assert dec.stats["revised_labels"] == 1
+    assert _forced_records(model, a + b, revise_end=False)[0] == [(0, "a", 0, 3), (1, "b", 5, 8)]
+    # a resumed unit (merge_gap) moves the end of the label it resumes: to the end of the stream
+    recs, _ = _forced_records(model, a + [3, 4] + a, merge_gap=3)
+    assert recs == [(0, "a", 0, 3), (0, "a", 0, 5), (0, "a", 0, 12)]
+    kept = [(x.label, x.start_frame, x.end_frame) for x in settled(
+        [_label(model, *r) for r in recs])]
+    assert kept == [("a", 0, 12 * model.lam)]
+
+
+def _label(model, index, label, start, end):
+    from streamer.messages import ActionLabel
+    return ActionLabel(stamp_ns=0, unit_index=index, start_frame=start * model.lam, end_frame=end * model.lam,
+                       start_ns=0, end_ns=0, label=label, final=True, classes=tuple(CLASSES),
+                       posterior=np.zeros(len(CLASSES)), log_likelihood=np.zeros(len(CLASSES)))
 
 
 @pytest.mark.parametrize("decoder", ["units", "connected"])

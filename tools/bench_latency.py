@@ -46,6 +46,7 @@ from eval_live import run_live, truth_units
 from streamer.commands.demo import default_model, primitives_model, recognise_input
 from streamer.io.recording import RecordingReader
 from streamer.recognise.evaluation import assign
+from streamer.recognise.labels import settled_with
 
 SYNTH = ["--streams", "per-camera", "--marker-layout", "compact", "--jpeg-quality", "85", "--resolution", "640x480",
          "--fps", "30", "--noise", "4"]
@@ -116,7 +117,7 @@ def session(base: Path, seed: int, units: int, model: Path) -> dict:
     lat[STAGES[0]] = np.array([(m.publish_time - m.log_time) / 1e6 for m in RecordingReader(out)
                                if m.topic == STAGES[0]]) if out.is_file() else np.zeros(0)
     frames = {r.frame_index: r.stamp_ns for _, _, r in live.got.get("pose/joints", [])}
-    finals = [(h["sent_ns"], r) for _, h, r in live.got.get("recognise/labels", []) if r.final]
+    finals = settled_with((h["sent_ns"], r) for _, h, r in live.got.get("recognise/labels", []))
     flab = [(r.start_frame, r.end_frame, r.label) for _, r in finals]
     final_lat = [(finals[k][0] - frames[e - 1]) / 1e9 for (s, e, _), k in zip(truth, assign(truth, flab).tolist())
                  if k >= 0 and e - 1 in frames]

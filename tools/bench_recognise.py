@@ -83,6 +83,7 @@ def bench_forward(model, T: int, reps: int) -> tuple[float, float]:
 
 
 def bench_latency(model, sessions: int, units: int, seed: int) -> tuple[np.ndarray, float]:
+    from streamer.recognise.labels import settled_with
     from streamer.recognise.recognizer import Recognizer
     from streamer.segment.segmenter import BodySegmenter
     from streamer.synth.motion import generate_session, random_performer, random_script
@@ -96,10 +97,11 @@ def bench_latency(model, sessions: int, units: int, seed: int) -> tuple[np.ndarr
         finals = []
         for t in range(m.n_frames):
             for sg in bs.update(t, int(t * per), J[t]):
-                finals += [(lab, t) for lab in rec.update(sg) if lab.final]
+                finals += [(t, lab) for lab in rec.update(sg)]
         end = m.n_frames
-        finals += [(lab, end) for sg in bs.flush() for lab in rec.update(sg) if lab.final]
-        finals += [(lab, end) for lab in rec.flush() if lab.final]
+        finals += [(end, lab) for sg in bs.flush() for lab in rec.update(sg)]
+        finals += [(end, lab) for lab in rec.flush()]
+        finals = [(lab, t) for t, lab in settled_with(finals)]
         for a, e, name in m.units:
             ov = [(min(e, lab.end_frame) - max(a, lab.start_frame), lab, t) for lab, t in finals]
             best = max(ov, key=lambda x: x[0], default=None)

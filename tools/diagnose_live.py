@@ -38,6 +38,7 @@ from streamer.config import load_pipeline
 from streamer.io.recording import RecordingReader
 from streamer.messages import Joints3D
 from streamer.recognise.evaluation import match_units
+from streamer.recognise.labels import settled
 from streamer.runtime.inline import InlineGraph
 from streamer.runtime.plan import validate
 from streamer.skeleton import JOINT_NAMES, N_JOINTS
@@ -109,7 +110,7 @@ def label(records: list[Joints3D], cfg: Path) -> list[tuple[int, int, str]]:
         for r in records:
             outs += g.feed("pose/joints", r)
         outs += g.flush()
-    return [(r.start_frame, r.end_frame, r.label) for t, r in outs if t == "recognise/labels" and r.final]
+    return [(r.start_frame, r.end_frame, r.label) for r in settled(r for t, r in outs if t == "recognise/labels")]
 
 
 def truth_records(tj: dict, sigma_m: float = 0.0, rng=None) -> list[Joints3D]:

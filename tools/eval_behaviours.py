@@ -53,6 +53,7 @@ from streamer.behaviours.timeline import Timeline, Unit, unit_of
 from streamer.commands.demo import default_model, primitives_model, recognise_input
 from streamer.io.recording import RecordingWriter
 from streamer.messages import Joints3D, TruthUnit
+from streamer.recognise.labels import settled_with
 from streamer.recognise.model import load_model
 from streamer.recognise.training import recording_labels
 from streamer.synth.motion import corrupt, generate_session, random_performer
@@ -173,7 +174,7 @@ def live_session(base: Path, seed: int, clip, occ, model_path: Path, bfile: Path
                                  recognise_input=recognise_input(model_path, "pose/joints"), behaviours=bfile))
     live = run_live(cfg, timeout_s=120, log_path=base / f"live{seed}.log", topics=TOPICS)
     labels = live.got.get("recognise/labels", [])
-    unit_final = {r.unit_index: t for t, _, r in labels if r.final}
+    unit_final = {r.unit_index: t for t, r in settled_with((t, r) for t, _, r in labels)}
     beh = [(t, r) for t, _, r in live.got.get("behaviours/behaviours", [])]
     finals = [(t, r) for t, r in beh if r.final]
     pred = [(r.start_frame, r.end_frame, r.name) for _, r in finals]

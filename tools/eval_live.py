@@ -66,6 +66,7 @@ import numpy as np
 from streamer.commands.demo import default_model, write_config
 from streamer.io.recording import RecordingReader
 from streamer.recognise.evaluation import format_summary, match_units
+from streamer.recognise.labels import add_final_label, settled_with
 from streamer.runtime.subscribe import Subscription
 
 TOPICS = ["recognise/labels", "camera/units", "pose/joints", "segment/segments", "camera/heartbeat",
@@ -99,7 +100,8 @@ class LiveRun:
         return [r for _, _, r in self.got.get(topic, [])]
 
     def finals(self):
-        return [(t, r) for t, _, r in self.got.get("recognise/labels", []) if r.final]
+        """(arrival ns of its first final record, label) per unit, revisions applied."""
+        return settled_with((t, r) for t, _, r in self.got.get("recognise/labels", []))
 
     def last_stats(self, node: str) -> dict[str, int]:
         hb = self.records(f"{node}/heartbeat")
@@ -194,7 +196,11 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
         joints, labs = live.got.get("pose/joints", []), live.got.get("recognise/labels", [])
         if joints and labs:   # last frame leaves the camera → last label (flushed at end of stream) arrives
             lag["eos_s"] = (labs[-1][0] - base - max(r.stamp_ns for _, _, r in joints) / speed) / 1e9
-    off = [(d["start_frame"], d["end_frame"], d["label"]) for d in offline if d["final"]]
+    offd, last = [], {}        # the offline final labels, revisions applied (streamer.recognise.labels)
+    for d in offline:
+        if d.get("final") and d.get("type") == "ActionLabel":
+            add_final_label(offd, last, "", d)
+    off = [(d["start_frame"], d["end_frame"], d["label"]) for d in offd]
     osc = match_units(truth, off)
     pose = live.last_stats("pose")
     m = SUMMARY_RE.search(live.out)
@@ -204,6 +210,7 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
             "coverage": _coverage(truth, flab), "provisional": len(prov), "prov_before_final": prov_ok,
             "units_with_prov": units_with_prov, "latency_s": lat, "lag_ms": lag,
             "offline_accuracy": osc.accuracy, "offline_correct": osc.correct, "same_as_offline": flab == off,
+            "offline_labels": off,
             "agree": sum(a == b for a, b in zip(sc.pred, osc.pred)), "offline_finals": len(off),
             "pose_recv": pose.get("recv_frames", 0), "pose_dropped": pose.get("dropped_frames", 0) + pose.get("dropped_stale_frames", 0),
             "replayed": live.last_stats("camera").get("sent_frames", 0), "rc": live.rc,

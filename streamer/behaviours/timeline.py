@@ -76,6 +76,18 @@ def _unit_from(d: dict) -> Unit:
                 start_ns=int(d["start_ns"]), end_ns=int(d["end_ns"]))
 
 
+def _settled(units: list[Unit]) -> list[Unit]:
+    """Revisions applied (:mod:`streamer.recognise.labels`): a final ActionLabel with the
+    ``unit_index`` of the one before it moves that unit's end instead of adding a unit."""
+    out: list[Unit] = []
+    for u in units:
+        if out and u.index >= 0 and u.index == out[-1].index:
+            out[-1] = dataclasses.replace(out[-1], end_s=u.end_s, end_frame=u.end_frame, end_ns=u.end_ns)
+        else:
+            out.append(u)
+    return out
+
+
 def _pick_topic(path: str, by_type: dict[str, list[str]], topic: str | None) -> str:
     """The topic to read: ``topic`` if given, else the one ActionLabel topic, else truth units."""
     every = sorted(t for ts in by_type.values() for t in ts)
@@ -105,7 +117,7 @@ def _from_recording(path: str, topic: str | None) -> tuple[list[Unit], str]:
     chosen = _pick_topic(path, by_type, topic)
     units = [_unit_from(m.record.to_dict()) for m in RecordingReader(path, topics={chosen})
              if m.topic == chosen and getattr(m.record, "final", True)]
-    return units, chosen
+    return _settled(units), chosen
 
 
 def _from_jsonl(path: str, topic: str | None) -> tuple[list[Unit], str]:
@@ -132,7 +144,7 @@ def _from_jsonl(path: str, topic: str | None) -> tuple[list[Unit], str]:
         units = [_unit_from(d) for d in rows if d.get("topic", "") == chosen and d.get("final", True)]
     except (KeyError, TypeError, ValueError) as e:
         raise SchemaError(f"{path}: a {chosen} line lacks a field or has a bad value ({e})") from None
-    return units, chosen
+    return _settled(units), chosen
 
 
 def _from_clip(path: str) -> list[Unit]:

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from streamer.errors import SchemaError
+from streamer.recognise.labels import add_final_label
 from streamer.skeleton import LIMB_NAMES, N_JOINTS
 
 log = logging.getLogger(__name__)
@@ -107,6 +108,7 @@ class RecordCollector:
         self.joints_topic = joints_topic
         self.by_topic: dict[str, list[dict]] = {}
         self.kind: dict[str, str] = {}
+        self.last_label: dict[str, int] = {}      # topic → its last final label in raw.labels
 
     def add(self, topic: str, r) -> None:
         t = r.TYPE
@@ -115,9 +117,10 @@ class RecordCollector:
                  "valid": getattr(r, "valid", None)}
             self.by_topic.setdefault(topic, []).append(d)
             self.kind[topic] = t
-        elif t in ("ActionLabel", "BehaviourLabel"):          # final labels only
-            if r.final:
-                (self.raw.labels if t == "ActionLabel" else self.raw.behaviours).append(r.to_dict())
+        elif t == "ActionLabel" and r.final:
+            add_final_label(self.raw.labels, self.last_label, topic, r.to_dict())
+        elif t == "BehaviourLabel" and r.final:
+            self.raw.behaviours.append(r.to_dict())
         elif t == "LimbSegment":
             self.raw.segments.append(r.to_dict())
         elif t == "TruthUnit":
@@ -150,7 +153,7 @@ def _from_mcap(path: str, joints_topic: str | None) -> _Raw:
 
 
 def _from_jsonl(path: str) -> _Raw:
-    raw = _Raw(path)
+    raw, last = _Raw(path), {}
     try:
         lines = Path(path).read_text().splitlines()
     except OSError as e:
@@ -164,9 +167,10 @@ def _from_jsonl(path: str) -> _Raw:
         except (ValueError, AttributeError):
             raise SchemaError(f"{path} line {n}: not a JSON record",
                               "pass the output of `streamer label --out FILE.jsonl`") from None
-        if t in ("ActionLabel", "BehaviourLabel"):
-            if d.get("final"):
-                (raw.labels if t == "ActionLabel" else raw.behaviours).append(d)
+        if t == "ActionLabel" and d.get("final"):
+            add_final_label(raw.labels, last, d.get("topic", ""), d)
+        elif t == "BehaviourLabel" and d.get("final"):
+            raw.behaviours.append(d)
         elif t == "LimbSegment":
             raw.segments.append(d)
         elif t == "TruthUnit":
@@ -264,15 +268,11 @@ def load_session(sources: list[str], joints_topic: str | None = None) -> Session
             raise SchemaError(f"export source {src!r} not found", "pass a .mcap recording, a .jsonl label output "
                               "or a .npz clip")
         suffix = p.suffix.lower()
-        if suffix == ".npz":
-            raws.append(_from_clip(src))
-        elif suffix == ".jsonl":
-            raws.append(_from_jsonl(src))
-        elif suffix == ".mcap":
-            raws.append(_from_mcap(src, joints_topic))
-        else:
+        read = {".npz": _from_clip, ".jsonl": _from_jsonl, ".mcap": lambda s: _from_mcap(s, joints_topic)}.get(suffix)
+        if read is None:
             raise SchemaError(f"export source {src!r}: unknown kind {suffix or '(no suffix)'}",
                               "pass a .mcap recording, a .jsonl label output or a .npz clip")
+        raws.append(read(src))
     return _merge(raws, sources[0])
 
 

@@ -19,6 +19,7 @@ path enters the last state of its class (its end_frame is then the decision fram
 from __future__ import annotations
 
 from collections import Counter, deque
+from dataclasses import replace
 
 import numpy as np
 
@@ -49,6 +50,7 @@ class UnitLabels:
         self.ref = (0, 0)          # (frame, ns) of the latest segment end
         self.stamp = 0
         self.finalised = False      # the open unit's final label was already published
+        self.last_label: ActionLabel | None = None   # the last final label (revised when its unit closes)
 
     def forward_state(self):
         """The per-unit forward scorer (``update(obs) -> (C,) log-likelihoods``, ``reset()``,
@@ -61,10 +63,23 @@ class UnitLabels:
         return int(ns0 + (frame - f0) * 1e9 / self.model.fps)
 
     def label(self, start: int, end: int, label: str, final: bool, ll: np.ndarray) -> ActionLabel:
-        return ActionLabel(stamp_ns=int(self.stamp), unit_index=self.unit_index, start_frame=int(start),
-                           end_frame=int(end), start_ns=self.ns(start), end_ns=self.ns(end), label=label,
-                           final=final, classes=self.classes, posterior=softmax(ll),
-                           log_likelihood=np.asarray(ll, np.float64).copy())
+        lab = ActionLabel(stamp_ns=int(self.stamp), unit_index=self.unit_index, start_frame=int(start),
+                          end_frame=int(end), start_ns=self.ns(start), end_ns=self.ns(end), label=label,
+                          final=final, classes=self.classes, posterior=softmax(ll),
+                          log_likelihood=np.asarray(ll, np.float64).copy())
+        if final:
+            self.last_label = lab
+        return lab
+
+    def revise(self, end: int) -> list[ActionLabel]:
+        """The last final label again with its unit's end ``end`` (``revise_end``), if that is
+        later than the end it was published with (counted ``revised_labels``)."""
+        last = self.last_label
+        if not self.p.revise_end or last is None or end <= last.end_frame:
+            return []
+        self.last_label = replace(last, stamp_ns=int(self.stamp), end_frame=int(end), end_ns=self.ns(end))
+        self.stats["revised_labels"] += 1
+        return [self.last_label]
 
     def unit_class(self, ll: np.ndarray) -> str:
         return self.classes[int(np.argmax(ll))]
@@ -72,11 +87,11 @@ class UnitLabels:
     def close(self, end: int) -> list[ActionLabel]:
         """Close the open unit at frame ``end``: its final label unless already published or
         shorter than ``min_obs`` observations (counted ``short_units``)."""
-        if self.finalised:
+        if self.finalised:             # published early (or a resumed unit): its end now
             self.finalised = False
             self.fs.reset()
             self.unit_start = None
-            return []
+            return self.revise(end)
         if self.unit_start is None or self.fs.t < self.min_obs:
             if self.unit_start is not None and self.fs.t > 0:
                 self.stats["short_units"] += 1

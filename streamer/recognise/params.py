@@ -30,6 +30,10 @@ class DecoderParams:
     last, starting at most this many observations after that unit's last decided step (the same
     action resumed after a pause or a slip into the background), goes on as that unit: no new
     label (0 = off; `streamer train --merge-gap N`).
+    revise_end: a final label published before its unit ended (``early_final``, or a unit
+    resumed within ``merge_gap``) is published again, once its unit closes, with the same
+    ``unit_index``, class, start and scores and the unit's end (a revision: the later record
+    replaces the earlier one's extent; :func:`streamer.recognise.labels.settled`).
     """
 
     decoder: str = "connected"
@@ -42,6 +46,7 @@ class DecoderParams:
     min_obs: int = 4
     repeats_one_unit: bool = False
     merge_gap: int = 0
+    revise_end: bool = True
 
     def __post_init__(self) -> None:
         if self.decoder not in DECODERS:
@@ -50,7 +55,7 @@ class DecoderParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 10_000:
                 raise ConfigError(f"decoder param {name} = {v!r}", "use an integer in 0…10000")
-        for name in ("early_final", "rest_final", "repeats_one_unit"):
+        for name in ("early_final", "rest_final", "repeats_one_unit", "revise_end"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"decoder param {name} = {getattr(self, name)!r}", "use true or false")
         if not isinstance(self.switch_penalty, int | float) or not -1e6 <= self.switch_penalty <= 1e6:

@@ -17,6 +17,7 @@ from streamer.errors import SchemaError
 from streamer.io.clips import Clip, clip_units, resample
 from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.hmm_train import TrainParams, fit
+from streamer.recognise.labels import settled
 from streamer.recognise.model import Model
 from streamer.recognise.params import DecoderParams
 from streamer.recognise.primitives import PrimitiveModel
@@ -124,7 +125,7 @@ def recognise_labels(model: Model, segments: list[LimbSegment], decoder: str | N
                      primitives=None, **kw) -> list[ActionLabel]:
     """Final ActionLabels of a segment stream replayed in order (``decoder`` and ``kw``:
     :class:`~streamer.recognise.params.DecoderParams` overrides; ``stamp_ns`` of a label: the
-    stamp of the segment whose arrival decided it)."""
+    stamp of the segment whose arrival decided it; revisions applied: :func:`~streamer.recognise.labels.settled`)."""
     rec = Recognizer(model, provisional=False, decoder=decoder, **kw)
     if primitives is not None:
         rec.model = dataclasses.replace(model, primitives=primitives)
@@ -132,7 +133,7 @@ def recognise_labels(model: Model, segments: list[LimbSegment], decoder: str | N
     for s in segments:
         out += rec.update(s)
     out += rec.flush()
-    return [l for l in out if l.final]
+    return settled(out)
 
 
 def recording_labels(model, joints: np.ndarray, fps: float) -> list[ActionLabel]:

@@ -44,6 +44,7 @@ from streamer.recognise.frames.kernels import forward_loglik
 from streamer.recognise.frames.kernels import warm_up as kernels_warm_up
 from streamer.recognise.frames.model import FramesModel
 from streamer.recognise.grammar import predecessors, viterbi_step_sparse
+from streamer.recognise.labels import settled
 from streamer.recognise.params import DecoderParams
 from streamer.skeleton import mirrored
 
@@ -174,13 +175,14 @@ class FramesRecognizer:
 def recognise_stream(model: FramesModel, joints: np.ndarray, decoder_overrides: dict | None = None,
                      provisional: bool = False) -> list[ActionLabel]:
     """Labels of a whole recording (T, 16, 3) at the model's fps, replayed frame by frame
-    (stamp = frame time); final labels only unless ``provisional``."""
+    (stamp = frame time): every record with ``provisional``, else the final labels with their
+    revisions applied (:func:`streamer.recognise.labels.settled`)."""
     rec = FramesRecognizer(model, provisional=provisional, **(decoder_overrides or {}))
     out: list[ActionLabel] = []
     for t, j in enumerate(joints):
         out += rec.update(j, t, int(t * 1e9 / model.fps))
     out += rec.flush()
-    return out if provisional else [lab for lab in out if lab.final]
+    return out if provisional else settled(out)
 
 
 def warm_up(model: FramesModel | None = None) -> None:

@@ -76,6 +76,13 @@
     for (const e of evs) {
       if (e.k === "reset") { S.labels = []; S.behs = []; S.segs.clear(); continue; }
       if (e.k === "label") {
+        const last = S.labels[S.labels.length - 1];
+        if (last && last.i === e.i) {            // a revision: the unit's end, once it closed
+          last.t1 = e.t1;
+          const f = S.finals[S.finals.length - 1];
+          if (f && f.i === e.i) f.t1 = e.t1;
+          continue;
+        }
         S.labels.push(e);
         S.finals.push({ i: e.i, label: e.label, t0: e.t0, t1: e.t1, p: e.p });
         if (S.finals.length > FINAL_LOG) S.finals.splice(0, S.finals.length - FINAL_LOG);

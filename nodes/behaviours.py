@@ -96,7 +96,8 @@ class Behaviours(Node):
         self._check(record.classes)
         unit = unit_of(record)
         if record.final:
-            if self.fin.add(record) == "revised":        # a unit's end (recognise.labels): seen already
+            if self.fin.add(record) == "revised":        # the unit's end (recognise.labels)
+                self.tracker.revise(unit)
                 return out
             return out + list(self._out(self.tracker.update(unit, record.stamp_ns)))
         if not self.p["provisional"]:

@@ -109,8 +109,9 @@ class Recognise(Node):
     def on_upstream_restart(self, name: str) -> None:
         # frame numbering restarts with the producer: close what we have, start afresh
         self._pending = list(self._out(self.rec.flush()))
+        index = self.rec.dec.unit_index
         self.rec.reset()
-        self._last_final = None
+        self.rec.dec.unit_index = index     # numbering goes on: an equal unit_index is a revision
         self.count("upstream_restart")
 
     def flush(self):

@@ -160,13 +160,24 @@ def test_node_in_process_equals_the_tracker(bfile, tmp_path):
     assert [(b.name, b.start_ns, b.end_ns) for b in out if b.final] == [(b.name, b.start_ns, b.end_ns) for b in ref if b.final]
 
 
-def test_node_ignores_revisions(bfile):
-    """A revision after every final label changes no behaviour and counts no unit twice."""
+def test_node_applies_revisions(bfile):
+    """Final labels published 5 frames into their 30-frame units and revised at the units' ends
+    give the behaviours of labels published at the ends (the gaps between units count from the
+    revised ends: the early ends leave 1.1 s gaps, over the file's max_gap_s); a revision counts
+    no unit twice. A final behaviour is published when its last unit's label is, so it ends
+    where that label did then (25 frames early here)."""
     outs = []
-    for labs in (labels(), revised(labels())):
+    early = []
+    for x in labels():
+        early.append(x.replace(end_frame=x.start_frame + 5, end_ns=x.start_ns + 5 * 33_333_333) if x.final else x)
+        if x.final:
+            early.append(x)                                            # the revision: the unit's end
+    for labs in (labels(), early):
         node = Behaviours("behaviours", {"behaviours": str(bfile)}, NodeContext.for_tests())
-        outs.append([(b.name, b.final, b.unit_indices.tolist()) for _, b in run_inline(node, [("labels", x) for x in labs])])
-    assert outs[0] == outs[1] and any(f for _, f, _ in outs[0])
+        outs.append([(b.name, b.final, b.unit_indices.tolist(), b.end_frame)
+                     for _, b in run_inline(node, [("labels", x) for x in labs])])
+    assert [x[:3] for x in outs[0]] == [x[:3] for x in outs[1]] and sum(f for _, f, _, _ in outs[0]) == 3
+    assert [x[3] - y[3] for x, y in zip(outs[0], outs[1]) if x[1]] == [25, 25, 25]
 
 
 def test_node_keeps_a_behaviour_through_one_wrong_label(bfile):

@@ -83,3 +83,11 @@ def test_recognise_node_counts_a_revised_unit_once(tmp_path):
     units = settled(out)
     assert node.stats["revised_labels"] > 0 and len(out) == len(units) + node.stats["revised_labels"]
     assert node.stats["final_labels"] == len(units) >= 4
+    # the producer restarts (frame numbers from 0 again) mid-stream: unit numbering goes on
+    half = feed[: len(feed) // 2]
+    node.open()
+    out = [r for name, rec in half for _, r in node.on_input(name, rec)]
+    node.on_upstream_restart("joints")
+    out += [r for name, rec in half for _, r in node.on_input(name, rec)] + [r for _, r in node.flush()]
+    first = [r.unit_index for r in settled(out)]
+    assert first == sorted(set(first)) and len(first) >= 4 and node.stats["upstream_restart"] == 1

@@ -189,10 +189,13 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
         if stamps and matched:   # latency = (label's last frame − unit's last frame) + decision delay
             idx = np.array(sorted(stamps))
             pub = lambda f: base + stamps[int(idx[np.abs(idx - f).argmin()])] / speed  # noqa: E731
-            lag["label_end_minus_truth_end_s"] = float(np.median(
-                [(pub(fin[k][1].end_frame - 1) - pub(e - 1)) / 1e9 for s, e, k in matched]))
-            lag["decision_delay_s"] = float(np.median(
-                [(fin[k][0] - pub(fin[k][1].end_frame - 1)) / 1e9 for s, e, k in matched]))
+            first_end = {}     # the end a unit's first final record had (its revisions move it later)
+            for _, _, r in labels:
+                if r.final:
+                    first_end.setdefault(r.unit_index, r.end_frame)
+            ends = [(first_end[fin[k][1].unit_index], e, k) for s, e, k in matched]
+            lag["label_end_minus_truth_end_s"] = float(np.median([(pub(f - 1) - pub(e - 1)) / 1e9 for f, e, k in ends]))
+            lag["decision_delay_s"] = float(np.median([(fin[k][0] - pub(f - 1)) / 1e9 for f, e, k in ends]))
         joints, labs = live.got.get("pose/joints", []), live.got.get("recognise/labels", [])
         if joints and labs:   # last frame leaves the camera → last label (flushed at end of stream) arrives
             lag["eos_s"] = (labs[-1][0] - base - max(r.stamp_ns for _, _, r in joints) / speed) / 1e9
@@ -251,7 +254,7 @@ def report_line(i: int, seed: int, a: dict) -> str:
     lag = a["lag_ms"]
     lags = " ".join(f"{k} {v[0]:.0f}/{v[1]:.0f}/{v[2]:.0f} ms (drift {v[3]:+.0f})" for k, v in lag.items()
                     if isinstance(v, tuple) and k != "stale_stamps")
-    split = (f" = label end − truth end {lag.get('label_end_minus_truth_end_s', float('nan')):+.2f} s + decision "
+    split = (f" = first final's end − truth end {lag.get('label_end_minus_truth_end_s', float('nan')):+.2f} s + decision "
              f"delay after the label's last frame {lag.get('decision_delay_s', float('nan')):.2f} s (medians)")
     return (f"session {i} seed {seed}: {a['units']} units, live acc {a['accuracy']:.3f} ({a['correct']}/"
             f"{a['units']}, F1@0.5 {a['score'].f1_score(0.5):.3f}, {a['finals']} finals, {a['insertions']} "

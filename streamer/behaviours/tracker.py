@@ -100,9 +100,7 @@ class BehaviourTracker:
         t = self.t
         self.stamp_ns = stamp_ns
         if self._repeat(unit):                    # the same label again: the previous unit goes on
-            prev = self.units[t - 1]
-            self.units[t - 1] = dataclasses.replace(prev, end_s=max(prev.end_s, unit.end_s), end_ns=max(prev.end_ns, unit.end_ns),
-                                                    end_frame=max(prev.end_frame, unit.end_frame))
+            self.revise(unit)
             self.stats["merged_repeats"] += 1
             return self._provisional(self.alpha, self.paths, stamp_ns)
         self.units[t] = unit
@@ -118,6 +116,15 @@ class BehaviourTracker:
         out = self._decide(stamp_ns, end=False)
         self._trim()
         return out + self._provisional(self.alpha, self.paths, stamp_ns)
+
+    def revise(self, unit: Unit) -> None:
+        """The last unit goes on to ``unit``'s end (a repeat, or a revision of its final label:
+        :mod:`streamer.recognise.labels`); later gaps are measured from there."""
+        prev = self.units.get(self.t - 1)
+        if prev is not None:
+            self.units[self.t - 1] = dataclasses.replace(
+                prev, end_s=max(prev.end_s, unit.end_s), end_ns=max(prev.end_ns, unit.end_ns),
+                end_frame=max(prev.end_frame, unit.end_frame))
 
     def provisional(self, unit: Unit, stamp_ns: int) -> list[BehaviourLabel]:
         """The growing unit's provisional label: a tentative step, not kept."""

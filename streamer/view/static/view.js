@@ -76,11 +76,11 @@
     for (const e of evs) {
       if (e.k === "reset") { S.labels = []; S.behs = []; S.segs.clear(); continue; }
       if (e.k === "label") {
-        const last = S.labels[S.labels.length - 1];
-        if (last && last.i === e.i) {            // a revision: the unit's end, once it closed
-          last.t1 = e.t1;
-          const f = S.finals[S.finals.length - 1];
-          if (f && f.i === e.i) f.t1 = e.t1;
+        const f = S.finals[S.finals.length - 1];
+        if (f && f.i === e.i) {                  // a revision: the unit's end, once it closed
+          f.t1 = e.t1;
+          const last = S.labels[S.labels.length - 1];
+          if (last && last.i === e.i) last.t1 = e.t1;
           continue;
         }
         S.labels.push(e);

@@ -3,7 +3,8 @@
 Each final action label advances the behaviour HMM of :mod:`streamer.behaviours.tracker` by one
 forward step over the label's posterior; provisional labels of the growing unit give tentative
 steps. Published: a provisional BehaviourLabel while a prefix of a behaviour is under way (with
-its probability), the final one when a behaviour completes (with the units that made it)::
+its probability), the final one when a behaviour completes (with the units that made it; again,
+the same ``occurrence``, when the revision of its last unit's label gives that unit's end)::
 
     [[nodes]]
     id = "behaviours"
@@ -46,15 +47,11 @@ class Behaviours(Node):
         "behaviours": Param(str, None, "behaviour file (TOML; see streamer/behaviours/sets.py)", required=True, path=True),
         "model": Param(str, None, "recognition model whose classes the file must use (checked at start)", path=True),
         "provisional": Param(bool, True, "publish provisional BehaviourLabels while a behaviour is under way"),
-        "p_final": Param(float, _D.p_final, "smoothed probability a completion needs to be published final",
-                         min=0.0, max=1.0),
-        "p_provisional": Param(float, _D.p_provisional, "probability a behaviour under way needs to be published",
-                               min=0.0, max=1.0),
-        "substitution": Param(float, _D.substitution, "chance a behaviour's unit is something else anyway",
-                              min=0.0, max=1.0),
+        "p_final": Param(float, _D.p_final, "smoothed probability a completion needs to be published final", min=0.0, max=1.0),
+        "p_provisional": Param(float, _D.p_provisional, "probability a behaviour under way needs to be published", min=0.0, max=1.0),
+        "substitution": Param(float, _D.substitution, "chance a behaviour's unit is something else anyway", min=0.0, max=1.0),
         "insertion": Param(float, _D.insertion, "chance of an extra unit inside a behaviour", min=0.0, max=1.0),
-        "max_insertions": Param(int, _D.max_insertions, "extra units tolerated in a row inside a behaviour",
-                                min=0, max=100),
+        "max_insertions": Param(int, _D.max_insertions, "extra units tolerated in a row inside a behaviour", min=0, max=100),
         "merge_repeats": Param(bool, None, "a unit with the previous unit's label extends it (default: as the "
                                "file was mined, [mining] merge_repeats; else false)"),
     }
@@ -72,7 +69,7 @@ class Behaviours(Node):
                                                       "max_insertions")}, merge_repeats=merge)
         self.tracker = BehaviourTracker(self.bset, tp, stats=self.ctx.stats)
         self._checked: tuple[str, ...] | None = None
-        self.fin = Finals()
+        self.fin, self._ended = Finals(), []    # final action labels; final behaviours ended at the last one
 
     def _check(self, classes: tuple[str, ...]) -> None:
         if classes == self._checked:
@@ -98,11 +95,19 @@ class Behaviours(Node):
         if record.final:
             if self.fin.add(record) == "revised":        # the unit's end (recognise.labels)
                 self.tracker.revise(unit)
-                return out
-            return out + list(self._out(self.tracker.update(unit, record.stamp_ns)))
-        if not self.p["provisional"]:
-            return out
-        return out + list(self._out(self.tracker.provisional(unit, record.stamp_ns)))
+                return out + list(self._revise(record))
+            new = list(self._out(self.tracker.update(unit, record.stamp_ns)))
+            self._ended = [b for _, b in new if b.final and b.unit_indices[-1:].tolist() == [record.unit_index]]
+            return out + new
+        return out + (list(self._out(self.tracker.provisional(unit, record.stamp_ns))) if self.p["provisional"] else [])
+
+    def _revise(self, lab: ActionLabel):
+        """Final behaviours that ended with the unit ``lab`` revises: again, with its end."""
+        for k, b in enumerate(self._ended):
+            if lab.end_ns > b.end_ns:
+                self._ended[k] = b.replace(stamp_ns=lab.stamp_ns, end_frame=lab.end_frame, end_ns=lab.end_ns)
+                self.count("revised_behaviours")
+                yield "behaviours", self._ended[k]
 
     def on_upstream_restart(self, name: str) -> None:
         self._pending = list(self._out(self.tracker.flush()))   # unit numbering restarts: start afresh
@@ -111,6 +116,5 @@ class Behaviours(Node):
         self.count("upstream_restart")
 
     def flush(self):
-        out = getattr(self, "_pending", [])
-        self._pending = []
+        out, self._pending = getattr(self, "_pending", []), []
         return out + list(self._out(self.tracker.flush()))

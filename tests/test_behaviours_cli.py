@@ -18,6 +18,7 @@ from streamer.errors import ConfigError, SchemaError
 from streamer.io.clips import Clip, save_clip
 from streamer.io.recording import RecordingWriter, read_all
 from streamer.messages import ActionLabel, TruthUnit
+from streamer.recognise.labels import settled
 from streamer.runtime.node import NodeContext, run_inline
 from streamer.synth.motion import check_script
 from streamer.synth.planted import DEFAULT_PLANTS, STRUCTURAL, parse_plants, planted_script
@@ -164,8 +165,8 @@ def test_node_applies_revisions(bfile):
     """Final labels published 5 frames into their 30-frame units and revised at the units' ends
     give the behaviours of labels published at the ends (the gaps between units count from the
     revised ends: the early ends leave 1.1 s gaps, over the file's max_gap_s); a revision counts
-    no unit twice. A final behaviour is published when its last unit's label is, so it ends
-    where that label did then (25 frames early here)."""
+    no unit twice. A final behaviour is published when its last unit's first label is, with
+    that label's end (25 frames early here), and revised with the unit's end."""
     outs = []
     early = []
     for x in labels():
@@ -174,10 +175,14 @@ def test_node_applies_revisions(bfile):
             early.append(x)                                            # the revision: the unit's end
     for labs in (labels(), early):
         node = Behaviours("behaviours", {"behaviours": str(bfile)}, NodeContext.for_tests())
-        outs.append([(b.name, b.final, b.unit_indices.tolist(), b.end_frame)
-                     for _, b in run_inline(node, [("labels", x) for x in labs])])
-    assert [x[:3] for x in outs[0]] == [x[:3] for x in outs[1]] and sum(f for _, f, _, _ in outs[0]) == 3
-    assert [x[3] - y[3] for x, y in zip(outs[0], outs[1]) if x[1]] == [25, 25, 25]
+        outs.append([b for _, b in run_inline(node, [("labels", x) for x in labs])])
+        assert node.stats["revised_behaviours"] == 3 * (labs is early)
+    plain, rev = ([(b.name, b.final, b.unit_indices.tolist(), b.end_frame) for b in o] for o in outs)
+    assert [x for x in plain if not x[1]] == [x for x in rev if not x[1]]            # provisional ones
+    first = [x for x in rev if x[1]][::2]
+    assert [x[:3] for x in first] == [x[:3] for x in plain if x[1]] and len(first) == 3
+    assert [x[3] for x in plain if x[1]] == [x[3] + 25 for x in first]                # then revised:
+    assert [(b.name, b.end_frame) for b in settled(outs[1])] == [(x[0], x[3]) for x in plain if x[1]]
 
 
 def test_node_keeps_a_behaviour_through_one_wrong_label(bfile):

@@ -91,3 +91,30 @@ def test_recognise_node_counts_a_revised_unit_once(tmp_path):
     out += [r for name, rec in half for _, r in node.on_input(name, rec)] + [r for _, r in node.flush()]
     first = [r.unit_index for r in settled(out)]
     assert first == sorted(set(first)) and len(first) >= 4 and node.stats["upstream_restart"] == 1
+
+
+def test_behaviour_revisions_export_and_settle(tmp_path):
+    """A final BehaviourLabel and its revision (the same occurrence): one behaviour unit with the
+    later end, in the export session (recording and JSON lines) and through settled()."""
+    import json
+
+    from streamer.codec import to_jsonable
+    from streamer.export import load_session
+    from streamer.io.recording import RecordingWriter
+    from streamer.messages import BehaviourLabel
+
+    def beh(occ, end):
+        return BehaviourLabel(stamp_ns=end, occurrence=occ, name="combo", final=True, probability=0.9, matched=2,
+                              length=2, start_frame=0, end_frame=end, start_ns=0, end_ns=end * 33_333_333,
+                              units=("walk", "wave"), behaviours=("combo",), unit_indices=np.array([0, 1]),
+                              posterior=np.array([0.9]))
+    recs = [beh(0, 30), beh(0, 45), beh(1, 60), beh(1, 61), beh(2, 90)]
+    assert [(b.occurrence, b.end_frame) for b in settled(recs)] == [(0, 45), (1, 61), (2, 90)]
+    with RecordingWriter(tmp_path / "b.mcap") as w:
+        for b in recs:
+            w.write("behaviours/behaviours", b)
+    (tmp_path / "b.jsonl").write_text("".join(json.dumps({"topic": "behaviours/behaviours", **to_jsonable(b)}) + "\n"
+                                              for b in recs))
+    for src in ("b.mcap", "b.jsonl"):
+        got = load_session([str(tmp_path / src)]).level("behaviour_unit")
+        assert [(i.index, i.end_frame) for i in got] == [(0, 45), (1, 61), (2, 90)], src

@@ -176,7 +176,7 @@ def live_session(base: Path, seed: int, clip, occ, model_path: Path, bfile: Path
     labels = live.got.get("recognise/labels", [])
     unit_final = {r.unit_index: t for t, r in settled_with((t, r) for t, _, r in labels)}
     beh = [(t, r) for t, _, r in live.got.get("behaviours/behaviours", [])]
-    finals = [(t, r) for t, r in beh if r.final]
+    finals = settled_with(beh)                              # a revision moves its occurrence's end
     pred = [(r.start_frame, r.end_frame, r.name) for _, r in finals]
     tp, fp, fn = f1_counts(occ, pred, 0.5)
     lat = []
@@ -188,7 +188,7 @@ def live_session(base: Path, seed: int, clip, occ, model_path: Path, bfile: Path
         if k >= 0 and ious[k] >= 0.5 and not hit[k] and len(r.unit_indices) and int(r.unit_indices[-1]) in unit_final:
             hit[k] = True
             lat.append((t - unit_final[int(r.unit_indices[-1])]) / 1e9)
-    return {"tp": tp, "fp": fp, "fn": fn, "latency": lat, "finals": len(finals), "provisional": len(beh) - len(finals),
+    return {"tp": tp, "fp": fp, "fn": fn, "latency": lat, "finals": len(finals), "provisional": sum(not r.final for _, r in beh),
             "unit_finals": len(unit_final), "rc": live.rc, "out": live.out,
             "stats": dict(live.records("behaviours/heartbeat")[-1].stats) if live.records("behaviours/heartbeat") else {}}
 

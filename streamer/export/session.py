@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from streamer.errors import SchemaError
-from streamer.recognise.labels import add_final_label
+from streamer.recognise.labels import KEY, add_final_label
 from streamer.skeleton import LIMB_NAMES, N_JOINTS
 
 log = logging.getLogger(__name__)
@@ -98,6 +98,9 @@ class _Raw:
     def intervals(self) -> list[dict]:
         return self.labels + self.segments + self.truth + self.behaviours
 
+    def finals(self, record_type: str) -> list[dict]:
+        return self.labels if record_type == "ActionLabel" else self.behaviours
+
 
 class RecordCollector:
     """Collects the records an export uses from ``(topic, record)`` pairs (a recording being
@@ -108,7 +111,7 @@ class RecordCollector:
         self.joints_topic = joints_topic
         self.by_topic: dict[str, list[dict]] = {}
         self.kind: dict[str, str] = {}
-        self.last_label: dict[str, int] = {}      # topic → its last final label in raw.labels
+        self.last_label: dict = {}      # (record type, topic) → its last final label's index
 
     def add(self, topic: str, r) -> None:
         t = r.TYPE
@@ -117,10 +120,8 @@ class RecordCollector:
                  "valid": getattr(r, "valid", None)}
             self.by_topic.setdefault(topic, []).append(d)
             self.kind[topic] = t
-        elif t == "ActionLabel" and r.final:
-            add_final_label(self.raw.labels, self.last_label, topic, r.to_dict())
-        elif t == "BehaviourLabel" and r.final:
-            self.raw.behaviours.append(r.to_dict())
+        elif t in KEY and r.final:                  # final labels, revisions applied
+            add_final_label(self.raw.finals(t), self.last_label, (t, topic), r.to_dict(), KEY[t])
         elif t == "LimbSegment":
             self.raw.segments.append(r.to_dict())
         elif t == "TruthUnit":
@@ -167,10 +168,8 @@ def _from_jsonl(path: str) -> _Raw:
         except (ValueError, AttributeError):
             raise SchemaError(f"{path} line {n}: not a JSON record",
                               "pass the output of `streamer label --out FILE.jsonl`") from None
-        if t == "ActionLabel" and d.get("final"):
-            add_final_label(raw.labels, last, d.get("topic", ""), d)
-        elif t == "BehaviourLabel" and d.get("final"):
-            raw.behaviours.append(d)
+        if t in KEY and d.get("final"):
+            add_final_label(raw.finals(t), last, (t, d.get("topic", "")), d, KEY[t])
         elif t == "LimbSegment":
             raw.segments.append(d)
         elif t == "TruthUnit":

@@ -9,15 +9,20 @@ of its stream (units are sequential), so a subscriber tells the two apart by ``u
 
     a final label whose ``unit_index`` equals the previous final label's is its revision.
 
-:func:`settled` applies that rule to a list (:func:`settled_with` to timed pairs, :func:`add_final_label`
-to records as dicts, e.g. JSON lines); :class:`Finals` to a stream, one record at a time.
+A final BehaviourLabel completed at a unit whose label is then revised is revised the same way
+(the behaviours node), with its ``occurrence`` as the key. :func:`settled` applies the rule to
+a list (:func:`settled_with` to timed pairs, :func:`add_final_label` to records as dicts, e.g.
+JSON lines); :class:`Finals` to a stream, one record at a time.
 """
 from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import replace
 
-from streamer.messages import ActionLabel
+from streamer.messages import ActionLabel, BehaviourLabel
+
+#: the field that names a record's unit: a final record with the previous final's value revises it
+KEY = {"ActionLabel": "unit_index", "BehaviourLabel": "occurrence"}
 
 
 def settled(labels: Iterable[ActionLabel]) -> list[ActionLabel]:
@@ -50,12 +55,12 @@ def settled_with(pairs: Iterable[tuple[object, ActionLabel]]) -> list[tuple[obje
     return list(zip(f.times, f.labels))
 
 
-def add_final_label(labels: list[dict], last: dict[str, int], topic: str, d: dict) -> None:
-    """Append final ActionLabel ``d`` (a dict) to ``labels``, or, when it revises the last final
-    label of ``topic`` (the same ``unit_index``: :mod:`streamer.recognise.labels`), move that
-    label's end. ``last``: topic → index of its last final label in ``labels``."""
+def add_final_label(labels: list[dict], last: dict, topic, d: dict, key: str = "unit_index") -> None:
+    """Append a final label ``d`` (a dict; ``key``: its :data:`KEY`) to ``labels``, or, when it
+    revises the last final label of ``topic`` (the same ``key`` value), move that label's end.
+    ``last``: topic (any key) → index of its last final label in ``labels``."""
     k = last.get(topic)
-    if k is not None and labels[k].get("unit_index") == d.get("unit_index"):
+    if k is not None and labels[k].get(key) == d.get(key):
         labels[k].update(end_frame=d["end_frame"], end_ns=d["end_ns"])
     else:
         last[topic] = len(labels)
@@ -63,10 +68,11 @@ def add_final_label(labels: list[dict], last: dict[str, int], topic: str, d: dic
 
 
 class Finals:
-    """The settled final labels of a stream, updated one record at a time."""
+    """The settled final labels of a stream (ActionLabels, or BehaviourLabels: their revisions
+    share ``occurrence``), updated one record at a time."""
 
     def __init__(self) -> None:
-        self.labels: list[ActionLabel] = []
+        self.labels: list = []
         self.times: list = []           # the time given with each one's first final record
         self.revisable = False        # whether the next final with the last's unit_index revises it
 
@@ -75,13 +81,14 @@ class Finals:
         the next final label is a new unit."""
         self.revisable = False
 
-    def add(self, lab: ActionLabel, time=None) -> str | None:
+    def add(self, lab: ActionLabel | BehaviourLabel, time=None) -> str | None:
         """Take one record (arriving at ``time``, any unit): ``"new"`` (a unit's first final
         label, appended), ``"revised"`` (a revision: the last label's end moves) or ``None`` (a
         provisional label, ignored)."""
         if not lab.final:
             return None
-        if self.revisable and lab.unit_index == self.labels[-1].unit_index:
+        key = KEY[lab.TYPE]
+        if self.revisable and getattr(lab, key) == getattr(self.labels[-1], key):
             self.labels[-1] = replace(self.labels[-1], end_frame=lab.end_frame, end_ns=lab.end_ns)
             return "revised"
         self.labels.append(lab)

@@ -87,6 +87,13 @@
         S.finals.push({ i: e.i, label: e.label, t0: e.t0, t1: e.t1, p: e.p });
         if (S.finals.length > FINAL_LOG) S.finals.splice(0, S.finals.length - FINAL_LOG);
       } else if (e.k === "beh") {
+        const f = S.behFinals[S.behFinals.length - 1];
+        if (f && f.i === e.i) {                  // a revision: its last unit's end
+          f.t1 = e.t1;
+          const last = S.behs[S.behs.length - 1];
+          if (last && last.i === e.i) last.t1 = e.t1;
+          continue;
+        }
         S.behs.push(e);
         S.behFinals.push({ i: e.i, name: e.name, t0: e.t0, t1: e.t1, p: e.p });
         if (S.behFinals.length > FINAL_LOG) S.behFinals.splice(0, S.behFinals.length - FINAL_LOG);

@@ -68,8 +68,7 @@ class Behaviours(Node):
         tp = TrackerParams(**{k: self.p[k] for k in ("p_final", "p_provisional", "substitution", "insertion",
                                                       "max_insertions")}, merge_repeats=merge)
         self.tracker = BehaviourTracker(self.bset, tp, stats=self.ctx.stats)
-        self._checked: tuple[str, ...] | None = None
-        self.fin, self._ended = Finals(), []    # final action labels; final behaviours ended at the last one
+        self._checked, self.fin, self._ended = None, Finals(), []   # _ended: finals at the last unit
 
     def _check(self, classes: tuple[str, ...]) -> None:
         if classes == self._checked:
@@ -94,7 +93,7 @@ class Behaviours(Node):
         unit = unit_of(record)
         if record.final:
             if self.fin.add(record) == "revised":        # the unit's end (recognise.labels)
-                self.tracker.revise(unit)
+                self.tracker.revise(unit, record.stamp_ns)
                 return out + list(self._revise(record))
             new = list(self._out(self.tracker.update(unit, record.stamp_ns)))
             self._ended = [b for _, b in new if b.final and b.unit_indices[-1:].tolist() == [record.unit_index]]
@@ -111,8 +110,9 @@ class Behaviours(Node):
 
     def on_upstream_restart(self, name: str) -> None:
         self._pending = list(self._out(self.tracker.flush()))   # unit numbering restarts: start afresh
-        self.tracker.reset()
+        self.tracker.restart()
         self.fin.restart()
+        self._ended = []
         self.count("upstream_restart")
 
     def flush(self):

@@ -18,7 +18,7 @@ published as a unit grows, the final label when it closes::
 
 A final label is published as soon as its class is decided (``early_final``); when its unit
 ends later (a long carry or walk), the label is published again with the unit's end: a
-*revision*, the same ``unit_index`` as the final before it (:mod:`streamer.recognise.labels`).
+*revision*, the same ``unit_index`` and start as the final before it (:mod:`streamer.recognise.labels`).
 
 Segments of unknown limbs are counted (``unknown_limb``) and skipped. Joints with ``valid =
 False`` count as missing; frame numbers going back start a new stream (``frame_restart``).

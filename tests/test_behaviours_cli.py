@@ -185,6 +185,18 @@ def test_node_applies_revisions(bfile):
     assert [(b.name, b.end_frame) for b in settled(outs[1])] == [(x[0], x[3]) for x in plain if x[1]]
 
 
+def test_node_numbers_behaviours_on_through_a_restart(bfile):
+    """The recogniser restarts between two runs of the same units: the behaviours of the second
+    run get new occurrences (an equal one would read as a revision of the first run's)."""
+    node = Behaviours("behaviours", {"behaviours": str(bfile), "provisional": False}, NodeContext.for_tests())
+    node.open()
+    out = [b for x in labels() for _, b in node.on_input("labels", x)]
+    node.on_upstream_restart("labels")
+    out += [b for x in labels() for _, b in node.on_input("labels", x)] + [b for _, b in node.flush()]
+    occ = [b.occurrence for b in out if b.final]
+    assert occ == list(range(6)) and len(settled(out)) == 6
+
+
 def test_node_keeps_a_behaviour_through_one_wrong_label(bfile):
     """The recogniser's argmax of unit 10 is wrong (squat 0.6) but its posterior keeps 0.4 on uppercut."""
     node = Behaviours("behaviours", {"behaviours": str(bfile), "provisional": False}, NodeContext.for_tests())

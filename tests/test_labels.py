@@ -118,3 +118,18 @@ def test_behaviour_revisions_export_and_settle(tmp_path):
     for src in ("b.mcap", "b.jsonl"):
         got = load_session([str(tmp_path / src)]).level("behaviour_unit")
         assert [(i.index, i.end_frame) for i in got] == [(0, 45), (1, 61), (2, 90)], src
+
+
+def test_a_final_with_the_last_index_but_another_start_is_a_new_unit(tmp_path):
+    """Two sources (or a restarted publisher) numbering from 0 again: the same unit_index with
+    another start is a new unit, in settled() and in the export of a JSON-lines file."""
+    import json
+
+    from streamer.codec import to_jsonable
+    from streamer.export import load_session
+    recs = [lab(0, 0, 20), lab(0, 0, 30), lab(0, 40, 50), lab(0, 40, 55)]
+    assert [(x.start_frame, x.end_frame) for x in settled(recs)] == [(0, 30), (40, 55)]
+    (tmp_path / "l.jsonl").write_text("".join(json.dumps({"topic": "recognise/labels", **to_jsonable(x)}) + "\n"
+                                              for x in recs))
+    got = load_session([str(tmp_path / "l.jsonl")]).level("action_unit")
+    assert [(i.start_frame, i.end_frame) for i in got] == [(0, 30), (40, 55)]

@@ -78,10 +78,10 @@ def _unit_from(d: dict) -> Unit:
 
 def _settled(units: list[Unit]) -> list[Unit]:
     """Revisions applied (:mod:`streamer.recognise.labels`): a final ActionLabel with the
-    ``unit_index`` of the one before it moves that unit's end instead of adding a unit."""
+    ``unit_index`` and start of the one before it moves that unit's end instead of adding a unit."""
     out: list[Unit] = []
     for u in units:
-        if out and u.index >= 0 and u.index == out[-1].index:
+        if out and u.index >= 0 and (u.index, u.start_ns) == (out[-1].index, out[-1].start_ns):
             out[-1] = dataclasses.replace(out[-1], end_s=u.end_s, end_frame=u.end_frame, end_ns=u.end_ns)
         else:
             out.append(u)

@@ -63,6 +63,13 @@ class BehaviourTracker:
         self.stamp_ns = 0
         self._last_prov: tuple[str, int, float] | None = None
 
+    def restart(self) -> None:
+        """A new unit stream (the recogniser restarted): afresh, but occurrences numbered on (an
+        equal occurrence would read as a revision: :mod:`streamer.recognise.labels`)."""
+        occurrence = self.occurrence
+        self.reset()
+        self.occurrence = occurrence
+
     # ---- one forward step --------------------------------------------------------------------
     def _step(self, alpha, paths, unit: Unit, t: int):
         h = self.hmm
@@ -100,7 +107,7 @@ class BehaviourTracker:
         t = self.t
         self.stamp_ns = stamp_ns
         if self._repeat(unit):                    # the same label again: the previous unit goes on
-            self.revise(unit)
+            self.revise(unit, stamp_ns)
             self.stats["merged_repeats"] += 1
             return self._provisional(self.alpha, self.paths, stamp_ns)
         self.units[t] = unit
@@ -117,9 +124,10 @@ class BehaviourTracker:
         self._trim()
         return out + self._provisional(self.alpha, self.paths, stamp_ns)
 
-    def revise(self, unit: Unit) -> None:
+    def revise(self, unit: Unit, stamp_ns: int = 0) -> None:
         """The last unit goes on to ``unit``'s end (a repeat, or a revision of its final label:
-        :mod:`streamer.recognise.labels`); later gaps are measured from there."""
+        :mod:`streamer.recognise.labels`, arriving at ``stamp_ns``); later gaps are measured from there."""
+        self.stamp_ns = max(self.stamp_ns, int(stamp_ns))
         prev = self.units.get(self.t - 1)
         if prev is not None:
             self.units[self.t - 1] = dataclasses.replace(

@@ -7,7 +7,7 @@ the same label again, ``final`` still true, with the same ``unit_index``, class,
 scores and the unit's end: a *revision*. A revision always refers to the latest final label
 of its stream (units are sequential), so a subscriber tells the two apart by ``unit_index``:
 
-    a final label whose ``unit_index`` equals the previous final label's is its revision.
+    a final label whose ``unit_index`` and start equal the previous final label's is its revision.
 
 A final BehaviourLabel completed at a unit whose label is then revised is revised the same way
 (the behaviours node), with its ``occurrence`` as the key. :func:`settled` applies the rule to
@@ -57,10 +57,10 @@ def settled_with(pairs: Iterable[tuple[object, ActionLabel]]) -> list[tuple[obje
 
 def add_final_label(labels: list[dict], last: dict, topic, d: dict, key: str = "unit_index") -> None:
     """Append a final label ``d`` (a dict; ``key``: its :data:`KEY`) to ``labels``, or, when it
-    revises the last final label of ``topic`` (the same ``key`` value), move that label's end.
+    revises the last final label of ``topic`` (the same ``key`` value and start), move that label's end.
     ``last``: topic (any key) → index of its last final label in ``labels``."""
     k = last.get(topic)
-    if k is not None and labels[k].get(key) == d.get(key):
+    if k is not None and (labels[k].get(key), labels[k].get("start_ns")) == (d.get(key), d.get("start_ns")):
         labels[k].update(end_frame=d["end_frame"], end_ns=d["end_ns"])
     else:
         last[topic] = len(labels)
@@ -87,8 +87,8 @@ class Finals:
         provisional label, ignored)."""
         if not lab.final:
             return None
-        key = KEY[lab.TYPE]
-        if self.revisable and getattr(lab, key) == getattr(self.labels[-1], key):
+        key, last = KEY[lab.TYPE], self.labels[-1] if self.labels else None
+        if self.revisable and (getattr(lab, key), lab.start_ns) == (getattr(last, key), last.start_ns):
             self.labels[-1] = replace(self.labels[-1], end_frame=lab.end_frame, end_ns=lab.end_ns)
             return "revised"
         self.labels.append(lab)

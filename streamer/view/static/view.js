@@ -55,7 +55,7 @@
       } else if (m.t === "events") {
         applyEvents(m.events); schedule();
       } else if (m.t === "hello") {
-        S.skeleton = m.skeleton; S.labels = []; S.behs = []; S.segs.clear();
+        S.skeleton = m.skeleton; S.labels = []; S.behs = []; S.segs.clear(); lastFinal = { label: null, beh: null };
         applyEvents(m.events);
         if (m.ended) onEnd();
         schedule();
@@ -72,31 +72,24 @@
   }
   function schedule() { if (!rafPending) { rafPending = true; requestAnimationFrame(draw); } }
 
+  // the last final event of each kind: a final with its i and t0 again is its revision (its end)
+  let lastFinal = { label: null, beh: null };
+  function addFinal(kind, e, timeline, log, entry) {
+    const o = lastFinal[kind];
+    if (o && o.e.i === e.i && o.e.t0 === e.t0) { o.e.t1 = e.t1; o.f.t1 = e.t1; return; }
+    timeline.push(e);
+    log.push(entry);
+    if (log.length > FINAL_LOG) log.splice(0, log.length - FINAL_LOG);
+    lastFinal[kind] = { e, f: entry };
+  }
+
   function applyEvents(evs) {
     for (const e of evs) {
-      if (e.k === "reset") { S.labels = []; S.behs = []; S.segs.clear(); continue; }
+      if (e.k === "reset") { S.labels = []; S.behs = []; S.segs.clear(); lastFinal = { label: null, beh: null }; continue; }
       if (e.k === "label") {
-        const f = S.finals[S.finals.length - 1];
-        if (f && f.i === e.i) {                  // a revision: the unit's end, once it closed
-          f.t1 = e.t1;
-          const last = S.labels[S.labels.length - 1];
-          if (last && last.i === e.i) last.t1 = e.t1;
-          continue;
-        }
-        S.labels.push(e);
-        S.finals.push({ i: e.i, label: e.label, t0: e.t0, t1: e.t1, p: e.p });
-        if (S.finals.length > FINAL_LOG) S.finals.splice(0, S.finals.length - FINAL_LOG);
+        addFinal("label", e, S.labels, S.finals, { i: e.i, label: e.label, t0: e.t0, t1: e.t1, p: e.p });
       } else if (e.k === "beh") {
-        const f = S.behFinals[S.behFinals.length - 1];
-        if (f && f.i === e.i) {                  // a revision: its last unit's end
-          f.t1 = e.t1;
-          const last = S.behs[S.behs.length - 1];
-          if (last && last.i === e.i) last.t1 = e.t1;
-          continue;
-        }
-        S.behs.push(e);
-        S.behFinals.push({ i: e.i, name: e.name, t0: e.t0, t1: e.t1, p: e.p });
-        if (S.behFinals.length > FINAL_LOG) S.behFinals.splice(0, S.behFinals.length - FINAL_LOG);
+        addFinal("beh", e, S.behs, S.behFinals, { i: e.i, name: e.name, t0: e.t0, t1: e.t1, p: e.p });
       } else if (e.k === "seg") {
         S.segs.set(e.limb + ":" + e.i, e);
       }

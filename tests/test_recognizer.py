@@ -295,17 +295,21 @@ def test_connected_decoder_units_follow_the_viterbi_path(model):
     assert [(l.start_frame, l.label) for l in labels if l.final] == units
 
 
-def _forced_finals(model, path, **kw):
-    """Final labels (class, start frame) of the connected decoder committing the given grammar
-    states one by one (early final labels, units of < 3 observations get none; revisions applied)."""
+def _forced(model, path, **kw):
+    """(every record, the decoder) of the connected decoder committing the given grammar states
+    one by one (early final labels; units of < 3 observations get none)."""
     from streamer.recognise.decoders import ConnectedDecoder
     dec = ConnectedDecoder(model, DecoderParams(lag=10_000, rest_final=False, min_obs=3, **kw), False, None)
     out = []
     for i, s in enumerate(path):
         dec.backs.append((i * model.lam, np.zeros(4, np.int64), np.arange(dec.log_start.shape[0])))
         out += dec.decide(end_state=s)
-    out += dec.close(len(path) * model.lam)
-    return [(x.label, x.start_frame // model.lam) for x in settled(out)]
+    return out + dec.close(len(path) * model.lam), dec
+
+
+def _forced_finals(model, path, **kw):
+    """Final labels (class, start observation) of :func:`_forced`, revisions applied."""
+    return [(x.label, x.start_frame // model.lam) for x in settled(_forced(model, path, **kw)[0])]
 
 
 def test_merge_gap_makes_a_resumed_action_one_unit(model):
@@ -325,15 +329,8 @@ def test_merge_gap_makes_a_resumed_action_one_unit(model):
 
 
 def _forced_records(model, path, **kw):
-    """Every final record (unit, class, start, end in observations) of the connected decoder
-    committing the given grammar states, as :func:`_forced_finals`."""
-    from streamer.recognise.decoders import ConnectedDecoder
-    dec = ConnectedDecoder(model, DecoderParams(lag=10_000, rest_final=False, min_obs=3, **kw), False, None)
-    out = []
-    for i, s in enumerate(path):
-        dec.backs.append((i * model.lam, np.zeros(4, np.int64), np.arange(dec.log_start.shape[0])))
-        out += dec.decide(end_state=s)
-    out += dec.close(len(path) * model.lam)
+    """Every final record (unit, class, start, end in observations) of :func:`_forced`, and the decoder."""
+    out, dec = _forced(model, path, **kw)
     return [(x.unit_index, x.label, x.start_frame // model.lam, x.end_frame // model.lam) for x in out if x.final], dec
 
 

@@ -417,8 +417,8 @@ def test_recognise_node_early_final_false_labels_the_whole_unit(tiny_model, tmp_
 
 
 def test_evaluate_passes_trim_still_ends_to_classify(tiny_model, tmp_path, monkeypatch, capsys):
-    """`streamer evaluate` classifies single-action clips whole, and with `--trim-still-ends`
-    without their still ends."""
+    """`streamer evaluate` classifies single-action clips without their still ends by default
+    (and with `--trim-still-ends`), whole with `--no-trim-still-ends`."""
     import streamer.recognise.frames.recognizer as rec
     from streamer.cli import main
     from streamer.io.clips import save_clip
@@ -430,9 +430,9 @@ def test_evaluate_passes_trim_still_ends_to_classify(tiny_model, tmp_path, monke
     seen = []
     real = rec.classify
     monkeypatch.setattr(rec, "classify", lambda *a, **k: seen.append(k.get("trim", False)) or real(*a, **k))
-    for flag in ([], ["--trim-still-ends"]):
+    for flag in ([], ["--trim-still-ends"], ["--no-trim-still-ends"]):
         assert main(["evaluate", "--model", str(tmp_path / "f.npz"), "--clips", str(tmp_path / "c"), *flag]) == 0
-    assert seen == [False, True]
+    assert seen == [True, True, False]
 
 
 def test_a_span_too_short_to_score_falls_back_to_the_whole_clip(isolated_model, monkeypatch):

@@ -25,7 +25,7 @@ transformed:
     python tools/eval_robustness.py --dataset msr
     python tools/eval_robustness.py --dataset msr --proportions as-seen    # the performers' own proportions
     python tools/eval_robustness.py --dataset hdm05 --either-hand
-    python tools/eval_robustness.py --dataset msr --transforms recorded,idle --trim-still-ends
+    python tools/eval_robustness.py --dataset msr --transforms recorded,idle --no-trim-still-ends   # clips whole
 
 Prints per transform the accuracy per split and their mean; last line ``<dataset>: recorded X
 child Y ...``.
@@ -144,8 +144,9 @@ def main(argv=None) -> int:
     ap.add_argument("--proportions", choices=("training", "as-seen"), default="training",
                     help="streamer train --proportions (default training, as streamer train)")
     ap.add_argument("--either-hand", action="store_true", help="train with --either-hand")
-    ap.add_argument("--trim-still-ends", action="store_true",
-                    help="classify with the still ends left out (streamer evaluate --trim-still-ends)")
+    ap.add_argument("--trim-still-ends", action=argparse.BooleanOptionalAction, default=True,
+                    help="classify with the still ends left out (default, as streamer evaluate; "
+                         "--no-trim-still-ends: each clip whole)")
     ap.add_argument("--transforms", default=",".join(TRANSFORMS),
                     help=f"comma-separated, of {', '.join(TRANSFORMS)} (default: all)")
     a = ap.parse_args(argv)
@@ -173,7 +174,7 @@ def main(argv=None) -> int:
     params = FramesTrainParams(proportions=a.proportions == "training")
     print(f"{er.SETS[a.dataset]['title']}\nVALIDATION folds, held-out clips transformed; proportions "
           f"{'of the training clips' if params.proportions else 'as seen'}{'; either hand' if a.either_hand else ''}"
-          f"{'; still ends trimmed' if a.trim_still_ends else ''}")
+          f"{'; still ends trimmed' if a.trim_still_ends else '; clips scored whole'}")
     acc = {}
     for name, f in er.SETS[a.dataset]["splits"].items():
         split = er.SPLITS / f

@@ -39,16 +39,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--partial-labels", action="store_true",
                    help="the continuous clips' labels mark some instances only: final labels that overlap no "
                         "labelled unit are not scored (reported as 'outside'), instead of counting as insertions")
-    p.add_argument("--trim-still-ends", action="store_true",
+    p.add_argument("--trim-still-ends", action=argparse.BooleanOptionalAction, default=None,
                    help="frames models, single-action clips: leave out an end of the clip where the performer "
-                        "stands still for 1 s or more (clips not cut to the action; docs/frames.md)")
+                        "stands still for 1 s or more (clips not cut to the action; docs/frames.md#still-ends). "
+                        "Default: on for frames models; --no-trim-still-ends scores each clip whole")
     add_split(p)
 
 
-def score_clip(model, clip, decoder: str | None = None, partial: bool = False, trim: bool = False):
+def score_clip(model, clip, decoder: str | None = None, partial: bool = False, trim: bool = True):
     """Segment and recognise one clip at the model's frame rate → (SegmentedClip, its score,
     final labels (start, end, class)); ``partial``: :func:`match_units`' partial annotation;
-    ``trim``: a frames model scores a single-action clip without its still ends."""
+    ``trim``: a frames model scores a single-action clip without its still ends (a segment-based
+    model ignores it)."""
     from streamer.recognise.training import recognise_labels, segment
     if getattr(model, "feature_set", "") == "frames":
         return _score_frames(model, clip, partial, trim)
@@ -61,7 +63,7 @@ def score_clip(model, clip, decoder: str | None = None, partial: bool = False, t
                            truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth], partial=partial), intervals
 
 
-def _score_frames(model, clip, partial: bool = False, trim: bool = False):
+def _score_frames(model, clip, partial: bool = False, trim: bool = True):
     """``score_clip`` of a frames model: an isolated clip is classified whole, or without its
     still ends with ``trim`` (forward log-likelihoods, argmax); a continuous one streamed frame by frame through the online
     recogniser (the live node's code)."""
@@ -98,14 +100,14 @@ def run(args: argparse.Namespace) -> int:
         if args.decoder and args.decoder != "connected":
             raise ConfigError(f"--decoder {args.decoder}: a frames model has the connected decoder only",
                               "leave --decoder out, or evaluate a segment-based model")
-    elif args.trim_still_ends:
+    elif args.trim_still_ends:                      # asked for explicitly
         raise ConfigError("--trim-still-ends: for frames models only (this model recognises segments)",
                           "leave --trim-still-ends out, or evaluate a frames model (`streamer train`'s default feature set)")
     else:
         warm_numba(model.fps)
     bar = Progress("evaluating", len(sel.clips), "clips")
     for clip in sel.clips:
-        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels, args.trim_still_ends)
+        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels, args.trim_still_ends is not False)
         total.extend(s)
         per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions, "outside": s.outside,
                          "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})

@@ -9,7 +9,7 @@ standing added either side: 90.7 → 78.2 %; with the ends trimmed 90.7 %). As a
 drops the silence around an utterance (voice activity detection), :func:`action_span` finds the
 still frames at either end of a clip, and
 :func:`~streamer.recognise.frames.recognizer.classify` with ``trim=True`` (``streamer evaluate
---trim-still-ends``; off by default, docs/frames.md) scores the observations between them. The
+--trim-still-ends``, its default for frames models; docs/frames.md) scores the observations between them. The
 features are still computed over the whole clip (their running medians of size, facing and floor
 see the standing too).
 

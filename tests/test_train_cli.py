@@ -47,6 +47,7 @@ def test_train_then_evaluate(clips, tmp_path, capsys):
     assert main(["evaluate", "--model", str(out), "--clips", str(clips / "test"), "--trim-still-ends"]) == 2
     err = capsys.readouterr().err
     assert "--trim-still-ends: for frames models only" in err and len(err.strip().splitlines()) == 1, err
+    assert main(["evaluate", "--model", str(out), "--clips", str(clips / "test"), "--no-trim-still-ends"]) == 0
 
 
 def test_decoder_settings_are_stored_in_the_model(clips, tmp_path):

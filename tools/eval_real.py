@@ -25,7 +25,8 @@ per-frame features) trained and tested on the same clips.
 * ``utkinect-units``: the same recordings as isolated actions (``streamer import-clips --units``):
   train on the training subjects' labelled units, test on the held-out subjects' units cut with
   ``--context`` seconds of the recording on either side (0 = trimmed; > 0 = untrimmed: whatever
-  the performer did around the unit), each clip classified whole, as MSR's.
+  the performer did around the unit), each clip classified as MSR's (still ends left out,
+  ``streamer evaluate``'s default; ``--eval-args=--no-trim-still-ends``: whole).
 
 **Tune with --validation, never on the test split.** ``--validation`` runs leave-one-subject-out
 folds over the *training* subjects only (``streamer train/evaluate --split F --fold K``) and pools

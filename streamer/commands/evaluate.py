@@ -64,9 +64,9 @@ def score_clip(model, clip, decoder: str | None = None, partial: bool = False, t
 
 
 def _score_frames(model, clip, partial: bool = False, trim: bool = True):
-    """``score_clip`` of a frames model: an isolated clip is classified whole, or without its
-    still ends with ``trim`` (forward log-likelihoods, argmax); a continuous one streamed frame by frame through the online
-    recogniser (the live node's code)."""
+    """``score_clip`` of a frames model: an isolated clip is classified without its still ends
+    (``trim``, the default) or whole (forward log-likelihoods, argmax); a continuous one
+    streamed frame by frame through the online recogniser (the live node's code)."""
     from streamer.io.clips import clip_units, resample
     from streamer.recognise.frames.recognizer import classify, recognise_stream
     from streamer.recognise.training import SegmentedClip

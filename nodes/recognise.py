@@ -9,19 +9,19 @@ published as a unit grows, the final label when it closes::
 
     [nodes.params]
     model = "configs/model-default.npz"   # from `streamer train` (see streamer/recognise/model.py)
+    revise_end = false                    # optional: no revisions; trim_still_ends = false: no trimming (below)
     [nodes.inputs]
     joints = "pose/joints"                # a frames model (the shipped default); a segment-based one
                                           # (configs/model-descriptor.npz) reads segments = "segment/segments"
                                           # and takes decoder = "connected" | "units" (the seed's literal
                                           # unit rule) and rest_final = true (final label once every limb rests)
-    revise_end = false                    # optional: no revisions (below)
 
 A final label is published as soon as its class is decided (``early_final``); when its unit
 ends later (a long carry or walk), the label is published again with the unit's end: a
 *revision*, the same ``unit_index`` and start as the final before it (:mod:`streamer.recognise.labels`).
-
-Segments of unknown limbs are counted (``unknown_limb``) and skipped. Joints with ``valid =
-False`` count as missing; frame numbers going back start a new stream (``frame_restart``).
+Frames models: final labels leave out standing (≥ 1 s) at their units' ends (``trim_still_ends``).
+Unknown limbs' segments are counted (``unknown_limb``) and skipped; joints with ``valid = False``
+count as missing; frame numbers going back start a new stream (``frame_restart``).
 """
 from __future__ import annotations
 
@@ -51,6 +51,7 @@ class Recognise(Node):
                              "the unit ends, spanning it whole; true = as soon as its class is decided (connected decoder)"),
         "revise_end": Param(bool, None, "override the model's revise_end: false = a final label published "
                             "before its unit ended is not published again with the unit's end"),
+        "trim_still_ends": Param(bool, None, "frames models: false = final labels keep standing at their units' ends"),
     }
 
     @classmethod
@@ -64,6 +65,7 @@ class Recognise(Node):
         dec = self.p["decoder"] or None
         self.model = load_model(self.p["model"])
         self.frames = getattr(self.model, "feature_set", "") == "frames"
+        over = {k: self.p[k] for k in ("early_final", "revise_end")}
         if self.frames:
             from streamer.recognise.frames.recognizer import FramesRecognizer
             from streamer.recognise.frames.recognizer import warm_up as frames_warm_up
@@ -72,12 +74,11 @@ class Recognise(Node):
                                   "leave decoder out, or use a segment-based model")
             frames_warm_up(self.model)
             self.rec = FramesRecognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
-                                        early_final=self.p["early_final"], revise_end=self.p["revise_end"])
+                                        trim_still_ends=self.p["trim_still_ends"], **over)
             return
         warm_up(self.model)
         self.rec = Recognizer(self.model, provisional=self.p["provisional"], stats=self.ctx.stats,
-                              decoder=dec, rest_final=self.p["rest_final"],
-                              early_final=self.p["early_final"], revise_end=self.p["revise_end"])
+                              decoder=dec, rest_final=self.p["rest_final"], **over)
 
     def _out(self, labels):
         for lab in labels:       # a revision (the last final's unit_index): the decoder counts it
@@ -106,8 +107,7 @@ class Recognise(Node):
                                  "run the segmenter at the model's rate", fps, self.model.fps)
         return out + list(self._out(self.rec.update(record)))
 
-    def on_upstream_restart(self, name: str) -> None:
-        # frame numbering restarts with the producer: close what we have, start afresh
+    def on_upstream_restart(self, name: str) -> None:    # the producer restarted: close what we have, start afresh
         self._pending = list(self._out(self.rec.flush()))
         index = self.rec.dec.unit_index
         self.rec.reset()

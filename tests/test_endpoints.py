@@ -119,3 +119,58 @@ def test_the_idle_transform_of_eval_robustness_is_trimmed_back_to_the_clip():
     a, b = action_span(x, FPS)
     m = round(STILL_MARGIN_S * FPS)
     assert n - m - 9 <= a <= n and n + len(j) <= b <= n + len(j) + m + 9, (a, b)
+
+
+def _final(unit, start, end, fps=FPS, final=True):
+    from streamer.messages import ActionLabel
+    ns = 1e9 / fps
+    return ActionLabel(stamp_ns=int(end * ns), unit_index=unit, start_frame=start, end_frame=end,
+                       start_ns=int(start * ns), end_ns=int(end * ns), label="kick", final=final,
+                       classes=("kick",), posterior=np.ones(1), log_likelihood=np.zeros(1))
+
+
+def test_still_ends_cut_a_streamed_unit_and_its_revision_keeps_the_start():
+    """A unit decoded over 2 s of standing, 1.5 s of motion and 2.5 s of standing: its final label
+    starts and ends next to the motion, as the isolated clip's span; the revision keeps the first
+    final's start, a revision with the same extent is dropped, provisional labels pass."""
+    from streamer.recognise.frames.endpoints import StillEnds
+    rng = np.random.default_rng(0)
+    j = _clip(rng)
+    ends = StillEnds(FPS)
+    for f in range(len(j)):
+        ends.add(1000 + f, j[f])
+    a, b = action_span(j, FPS)
+    early = ends.trim(_final(3, 1000, 1000 + 95))          # published while the unit goes on
+    assert early.start_frame == 1000 + a and early.end_frame == 1000 + 95      # no still end yet
+    assert early.start_ns == int(early.start_frame * 1e9 / FPS)
+    rev = ends.trim(_final(3, 1000, 1000 + len(j)))        # its revision when the unit closes
+    assert (rev.start_frame, rev.end_frame) == (1000 + a, 1000 + b) and rev.unit_index == 3
+    assert ends.trim(_final(3, 1000, 1000 + len(j) - 2)) is None       # the same extent again
+    prov = _final(4, 1000, 1000 + len(j), final=False)
+    assert ends.trim(prov) is prov
+    moving = ends.trim(_final(5, 1000 + 60, 1000 + 105))   # a unit that is all motion: as it is
+    assert (moving.start_frame, moving.end_frame) == (1060, 1105)
+
+
+def test_still_ends_without_the_frames_leave_a_label_as_it_is():
+    from streamer.recognise.frames.endpoints import StillEnds
+    rng = np.random.default_rng(1)
+    j = _clip(rng)
+    ends = StillEnds(FPS, keep_s=3.0)                      # holds the last 90 frames only
+    for f in range(len(j)):
+        ends.add(f, j[f])
+    lab = ends.trim(_final(0, 0, len(j)))                  # its start is gone: nothing to cut there
+    assert lab.start_frame == 0
+    ends.add(500, j[0])                                    # a new run of frames: the old ones go
+    lab = ends.trim(_final(1, 60, 150))
+    assert (lab.start_frame, lab.end_frame) == (60, 150)
+
+
+def test_trim_still_ends_is_a_checked_decoder_setting():
+    import pytest
+
+    from streamer.errors import ConfigError
+    from streamer.recognise.params import DecoderParams
+    assert DecoderParams().trim_still_ends and not DecoderParams.from_dict({"trim_still_ends": False}).trim_still_ends
+    with pytest.raises(ConfigError, match="trim_still_ends"):
+        DecoderParams.from_dict({"trim_still_ends": "yes"})

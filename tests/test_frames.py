@@ -444,3 +444,61 @@ def test_a_span_too_short_to_score_falls_back_to_the_whole_clip(isolated_model, 
     np.testing.assert_array_equal(rec.classify(isolated_model, j, trim=True)[1], whole)
     monkeypatch.setattr(rec, "action_span", lambda joints, fps: (0, len(joints) // 2))
     assert not np.array_equal(rec.classify(isolated_model, j, trim=True)[1], whole)
+
+
+def _standing_stream(seed=7, n=2):
+    """(T, 16, 3) the synthetic actions of ``n`` performers, each between 2 s of standing, and the
+    true units [(start, end, label)]."""
+    clips, rng = _synthetic_actions(seed, n)
+    parts, truth, t = [], [], 0
+    for c in clips:
+        j = c.joints.astype(float)
+        for piece in (j[:1].repeat(60, 0), j, j[-1:].repeat(60, 0)):
+            parts.append(piece + rng.normal(0.0, 0.003, piece.shape))
+        truth.append((t + 60, t + 60 + len(j), c.label))
+        t += 120 + len(j)
+    return np.concatenate(parts), truth
+
+
+def test_streamed_labels_leave_out_the_standing_around_the_action(isolated_model):
+    """A stream of standing, action, standing, …: each final label starts and ends within a
+    third of a second (plus the smoothing) of its action, where without ``trim_still_ends`` the
+    model (no background: trained on trimmed clips) gives the standing to the actions."""
+    from streamer.recognise.evaluation import match_units
+    from streamer.recognise.frames.recognizer import recognise_stream
+    stream, truth = _standing_stream()
+    scores = {}
+    for trim in (True, False):
+        labs = recognise_stream(isolated_model, stream, {"trim_still_ends": trim})
+        scores[trim] = match_units(truth, [(lab.start_frame, lab.end_frame, lab.label) for lab in labs])
+    assert scores[True].accuracy == scores[False].accuracy == 1.0
+    hit = {k: v.f1[0.5][0] for k, v in scores.items()}          # units matched at IoU ≥ 0.5
+    assert hit[True] == len(truth) and hit[False] <= len(truth) // 2, (scores[True].f1, scores[False].f1)
+    labs = recognise_stream(isolated_model, stream)               # the default
+    for (s, e, _), k in zip(truth, match_units(truth, [(x.start_frame, x.end_frame, x.label) for x in labs]).matched):
+        assert abs(labs[k].start_frame - s) <= 20 and abs(labs[k].end_frame - e) <= 20, (s, e, labs[k])
+
+
+def test_recognise_node_trims_still_ends_unless_told_not_to(isolated_model, tmp_path):
+    """The node publishes what recognise_stream settles to (revisions applied), trimmed by the
+    model's default; ``trim_still_ends = false`` keeps the standing (earlier starts)."""
+    from nodes import node_class
+    from streamer.messages import Joints3D
+    from streamer.recognise.frames.recognizer import recognise_stream
+    from streamer.recognise.labels import settled
+    from streamer.recognise.model import save_model
+    from streamer.runtime.node import NodeContext, run_inline
+    save_model(tmp_path / "f.npz", isolated_model)
+    stream, _ = _standing_stream(n=1)
+    recs = [("joints", Joints3D(stamp_ns=round(k * 1e9 / 30), frame_index=k, joints=np.asarray(j, np.float32),
+                                valid=np.ones(16, bool), flags=np.zeros(16, np.uint8),
+                                reproj_px=np.full(16, np.nan, np.float32))) for k, j in enumerate(stream)]
+    got = {}
+    for trim in (None, False):
+        params = {"model": str(tmp_path / "f.npz"), **({} if trim is None else {"trim_still_ends": trim})}
+        node = node_class("recognise")("rec", params, NodeContext.for_tests())
+        got[trim] = [(x.start_frame, x.end_frame, x.label) for x in settled([lab for _, lab in run_inline(node, recs)])]
+    ref = [(x.start_frame, x.end_frame, x.label) for x in recognise_stream(isolated_model, stream.astype(np.float32))]
+    assert got[None] == ref and len(got[False]) == len(ref)
+    assert [x[2] for x in got[False]] == [x[2] for x in ref]
+    assert sum(a[0] < b[0] for a, b in zip(got[False], ref)) >= 2, (got[False], ref)

@@ -34,6 +34,9 @@ class DecoderParams:
     resumed within ``merge_gap``) is published again, once its unit closes, with the same
     ``unit_index``, class, start and scores and the unit's end (a revision: the later record
     replaces the earlier one's extent; :func:`streamer.recognise.labels.settled`).
+    trim_still_ends: frames models: a final label leaves out an end of its unit where the
+    performer stands still for 1 s or more, as an isolated clip's
+    (:class:`streamer.recognise.frames.endpoints.StillEnds`; segment-based decoders ignore it).
     """
 
     decoder: str = "connected"
@@ -47,6 +50,7 @@ class DecoderParams:
     repeats_one_unit: bool = False
     merge_gap: int = 0
     revise_end: bool = True
+    trim_still_ends: bool = True
 
     def __post_init__(self) -> None:
         if self.decoder not in DECODERS:
@@ -55,7 +59,7 @@ class DecoderParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 10_000:
                 raise ConfigError(f"decoder param {name} = {v!r}", "use an integer in 0…10000")
-        for name in ("early_final", "rest_final", "repeats_one_unit", "revise_end"):
+        for name in ("early_final", "rest_final", "repeats_one_unit", "revise_end", "trim_still_ends"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"decoder param {name} = {getattr(self, name)!r}", "use true or false")
         if not isinstance(self.switch_penalty, int | float) or not -1e6 <= self.switch_penalty <= 1e6:

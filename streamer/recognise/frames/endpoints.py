@@ -25,8 +25,12 @@ thresholds are in body lengths and seconds.
 """
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import replace
+
 import numpy as np
 
+from streamer.messages import ActionLabel
 from streamer.skeleton import NECK, PELVIS
 
 #: still: the STILL_KTH-th fastest joint below this speed [pelvis–neck lengths / s]
@@ -106,3 +110,62 @@ def action_span(joints: np.ndarray, fps: float) -> tuple[int, int]:
     m, least = round(STILL_MARGIN_S * fps), STILL_MIN_S * fps
     lead, trail = int(moving[0]), len(joints) - 1 - int(moving[-1])
     return (lead - m if lead >= least else 0), (len(joints) - trail + m if trail >= least else len(joints))
+
+
+#: StillEnds keeps this many seconds of joints: a unit's start further back is not trimmed
+KEEP_S = 120.0
+
+
+class StillEnds:
+    """The still ends of streamed units, left out of their final labels: ``add(frame, joints)``
+    every frame, ``trim(label)`` every label out of the decoder, ``reset()`` at a new stream.
+
+    A final label's frames [start, end) go through :func:`action_span`, as an isolated clip's:
+    an end where the performer stands still for ``STILL_MIN_S`` or more (before an action, or
+    after it while the decoder still holds the unit) is cut to ``STILL_MARGIN_S`` next to the
+    motion. The start is decided once per unit, with its first final label, so a revision keeps
+    it (the rule of :mod:`streamer.recognise.labels`); a revision whose trimmed extent equals
+    the last one published is dropped (``None``). Provisional labels pass as they are.
+    """
+
+    def __init__(self, fps: float, keep_s: float = KEEP_S):
+        self.fps = float(fps)
+        self.frames: deque = deque(maxlen=max(1, int(keep_s * fps)))
+        self.reset()
+
+    def reset(self) -> None:
+        self.frames.clear()
+        self.first = 0                             # frame index of frames[0]
+        self.start: dict[int, int] = {}            # unit_index → its trimmed start frame
+        self.last: dict[int, tuple[int, int]] = {}   # unit_index → the last extent published
+
+    def add(self, frame: int, joints: np.ndarray) -> None:
+        if not self.frames or frame != self.first + len(self.frames):   # a new run of frames
+            self.frames.clear()
+            self.first = frame
+        elif len(self.frames) == self.frames.maxlen:
+            self.first += 1
+        self.frames.append(joints)
+
+    def trim(self, lab: ActionLabel) -> ActionLabel | None:
+        if not lab.final:
+            return lab
+        u, s0, e0 = lab.unit_index, lab.start_frame, lab.end_frame
+        a, b = s0 - self.first, e0 - self.first
+        start, end = self.start.get(u), e0
+        if a >= 0 and b <= len(self.frames) and b - a >= 3:
+            lo, hi = action_span(np.array([self.frames[k] for k in range(a, b)]), self.fps)
+            if hi - lo >= 3:
+                start, end = (s0 + lo) if start is None else start, s0 + hi
+        start = s0 if start is None else start
+        end = max(end, start + 1)
+        self.start[u] = start
+        for k in [k for k in self.start if k < u - 8]:     # units long closed
+            self.start.pop(k)
+            self.last.pop(k, None)
+        if self.last.get(u) == (start, end):
+            return None
+        self.last[u] = (start, end)
+        ns = 1e9 / self.fps
+        return replace(lab, start_frame=int(start), end_frame=int(end), start_ns=int(lab.start_ns + (start - s0) * ns),
+                       end_ns=int(lab.end_ns + (end - e0) * ns))

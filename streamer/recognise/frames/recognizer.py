@@ -37,7 +37,7 @@ import numpy as np
 
 from streamer.messages import ActionLabel
 from streamer.recognise.frames.decoder import FramesDecoder
-from streamer.recognise.frames.endpoints import action_span
+from streamer.recognise.frames.endpoints import StillEnds, action_span
 from streamer.recognise.frames.features import FrameFeatures, clip_features, observation_frames
 from streamer.recognise.frames.filler import filler_loglik
 from streamer.recognise.frames.kernels import forward_loglik
@@ -123,6 +123,7 @@ class FramesRecognizer:
         self.feat_m = FrameFeatures(model.fps, model.features) if model.either_hand else None
         self.lam = model.lam
         self.max_jump = max(1, int(MAX_JUMP_S * model.fps))
+        self.ends = StillEnds(model.fps) if self.params.trim_still_ends else None
         self.reset()
 
     @property
@@ -134,6 +135,8 @@ class FramesRecognizer:
         self.feat.reset()
         if self.feat_m is not None:
             self.feat_m.reset()
+        if self.ends is not None:
+            self.ends.reset()
         self.last_frame: int | None = None
 
     def update(self, joints: np.ndarray, frame: int, stamp_ns: int = 0) -> list[ActionLabel]:
@@ -163,13 +166,22 @@ class FramesRecognizer:
         z = self.feat.update(j)
         zm = None if self.feat_m is None else self.feat_m.update(mirrored(j))
         self.dec.ref, self.dec.stamp = (frame, stamp_ns), stamp_ns
+        if self.ends is not None:
+            self.ends.add(frame, j)
         if self.feat.n_frames % self.lam == 0:
             P = self.model.proj
-            return self.dec.obs(frame - self.lam + 1, z @ P if zm is None else np.concatenate([z @ P, zm @ P]))
+            return self._trimmed(self.dec.obs(frame - self.lam + 1,
+                                              z @ P if zm is None else np.concatenate([z @ P, zm @ P])))
         return []
 
+    def _trimmed(self, labels: list[ActionLabel]) -> list[ActionLabel]:
+        """The decoder's labels, final ones without their still ends (``trim_still_ends``)."""
+        if self.ends is None:
+            return labels
+        return [t for t in map(self.ends.trim, labels) if t is not None]
+
     def flush(self) -> list[ActionLabel]:
-        return self.dec.flush()
+        return self._trimmed(self.dec.flush())
 
 
 def recognise_stream(model: FramesModel, joints: np.ndarray, decoder_overrides: dict | None = None,

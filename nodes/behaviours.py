@@ -103,7 +103,7 @@ class Behaviours(Node):
     def _revise(self, lab: ActionLabel):
         """Final behaviours that ended with the unit ``lab`` revises: again, with its end."""
         for k, b in enumerate(self._ended):
-            if lab.end_ns > b.end_ns:
+            if lab.end_ns != b.end_ns:
                 self._ended[k] = b.replace(stamp_ns=lab.stamp_ns, end_frame=lab.end_frame, end_ns=lab.end_ns)
                 self.count("revised_behaviours")
                 yield "behaviours", self._ended[k]

@@ -185,6 +185,19 @@ def test_node_applies_revisions(bfile):
     assert [(b.name, b.end_frame) for b in settled(outs[1])] == [(x[0], x[3]) for x in plain if x[1]]
 
 
+def test_node_applies_revisions_that_end_earlier(bfile):
+    """A revision can end its unit earlier than its first final label did (the standing after
+    the action left out): the gaps count from the revised end, so the behaviours are those of
+    labels published with that end (here the gaps grow past max_gap_s: none)."""
+    shorter = [x.replace(end_frame=x.end_frame - 25, end_ns=x.end_ns - 25 * 33_333_333) for x in labels() if x.final]
+    late = [y for x, r in zip([x for x in labels() if x.final], shorter) for y in (x, r)]   # first final, revision
+    outs = []
+    for labs in (shorter, late, [x for x in labels() if x.final]):
+        node = Behaviours("behaviours", {"behaviours": str(bfile), "provisional": False}, NodeContext.for_tests())
+        outs.append([(b.name, b.end_frame) for b in settled([b for _, b in run_inline(node, [("labels", x) for x in labs])])])
+    assert outs[1] == outs[0] == [] and len(outs[2]) == 3       # the first finals' ends alone: 3 behaviours
+
+
 def test_node_numbers_behaviours_on_through_a_restart(bfile):
     """The recogniser restarts between two runs of the same units: the behaviours of the second
     run get new occurrences (an equal one would read as a revision of the first run's)."""

@@ -174,3 +174,15 @@ def test_trim_still_ends_is_a_checked_decoder_setting():
     assert DecoderParams().trim_still_ends and not DecoderParams.from_dict({"trim_still_ends": False}).trim_still_ends
     with pytest.raises(ConfigError, match="trim_still_ends"):
         DecoderParams.from_dict({"trim_still_ends": "yes"})
+
+
+def test_still_ends_keep_their_own_copy_of_each_frame():
+    from streamer.recognise.frames.endpoints import StillEnds
+    j = _clip(np.random.default_rng(2))
+    fresh, reused, buf = StillEnds(FPS), StillEnds(FPS), np.empty((N_JOINTS, 3))
+    for f in range(len(j)):
+        fresh.add(f, j[f].copy())
+        buf[:] = j[f]                                       # a caller that fills one array per frame
+        reused.add(f, buf)
+    a, b = fresh.trim(_final(0, 0, len(j))), reused.trim(_final(0, 0, len(j)))
+    assert (a.start_frame, a.end_frame) == (b.start_frame, b.end_frame) != (0, len(j))

@@ -295,16 +295,20 @@ def test_lost_frames_are_interpolated(tiny_model):
     from streamer.recognise.frames.recognizer import FramesRecognizer
     m, clips = tiny_model
     j = np.asarray(clips[-1].joints, np.float64)
-    keep = [t for t in range(len(j)) if t % 7 != 3]
+    keep = [t for t in range(len(j)) if t % 7 != 3 and not 40 <= t < 45]     # single frames and a run of 5
     gappy = FramesRecognizer(m, provisional=True)
+    seen = []
+    real = gappy._frame
+    gappy._frame = lambda jj, f, ns: seen.append((f, ns)) or real(jj, f, ns)
     out = [x for t in keep for x in gappy.update(j[t], t, t * 1000)]
+    assert seen == [(t, t * 1000) for t in range(keep[-1] + 1)]             # every frame once, in order
     full = j.copy()
-    for t in range(len(j)):
-        if t % 7 == 3 and 0 < t < len(j) - 1:
-            full[t] = 0.5 * (j[t - 1] + j[t + 1])
+    for t in set(range(keep[-1])) - set(keep):                             # linear between kept neighbours
+        a, b = max(k for k in keep if k < t), min(k for k in keep if k > t)
+        full[t] = j[a] + (t - a) / (b - a) * (j[b] - j[a])
     ref = FramesRecognizer(m, provisional=True)
     expect = [x for t in range(keep[-1] + 1) for x in ref.update(full[t], t, t * 1000)]
-    assert gappy.stats["interpolated_frames"] == sum(1 for t in range(keep[-1]) if t % 7 == 3)
+    assert gappy.stats["interpolated_frames"] == len(set(range(keep[-1])) - set(keep))
     assert [(x.start_frame, x.end_frame, x.label, x.final) for x in out] == \
         [(x.start_frame, x.end_frame, x.label, x.final) for x in expect]
 
@@ -418,7 +422,8 @@ def test_recognise_node_early_final_false_labels_the_whole_unit(tiny_model, tmp_
 
 def test_evaluate_passes_trim_still_ends_to_classify(tiny_model, tmp_path, monkeypatch, capsys):
     """`streamer evaluate` classifies single-action clips without their still ends by default
-    (and with `--trim-still-ends`), whole with `--no-trim-still-ends`."""
+    (and with `--trim-still-ends`), whole with `--no-trim-still-ends`; it streams continuous
+    clips with the model's `trim_still_ends` unless a flag says otherwise."""
     import streamer.recognise.frames.recognizer as rec
     from streamer.cli import main
     from streamer.io.clips import save_clip
@@ -427,12 +432,15 @@ def test_evaluate_passes_trim_still_ends_to_classify(tiny_model, tmp_path, monke
     save_model(tmp_path / "f.npz", m)
     (tmp_path / "c").mkdir()
     save_clip(tmp_path / "c" / "one.npz", next(c for c in clips if not c.is_continuous))
-    seen = []
-    real = rec.classify
+    save_clip(tmp_path / "c" / "two.npz", next(c for c in clips if c.is_continuous))
+    seen, streamed = [], []
+    real, real_stream = rec.classify, rec.recognise_stream
     monkeypatch.setattr(rec, "classify", lambda *a, **k: seen.append(k.get("trim", False)) or real(*a, **k))
+    monkeypatch.setattr(rec, "recognise_stream", lambda m, j, over=None: streamed.append(over) or real_stream(m, j, over))
     for flag in ([], ["--trim-still-ends"], ["--no-trim-still-ends"]):
         assert main(["evaluate", "--model", str(tmp_path / "f.npz"), "--clips", str(tmp_path / "c"), *flag]) == 0
     assert seen == [True, True, False]
+    assert streamed == [None, {"trim_still_ends": True}, {"trim_still_ends": False}]     # None: the model's
 
 
 def test_a_span_too_short_to_score_falls_back_to_the_whole_clip(isolated_model, monkeypatch):

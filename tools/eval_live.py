@@ -166,8 +166,7 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
     labels = live.got.get("recognise/labels", [])
     final_at = {r.unit_index: (t, r) for t, r in fin}
     prov = [(t, r) for t, _, r in labels if not r.final]
-    prov_ok = sum(1 for t, r in prov if r.unit_index in final_at and t <= final_at[r.unit_index][0]
-                  and r.end_frame <= final_at[r.unit_index][1].end_frame)
+    prov_ok = sum(1 for t, r in prov if r.unit_index in final_at and t <= final_at[r.unit_index][0])
     units_with_prov = len({r.unit_index for _, r in prov} & set(final_at))
     # latency: matched final's arrival − TruthUnit publish (replayer, header sent_ns)
     sent = {(r.start_frame, r.end_frame): h["sent_ns"] for _, h, r in live.got.get("camera/units", [])}
@@ -188,8 +187,9 @@ def analyse(truth, live: LiveRun, offline: list[dict], speed: float) -> dict:
         lag["stale_stamps"] = _stale(live.got.get("pose/joints", []), live.got.get("segment/segments", []))
         if stamps and matched:   # latency = (label's last frame − unit's last frame) + decision delay
             idx = np.array(sorted(stamps))
-            pub = lambda f: base + stamps[int(idx[np.abs(idx - f).argmin()])] / speed  # noqa: E731
-            first_end = {}     # the end a unit's first final record had (its revisions move it later)
+            def pub(f):
+                return base + stamps[int(idx[np.abs(idx - f).argmin()])] / speed
+            first_end = {}     # the end a unit's first final record had (its revisions move it)
             for _, _, r in labels:
                 if r.final:
                     first_end.setdefault(r.unit_index, r.end_frame)

@@ -125,14 +125,14 @@ class BehaviourTracker:
         return out + self._provisional(self.alpha, self.paths, stamp_ns)
 
     def revise(self, unit: Unit, stamp_ns: int = 0) -> None:
-        """The last unit goes on to ``unit``'s end (a repeat, or a revision of its final label:
-        :mod:`streamer.recognise.labels`, arriving at ``stamp_ns``); later gaps are measured from there."""
+        """The last unit now ends where ``unit`` ends (a repeat, or a revision of its final label,
+        which can also end earlier: :mod:`streamer.recognise.labels`, arriving at ``stamp_ns``);
+        later gaps are measured from there."""
         self.stamp_ns = max(self.stamp_ns, int(stamp_ns))
         prev = self.units.get(self.t - 1)
         if prev is not None:
             self.units[self.t - 1] = dataclasses.replace(
-                prev, end_s=max(prev.end_s, unit.end_s), end_ns=max(prev.end_ns, unit.end_ns),
-                end_frame=max(prev.end_frame, unit.end_frame))
+                prev, end_s=unit.end_s, end_ns=unit.end_ns, end_frame=unit.end_frame)
 
     def provisional(self, unit: Unit, stamp_ns: int) -> list[BehaviourLabel]:
         """The growing unit's provisional label: a tentative step, not kept."""

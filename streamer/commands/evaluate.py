@@ -40,17 +40,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the continuous clips' labels mark some instances only: final labels that overlap no "
                         "labelled unit are not scored (reported as 'outside'), instead of counting as insertions")
     p.add_argument("--trim-still-ends", action=argparse.BooleanOptionalAction, default=None,
-                   help="frames models, single-action clips: leave out an end of the clip where the performer "
-                        "stands still for 1 s or more (clips not cut to the action; docs/frames.md#still-ends). "
-                        "Default: on for frames models; --no-trim-still-ends scores each clip whole")
+                   help="frames models: leave out an end of a single-action clip, or of a streamed unit's label, "
+                        "where the performer stands still for 1 s or more (docs/frames.md#still-ends). Default: on "
+                        "for single-action clips, the model's setting (on) for continuous ones; --no-trim-still-ends: "
+                        "clips scored whole, labels keep the standing")
     add_split(p)
 
 
-def score_clip(model, clip, decoder: str | None = None, partial: bool = False, trim: bool = True):
+def score_clip(model, clip, decoder: str | None = None, partial: bool = False, trim: bool | None = None):
     """Segment and recognise one clip at the model's frame rate → (SegmentedClip, its score,
     final labels (start, end, class)); ``partial``: :func:`match_units`' partial annotation;
-    ``trim``: a frames model scores a single-action clip without its still ends (a segment-based
-    model ignores it)."""
+    ``trim``: a frames model scores a single-action clip without its still ends unless False, and
+    streams a continuous one with ``trim_still_ends`` = ``trim`` (None: the model's); a
+    segment-based model ignores it."""
     from streamer.recognise.training import recognise_labels, segment
     if getattr(model, "feature_set", "") == "frames":
         return _score_frames(model, clip, partial, trim)
@@ -63,9 +65,9 @@ def score_clip(model, clip, decoder: str | None = None, partial: bool = False, t
                            truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth], partial=partial), intervals
 
 
-def _score_frames(model, clip, partial: bool = False, trim: bool = True):
+def _score_frames(model, clip, partial: bool = False, trim: bool | None = None):
     """``score_clip`` of a frames model: an isolated clip is classified without its still ends
-    (``trim``, the default) or whole (forward log-likelihoods, argmax); a continuous one
+    (the default) or whole (``trim`` False; forward log-likelihoods, argmax); a continuous one
     streamed frame by frame through the online recogniser (the live node's code)."""
     from streamer.io.clips import clip_units, resample
     from streamer.recognise.frames.recognizer import classify, recognise_stream
@@ -73,9 +75,9 @@ def _score_frames(model, clip, partial: bool = False, trim: bool = True):
     j = resample(clip.joints, clip.fps, model.fps)
     sc = SegmentedClip([], clip_units(clip, model.fps, len(j)), len(j), model.fps, clip.is_continuous, clip.path)
     if not clip.is_continuous:
-        intervals = [(0, len(j), classify(model, j, trim=trim)[0])]
+        intervals = [(0, len(j), classify(model, j, trim=trim is not False)[0])]
         return sc, match_units(sc.truth, intervals, segmental=False), intervals
-    labs = recognise_stream(model, j)
+    labs = recognise_stream(model, j, None if trim is None else {"trim_still_ends": bool(trim)})
     intervals = [(l.start_frame, l.end_frame, l.label) for l in labs]
     return sc, match_units(sc.truth, intervals, label_times=[l.stamp_ns / 1e9 for l in labs],
                            truth_times=[(e - 1) / model.fps for _, e, _ in sc.truth], partial=partial), intervals
@@ -107,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
         warm_numba(model.fps)
     bar = Progress("evaluating", len(sel.clips), "clips")
     for clip in sel.clips:
-        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels, args.trim_still_ends is not False)
+        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels, args.trim_still_ends)
         total.extend(s)
         per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions, "outside": s.outside,
                          "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})

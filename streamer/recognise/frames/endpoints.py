@@ -112,7 +112,7 @@ def action_span(joints: np.ndarray, fps: float) -> tuple[int, int]:
     return (lead - m if lead >= least else 0), (len(joints) - trail + m if trail >= least else len(joints))
 
 
-#: StillEnds keeps this many seconds of joints: a unit's start further back is not trimmed
+#: StillEnds keeps this many seconds of joints: a unit that began further back keeps its start
 KEEP_S = 120.0
 
 
@@ -145,7 +145,7 @@ class StillEnds:
             self.first = frame
         elif len(self.frames) == self.frames.maxlen:
             self.first += 1
-        self.frames.append(joints)
+        self.frames.append(np.array(joints, np.float64))     # a copy: callers may reuse their array
 
     def trim(self, lab: ActionLabel) -> ActionLabel | None:
         if not lab.final:
@@ -153,10 +153,13 @@ class StillEnds:
         u, s0, e0 = lab.unit_index, lab.start_frame, lab.end_frame
         a, b = s0 - self.first, e0 - self.first
         start, end = self.start.get(u), e0
-        if a >= 0 and b <= len(self.frames) and b - a >= 3:
-            lo, hi = action_span(np.array([self.frames[k] for k in range(a, b)]), self.fps)
+        a0 = max(a, 0)                             # a start older than the buffer: its end only
+        if b <= len(self.frames) and b - a0 >= 3:
+            lo, hi = action_span(np.array([self.frames[k] for k in range(a0, b)]), self.fps)
             if hi - lo >= 3:
-                start, end = (s0 + lo) if start is None else start, s0 + hi
+                if start is None and a >= 0:
+                    start = s0 + lo
+                end = self.first + a0 + hi
         start = s0 if start is None else start
         end = max(end, start + 1)
         self.start[u] = start

@@ -154,11 +154,11 @@ class FramesRecognizer:
             elif step > 1:                        # frames lost upstream: interpolate them (causal: the
                 self.stats["frame_gaps"] += 1     # new frame is here), so the time base stays true
                 self.stats["interpolated_frames"] += step - 1
-                per = (int(stamp_ns) - self.last_stamp) / step
+                f0, s0, j0 = self.last_frame, self.last_stamp, self.last_joints   # _frame moves them on
+                per = (int(stamp_ns) - s0) / step
                 for k in range(1, step):
                     w = k / step
-                    out += self._frame((1 - w) * self.last_joints + w * j, self.last_frame + k,
-                                       int(self.last_stamp + k * per))
+                    out += self._frame((1 - w) * j0 + w * j, f0 + k, int(s0 + k * per))
         return out + self._frame(j, frame, int(stamp_ns))
 
     def _frame(self, j: np.ndarray, frame: int, stamp_ns: int) -> list[ActionLabel]:
@@ -178,7 +178,11 @@ class FramesRecognizer:
         """The decoder's labels, final ones without their still ends (``trim_still_ends``)."""
         if self.ends is None:
             return labels
-        return [t for t in map(self.ends.trim, labels) if t is not None]
+        out = [t for t in map(self.ends.trim, labels) if t is not None]
+        if len(out) < len(labels):        # revisions whose trimmed extent was out already: not published
+            self.stats["revised_labels"] -= len(labels) - len(out)
+            self.stats["unchanged_revisions"] += len(labels) - len(out)
+        return out
 
     def flush(self) -> list[ActionLabel]:
         return self._trimmed(self.dec.flush())

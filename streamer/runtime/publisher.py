@@ -38,12 +38,19 @@ from streamer.messages import Record
 from streamer.runtime.bindings import READY_PREFIX, lossless_topic
 from streamer.runtime.ratelog import RateLimitedLog
 
-_nothing: Callable[[], None] = lambda: None  # noqa: E731
+
+def _nothing() -> None:
+    return None
+
+
 _send = zmq.backend.Socket.send  # pyzmq's C-level send, without the sugar layer's Python frame
 _MORE = zmq.SNDMORE | zmq.NOBLOCK
 _ZERO_COPY_BYTES = 65536  # pyzmq's copy threshold: smaller frames are copied anyway
 _SERVICE_S = 0.02         # sends read pending subscriptions at least this often (manual mode)
-_never: Callable[[], bool] = lambda: False  # noqa: E731
+
+
+def _never() -> bool:
+    return False
 
 
 class Publisher:

@@ -65,7 +65,8 @@ class NodeRunner:
         self.stop_count = 0
         self.stop_deadline = float("inf")
         self._next_hb = 0.0
-        s = lambda k: settings.get(pipeline, k)  # noqa: E731
+        def s(k):
+            return settings.get(pipeline, k)
         self.heartbeat_s, self.ready_timeout_s = s("heartbeat_s"), s("ready_timeout_s")
         self.done_linger_s, self.drain_timeout_s = s("done_linger_s"), s("drain_timeout_s")
         self.hwm, self.latest_hwm, self.fresh_hwm = s("hwm"), s("latest_hwm"), s("fresh_hwm")

@@ -188,7 +188,8 @@ def write_session(path: str | Path, joints: np.ndarray, fps: float, cams: Sequen
         ev.append((int(stamps[0][e - 1]), 3, "unit", u, 0))
     ev.sort()
 
-    ref_ns = lambda k: int(stamps[0][k]) if k < T else int(stamps[0][T - 1]) + (k - T + 1) * period  # noqa: E731
+    def ref_ns(k):
+        return int(stamps[0][k]) if k < T else int(stamps[0][T - 1]) + (k - T + 1) * period
     names = tuple(c.name for c in cams)
     pending: dict[tuple[int, int], bytes] = {}
     need = [np.bincount(m[m >= 0], minlength=T) * synced for m in match]

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import replace
+from itertools import islice
 
 import numpy as np
 
@@ -155,7 +156,7 @@ class StillEnds:
         start, end = self.start.get(u), e0
         a0 = max(a, 0)                             # a start older than the buffer: its end only
         if b <= len(self.frames) and b - a0 >= 3:
-            lo, hi = action_span(np.array([self.frames[k] for k in range(a0, b)]), self.fps)
+            lo, hi = action_span(np.array(list(islice(self.frames, a0, b))), self.fps)   # O(n): no deque indexing
             if hi - lo >= 3:
                 if start is None and a >= 0:
                     start = s0 + lo

@@ -103,6 +103,32 @@ def test_bad_csv_files_raise_one_clear_error(tmp_path):
         load_kinect_csv(p)
 
 
+def test_millimetres_and_centimetres_are_told_from_the_trunk_or_given(tmp_path, capsys):
+    m = load_kinect_csv(_write_csv(tmp_path / "m.csv", [0, 33.3, 66.7]))
+    for unit, k in (("mm", 1000.0), ("cm", 100.0)):
+        src = tmp_path / f"{unit}.csv"
+        rows = [r.split(",") for r in _write_csv(src, [0, 33.3, 66.7]).read_text().splitlines()]
+        src.write_text("\n".join([",".join(rows[0])] + [",".join([r[0]] + [f"{float(v) * k:.3f}" for v in r[1:]])
+                                                        for r in rows[1:]]))
+        c = load_kinect_csv(src)
+        assert c.extra["scale"] == 1.0 / k
+        np.testing.assert_allclose(c.joints, m.joints, atol=2e-5)
+    assert load_kinect_csv(src, scale=0.02).extra["scale"] == 0.02          # given, not told
+    big = tmp_path / "odd.csv"                                               # a trunk of 4.5 units: no known unit
+    rows = [r.split(",") for r in _write_csv(big, [0, 33.3, 66.7]).read_text().splitlines()]
+    big.write_text("\n".join([",".join(rows[0])] + [",".join([r[0]] + [f"{float(v) * 10:.3f}" for v in r[1:]])
+                                                    for r in rows[1:]]))
+    with pytest.raises(SchemaError, match=r"distance unit .* trunk length .* of 4\.5") as e:
+        load_kinect_csv(big)
+    assert "--scale" in e.value.remedy
+    assert main(["import-clips", "kinect-csv", str(big), str(tmp_path / "o"), "--scale", "0.1"]) == 0
+    np.testing.assert_allclose(load_clip(tmp_path / "o" / "odd.npz").joints, m.joints, atol=2e-5)
+    assert main(["import-clips", "msr", str(big), str(tmp_path / "o"), "--scale", "0.1"]) == 2
+    assert main(["import-clips", "kinect-csv", str(big), str(tmp_path / "o"), "--scale", "metres"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("--scale") >= 2 and "Traceback" not in err
+
+
 def test_cli_imports_kinect_csv_and_bvh(tmp_path, capsys):
     from test_importers import _bvh_text
     src = tmp_path / "src"

@@ -9,7 +9,8 @@ action (default: the file name; a CSV's ``label`` column makes a continuous clip
 ``--pattern REGEX`` reads them from each file's path instead, by the named groups ``label`` and
 ``subject`` (a data set laid out ``adult03/drink_2.csv``: ``--pattern
 '(?P<subject>[^/]+)/(?P<label>[^/_]+)_\d+\.csv$'``). Files whose names repeat in different folders
-are written as ``<folder>_<name>.npz`` (never one over another).
+are written as ``<folder>_<name>.npz`` (never one over another). A BVH or CSV file's distance unit
+(metres, centimetres or millimetres) is told from the body's size; ``--scale`` gives it instead.
 ``--units`` writes each labelled unit of a continuous recording as its own single-action clip
 (``<name>_uNN_<label>.npz``), with ``--context`` seconds of the recording on either side: the
 isolated-action protocol of a continuous data set, trimmed or untrimmed.
@@ -43,6 +44,9 @@ def add_arguments(p) -> None:
                    help="bvh / kinect-csv: read the label and/or subject from each file's path by the named "
                         "groups (?P<label>…) and (?P<subject>…), e.g. '(?P<subject>[^/]+)/(?P<label>[^/_]+)_\\d+\\.csv$'")
     p.add_argument("--up", choices=("y", "z"), default="y", help="bvh: the file's up axis (default y)")
+    p.add_argument("--scale", default="auto", metavar="M_PER_UNIT",
+                   help="bvh / kinect-csv: metres per file unit (1 metres, 0.01 centimetres, 0.001 millimetres; "
+                        "default auto: told from the body's size)")
     p.add_argument("--units", action="store_true", help="continuous recordings: one single-action clip per "
                                                           "labelled unit (<name>_uNN_<label>.npz)")
     p.add_argument("--context", type=float, default=0.0, metavar="SECONDS",
@@ -84,6 +88,19 @@ def _pattern(args) -> re.Pattern | None:
     return rx
 
 
+def _scale(args) -> float | str:
+    if args.scale == "auto":
+        return "auto"
+    try:
+        s = float(args.scale)
+    except ValueError:
+        s = float("nan")
+    if args.format not in ("bvh", "kinect-csv") or not 0 < s < float("inf"):
+        raise ConfigError(f"--scale {args.scale!r} with {args.format}", "give metres per file unit (1, 0.01, "
+                          "0.001) or auto, for bvh or kinect-csv files (the other formats have their own units)")
+    return s
+
+
 def _out_names(files: list[Path]) -> list[str]:
     """Output stems: the file's own, or, when two files share it, its path below the files' common
     folder joined by ``_`` (``drink/s01.csv`` → ``drink_s01``)."""
@@ -105,6 +122,7 @@ def run(args) -> int:
     from streamer.io.kinect_csv import load_kinect_csv
 
     rx = _pattern(args)
+    scale = _scale(args)
     files = _sources(args.format, args.src)
     names = _out_names(files)
     if args.labels and not Path(args.labels).is_file():
@@ -130,11 +148,12 @@ def run(args) -> int:
             elif args.format == "amc":
                 clip = load_asf_amc(f, fps=args.fps or 30.0)
             elif args.format == "bvh":
-                clip = load_bvh(f, up=args.up, label=got.get("label", args.label), fps=args.fps)
+                clip = load_bvh(f, up=args.up, label=got.get("label", args.label), fps=args.fps, scale=scale)
                 clip.subject = got.get("subject", args.subject)
             else:
                 clip = load_kinect_csv(f, fps=args.fps, label=got.get("label", args.label),
-                                       subject=got.get("subject", args.subject), level=not args.no_level)
+                                       subject=got.get("subject", args.subject), level=not args.no_level,
+                                       scale=scale)
         except SchemaError as e:
             failed.append(f"{f.name}: {e}")
             continue

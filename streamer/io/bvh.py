@@ -157,7 +157,7 @@ def load_bvh(path: str | Path, scale: float | str = "auto", up: str = "y",
                 break
         else:
             raise SchemaError(f"BVH {path}: cannot infer units from a standing height of {h:.3g}",
-                              "pass scale= (metres per file unit)")
+                              "pass --scale (metres per file unit: 0.01 for centimetres, …)")
     out *= float(scale)
     src_fps = 1.0 / frame_time if frame_time > 0 else 30.0
     step = 1

@@ -4,10 +4,11 @@ Layout: a header row, then one row per frame; one column per joint coordinate na
 ``<Joint>_X`` / ``<Joint> X`` / ``<Joint>.x`` (any case; Kinect SDK v1 joint names —
 ``HipCenter Spine ShoulderCenter Head ShoulderLeft ElbowLeft WristLeft HandLeft ShoulderRight
 ElbowRight WristRight HandRight HipLeft KneeLeft AnkleLeft FootLeft HipRight KneeRight AnkleRight
-FootRight`` — or their SDK v2 names ``SpineBase SpineMid SpineShoulder``), metres in the sensor's
-camera space, and a time column (``time``, ``timestamp`` or ``t``, optionally with a unit:
-``time_s``, ``timestamp (ms)``, …; without a unit seconds, milliseconds, microseconds or
-nanoseconds are told apart by the median frame step). Other columns are ignored, except an
+FootRight`` — or their SDK v2 names ``SpineBase SpineMid SpineShoulder``) in the sensor's camera
+space (metres, centimetres or millimetres, told apart by the performer's median trunk length,
+``scale="auto"``; or given as metres per file unit), and a time column (``time``, ``timestamp``
+or ``t``, optionally with a unit: ``time_s``, ``timestamp (ms)``, …; without a unit seconds,
+milliseconds, microseconds or nanoseconds are told apart by the median frame step). Other columns are ignored, except an
 optional ``label`` / ``action`` column: frame-wise action names (empty = none), whose runs
 become the clip's ``segments``. Empty cells and all-zero joints (Kinect's "not tracked") are
 missing.
@@ -40,6 +41,9 @@ _COORD = re.compile(r"^(?P<joint>.*?[a-z])[\s_.:-]*(?P<axis>[xyz])$", re.I)
 _TIME = re.compile(r"^(time|timestamp|t)[\s_.(\[-]*(?P<unit>s|sec|ms|us|µs|ns)?[)\]]?$", re.I)
 _UNIT = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
 _LABEL_COLUMNS = ("label", "action")
+#: metres per file unit → the range of the median HipCenter–ShoulderCenter distance (file units) that
+#: tells it: a small child's trunk (0.2 m) to a tall adult's (0.75 m)
+_SCALES = ((1.0, (0.2, 0.75)), (0.01, (20.0, 75.0)), (0.001, (200.0, 750.0)))
 
 
 def _key(name: str) -> str:
@@ -85,11 +89,36 @@ def _seconds(t: np.ndarray, unit: float | None, path: str) -> np.ndarray:
     return (t - t[0]) * unit
 
 
+def _scale(xyz: np.ndarray, scale: float | str, path: str) -> float:
+    """Metres per file unit: ``scale`` itself, or told from the median trunk length (:data:`_SCALES`)."""
+    if scale != "auto":
+        try:
+            s = float(scale)
+        except (TypeError, ValueError):
+            s = float("nan")
+        if not np.isfinite(s) or s <= 0:
+            raise SchemaError(f"Kinect CSV scale {scale!r}", "give metres per file unit (1, 0.01, 0.001) or auto")
+        return s
+    trunk = np.linalg.norm(xyz[:, KINECT_V1.index("ShoulderCenter")] - xyz[:, KINECT_V1.index("HipCenter")], axis=-1)
+    trunk = trunk[np.isfinite(trunk)]
+    if not len(trunk):
+        raise SchemaError(f"Kinect CSV {path}: no frame has both HipCenter and ShoulderCenter",
+                          "check the file holds tracked skeletons (all-zero joints are 'not tracked')")
+    h = float(np.median(trunk))
+    for s, (lo, hi) in _SCALES:
+        if lo <= h <= hi:
+            return s
+    raise SchemaError(f"Kinect CSV {path}: cannot tell the distance unit from a median trunk length "
+                      f"(HipCenter to ShoulderCenter) of {h:.3g}",
+                      "pass --scale (metres per file unit: 1 for metres, 0.01 centimetres, 0.001 millimetres)")
+
+
 def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "", subject: str = "",
-                    max_gap_s: float = 0.3, level: bool = True) -> Clip:
+                    max_gap_s: float = 0.3, level: bool = True, scale: float | str = "auto") -> Clip:
     """One Kinect skeleton CSV (module docstring). ``label``: the clip's action when the file
     has no label column (default: the file stem); ``fps``: output rate (default: the median
-    rate of the rows, rounded)."""
+    rate of the rows, rounded); ``scale``: metres per file unit, or ``"auto"`` (metres,
+    centimetres or millimetres by the trunk length)."""
     path = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8-sig")
@@ -117,6 +146,8 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     for (j, a), c in coords.items():
         xyz[:, j, a] = [num(r, c) for r in body]
     xyz[np.all(xyz == 0.0, axis=-1)] = np.nan
+    unit = _scale(xyz, scale, path)
+    xyz *= unit
     if t_col is None:
         if fps is None:
             raise SchemaError(f"Kinect CSV {path}: no time column", "add a time column (time_s) or pass --fps")
@@ -133,7 +164,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     if level:
         j, tilt = level_pitch(j, fps)
     clip = Clip(joints=_finish(j, "kinect").astype(np.float32), fps=float(fps), subject=subject, path=path,
-                extra={"dataset": "kinect-csv", "tilt_deg": tilt})
+                extra={"dataset": "kinect-csv", "tilt_deg": tilt, "scale": unit})
     names = [body[k][lab_col].strip() if lab_col is not None and lab_col < len(body[k]) else "" for k in near]
     if lab_col is None or not any(names):
         clip.label = label or Path(path).stem

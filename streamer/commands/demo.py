@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     model = Path(args.model) if args.model else default_model()
     if not model.is_file():
         raise ConfigError(f"model file {str(model)!r} not found",
-                          "pass --model, or train one (see README: 'Training the default model')")
+                          "pass --model, or restore configs/model-default.npz (git checkout; its recipe: docs/frames.md, 'Default model')")
     base = Path(args.dir) if args.dir else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "streamer" / "demo"
     base.mkdir(parents=True, exist_ok=True)
     session = base / "session.mcap"

@@ -83,6 +83,22 @@ def test_header_styles_separators_gaps_and_labels(tmp_path):
     assert g.n_frames == 20 and np.isnan(g.joints[3:17]).all() and np.isfinite(g.joints[[0, 1, 2, 18, 19]]).all()
 
 
+def test_times_of_day_and_iso_date_times(tmp_path):
+    ref = load_kinect_csv(_write_csv(tmp_path / "ref.csv", np.arange(6) * 1000 / 30))
+    for name, fmt in (("clock", lambda t: f"12:59:{59.9 + t:06.3f}".replace("60.", "00.")),
+                      ("iso", lambda t: f"2014-03-01 12:00:{t:06.3f}")):
+        p = _write_csv(tmp_path / f"{name}.csv", np.arange(6) * 1000 / 30)
+        rows = p.read_text().splitlines()
+        p.write_text("\n".join(["Time" + rows[0][len("time_ms"):]] +
+                               [fmt(k / 30) + r[r.index(","):] for k, r in enumerate(rows[1:])]))
+        if name == "clock":                                       # 12:59:59.900 … 13:00:00.067: the hour rolls
+            rows = p.read_text().splitlines()
+            p.write_text("\n".join(rows[:1] + [r if r.startswith("12:59:59") else "13:00:" + r[6:] for r in rows[1:]]))
+        c = load_kinect_csv(p)
+        assert (c.fps, c.n_frames) == (30.0, 6)
+        np.testing.assert_allclose(c.joints, ref.joints, atol=3e-5)    # (times to the ms: 1 mm per frame drift)
+
+
 def test_bad_csv_files_raise_one_clear_error(tmp_path):
     (tmp_path / "cols.csv").write_text("time,HipCenter_X,HipCenter_Y\n0,1,2\n")
     with pytest.raises(SchemaError, match=r"no X/Y/Z columns for .*AnkleLeft"):

@@ -8,7 +8,8 @@ FootRight`` — or their SDK v2 names ``SpineBase SpineMid SpineShoulder``) in t
 space (metres, centimetres or millimetres, told apart by the performer's median trunk length,
 ``scale="auto"``; or given as metres per file unit), and a time column (``time``, ``timestamp``
 or ``t``, optionally with a unit: ``time_s``, ``timestamp (ms)``, …; without a unit seconds,
-milliseconds, microseconds or nanoseconds are told apart by the median frame step). Other columns are ignored, except an
+milliseconds, microseconds or nanoseconds are told apart by the median frame step; times of day
+``12:03:04.125`` and ISO date-times are read as such). Other columns are ignored, except an
 optional ``label`` / ``action`` column: frame-wise action names (empty = none), whose runs
 become the clip's ``segments``. Empty cells and all-zero joints (Kinect's "not tracked") are
 missing.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import re
+from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +76,24 @@ def _columns(header: list[str], path: str) -> tuple[dict[tuple[int, int], int], 
         raise SchemaError(f"Kinect CSV {path}: no X/Y/Z columns for {', '.join(missing)}",
                           "name them like HipCenter_X, HipCenter Y, … (Kinect v1 joint names)")
     return coords, t_col, t_unit, lab_col
+
+
+_CLOCK = re.compile(r"^(?:(?P<h>\d+):)?(?P<m>\d{1,2}):(?P<s>\d{1,2}(?:[.,]\d+)?)$")
+
+
+def _clock(cell: str) -> float | None:
+    """A time of day or date-time cell (``[H:]MM:SS[.fff]``, ISO 8601) → seconds; None if neither."""
+    cell = cell.strip()
+    m = _CLOCK.match(cell)
+    if m:
+        return 3600.0 * int(m["h"] or 0) + 60.0 * int(m["m"]) + float(m["s"].replace(",", "."))
+    if len(cell) >= 16 and cell[4] == "-" and ":" in cell:
+        try:
+            d = datetime.fromisoformat(cell.replace(" ", "T", 1).replace("Z", "+00:00"))
+        except ValueError:
+            return None
+        return d.timestamp() if d.tzinfo else (d - datetime(1970, 1, 1)).total_seconds()
+    return None
 
 
 def _seconds(t: np.ndarray, unit: float | None, path: str) -> np.ndarray:
@@ -153,7 +173,11 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
             raise SchemaError(f"Kinect CSV {path}: no time column", "add a time column (time_s) or pass --fps")
         t_src = np.arange(len(body)) / float(fps)
     else:
-        t_src = _seconds(np.array([num(r, t_col) for r in body]), t_unit, path)
+        clock = [_clock(r[t_col]) if t_col < len(r) else None for r in body]
+        if all(c is not None for c in clock):              # 12:03:04.125 or 2014-03-01 12:03:04.125
+            t_src = np.array(clock) - clock[0]
+        else:
+            t_src = _seconds(np.array([num(r, t_col) for r in body]), t_unit, path)
         if not np.all(np.isfinite(t_src)) or np.any(np.diff(t_src) <= 0):
             raise SchemaError(f"Kinect CSV {path}: the time column must increase from row to row")
     if fps is None:

@@ -99,6 +99,40 @@ def test_times_of_day_and_iso_date_times(tmp_path):
         np.testing.assert_allclose(c.joints, ref.joints, atol=3e-5)    # (times to the ms: 1 mm per frame drift)
 
 
+def test_one_row_per_joint_equals_one_row_per_frame(tmp_path, caplog):
+    t = np.arange(8) * 1000 / 30
+    lab = ["", "wave", "wave", "wave", "", "", "clap", "clap"]
+    wide = load_kinect_csv(_write_csv(tmp_path / "wide.csv", t, label=lab, drop={(3, "HandLeft")}))
+    rows = [r.split(",") for r in (tmp_path / "wide.csv").read_text().splitlines()]
+    head = rows[0]
+    long = ["Timestamp (ms);BodyId;JointType;X;Y;Z;State;Action"]
+    for r in rows[1:]:
+        for k, n in enumerate(KINECT_V1):
+            x, y, z = r[1 + 3 * k: 4 + 3 * k]
+            if x:
+                long.append(";".join([r[0], "72057594037928", n, x, y, z, "Tracked", r[-1]]))
+            if k < 3:                                            # a passer-by, tracked for 3 joints only
+                long.append(";".join([r[0], "5", n, "0.5", "0.1", "3.0", "Inferred", ""]))
+    assert head[0] == "time_ms"
+    (tmp_path / "long.csv").write_text("\n".join(long))
+    with caplog.at_level("WARNING"):
+        c = load_kinect_csv(tmp_path / "long.csv")
+    assert "2 performers" in caplog.text and "72057594037928" in caplog.text
+    assert c.segment_labels == wide.segment_labels and c.segments.tolist() == wide.segments.tolist()
+    np.testing.assert_allclose(c.joints, wide.joints, atol=1e-6, equal_nan=True)
+    # a frame column instead of the time: needs --fps; a joint twice in one frame: one clear line
+    frames = ["frame,joint,x,y,z"] + [",".join([str(i // 20), *ln.split(";")[2:6]]) for i, ln in enumerate(
+        [x for x in long[1:] if ";5;" not in x][:40])]
+    (tmp_path / "frames.csv").write_text("\n".join(frames))
+    with pytest.raises(SchemaError, match="no time column"):
+        load_kinect_csv(tmp_path / "frames.csv")
+    assert load_kinect_csv(tmp_path / "frames.csv", fps=30.0).n_frames == 2
+    (tmp_path / "twice.csv").write_text("\n".join(frames[:3] + frames[2:3]))
+    with pytest.raises(SchemaError, match="joint 'Spine' twice at frame '0'") as e:
+        load_kinect_csv(tmp_path / "twice.csv")
+    assert "one performer" in e.value.remedy
+
+
 def test_bad_csv_files_raise_one_clear_error(tmp_path):
     (tmp_path / "cols.csv").write_text("time,HipCenter_X,HipCenter_Y\n0,1,2\n")
     with pytest.raises(SchemaError, match=r"no X/Y/Z columns for .*AnkleLeft"):

@@ -11,7 +11,9 @@ or ``t``, optionally with a unit: ``time_s``, ``timestamp (ms)``, …; without a
 milliseconds, microseconds or nanoseconds are told apart by the median frame step; times of day
 ``12:03:04.125`` and ISO date-times are read as such). Other columns are ignored, except an
 optional ``label`` / ``action`` column: frame-wise action names (empty = none), whose runs
-become the clip's ``segments``. Empty cells and all-zero joints (Kinect's "not tracked") are
+become the clip's ``segments``. A file of one row per joint and frame (columns ``joint``, ``x``,
+``y``, ``z`` and a time or ``frame`` column; with a body / skeleton id column, the performer of
+the most rows) is read the same way. Empty cells and all-zero joints (Kinect's "not tracked") are
 missing.
 
 Joints map as for MSR/UTKinect (:data:`streamer.io.importers._KINECT_MAP`: wrists → ``*_hand``,
@@ -24,6 +26,7 @@ up to ``max_gap_s`` (longer gaps → NaN).
 from __future__ import annotations
 
 import csv
+import logging
 import re
 from datetime import datetime
 from pathlib import Path
@@ -34,6 +37,8 @@ from streamer.errors import SchemaError
 from streamer.io.clips import Clip
 from streamer.io.importers import _KINECT_MAP, _KINECT_TO_WORLD, _finish, _select, level_pitch, uniform_grid
 
+log = logging.getLogger(__name__)
+
 KINECT_V1 = ("HipCenter", "Spine", "ShoulderCenter", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft",
              "HandLeft", "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft",
              "AnkleLeft", "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight")
@@ -43,6 +48,11 @@ _COORD = re.compile(r"^(?P<joint>.*?[a-z])[\s_.:-]*(?P<axis>[xyz])$", re.I)
 _TIME = re.compile(r"^(time|timestamp|t)[\s_.(\[-]*(?P<unit>s|sec|ms|us|µs|ns)?[)\]]?$", re.I)
 _UNIT = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
 _LABEL_COLUMNS = ("label", "action")
+#: one row per joint and frame: the joint's name column, the frame column (when there is no time) and
+#: the performer's id column (_key spellings)
+_JOINT_COLUMNS = ("joint", "jointtype", "jointname", "name")
+_FRAME_COLUMNS = ("frame", "frameno", "framenumber", "frameindex", "frameid")
+_BODY_COLUMNS = ("body", "bodyid", "bodyindex", "skeleton", "skeletonid", "trackingid", "person", "personid")
 #: metres per file unit → the range of the median HipCenter–ShoulderCenter distance (file units) that
 #: tells it: a small child's trunk (0.2 m) to a tall adult's (0.75 m)
 _SCALES = ((1.0, (0.2, 0.75)), (0.01, (20.0, 75.0)), (0.001, (200.0, 750.0)))
@@ -51,6 +61,47 @@ _SCALES = ((1.0, (0.2, 0.75)), (0.01, (20.0, 75.0)), (0.001, (200.0, 750.0)))
 def _key(name: str) -> str:
     k = re.sub(r"[^a-z0-9]", "", name.lower())
     return _ALIASES.get(k, k)
+
+
+def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
+    """A file of one row per joint and frame (columns joint, x, y, z and a time or frame column)
+    → one row per frame with ``<Joint>_X`` columns; any other layout is returned as it is. With a
+    body / skeleton id column, the performer of the most rows is kept (logged)."""
+    head = [_key(h) for h in rows[0]]
+    jc = next((head.index(k) for k in _JOINT_COLUMNS if k in head), None)
+    if jc is None or not all(a in head for a in "xyz"):
+        return rows
+    tc = next((c for c, h in enumerate(rows[0]) if _TIME.match(h.strip())), None)
+    fc = tc if tc is not None else next((head.index(k) for k in _FRAME_COLUMNS if k in head), None)
+    if fc is None:
+        raise SchemaError(f"Kinect CSV {path}: one row per joint, but no time or frame column",
+                          "add a time column (time_s) or a frame column (and pass --fps)")
+    lc = next((head.index(k) for k in _LABEL_COLUMNS if k in head), None)
+    body = [r for r in rows[1:] if len(r) > max(jc, fc, *(head.index(a) for a in "xyz")) and r[jc].strip()]
+    bc = next((head.index(k) for k in _BODY_COLUMNS if k in head), None)
+    if bc is not None:
+        ids = [r[bc].strip() if bc < len(r) else "" for r in body]
+        keep = max(set(ids), key=ids.count) if ids else ""
+        if len(set(ids)) > 1:
+            log.warning("%s: %d performers (column %r); keeping %r, the one of the most rows", path,
+                        len(set(ids)), rows[0][bc], keep)
+        body = [r for r, i in zip(body, ids) if i == keep]
+    frames: dict[str, dict[str, list[str]]] = {}
+    labels: dict[str, str] = {}
+    for r in body:
+        f = frames.setdefault(r[fc].strip(), {})
+        j = r[jc].strip()
+        if j in f:
+            raise SchemaError(f"Kinect CSV {path}: joint {j!r} twice at {rows[0][fc]} {r[fc].strip()!r}",
+                              "keep one performer's rows (or add a body / skeleton id column)")
+        f[j] = [r[head.index(a)] for a in "xyz"]
+        if lc is not None and lc < len(r) and r[lc].strip():
+            labels.setdefault(r[fc].strip(), r[lc].strip())
+    joints = list(dict.fromkeys(j for f in frames.values() for j in f))
+    out = [[rows[0][fc]] + [f"{j}_{a}" for j in joints for a in "XYZ"] + (["label"] if lc is not None else [])]
+    for t, f in frames.items():
+        out.append([t] + [v for j in joints for v in f.get(j, ["", "", ""])] + ([labels.get(t, "")] if lc is not None else []))
+    return out
 
 
 def _columns(header: list[str], path: str) -> tuple[dict[tuple[int, int], int], int | None, float | None, int | None]:
@@ -149,6 +200,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     rows = list(csv.reader(text.splitlines(), delimiter=sep))
     if len(rows) < 2:
         raise SchemaError(f"Kinect CSV {path}: needs a header row and at least one frame")
+    rows = _widen(rows, path)
     coords, t_col, t_unit, lab_col = _columns(rows[0], path)
     body = [r for r in rows[1:] if any(x.strip() for x in r)]
     width = max(coords.values()) + 1

@@ -33,6 +33,8 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     for name in [chosen] if chosen in names else names:
         mod = importlib.import_module(f"streamer.commands.{name}")
         sp = sub.add_parser(name.replace("_", "-"), help=mod.HELP, description=mod.HELP)
+        sp.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                        help="more logging (-vv for debug; also before the command)")
         mod.add_arguments(sp)
         sp.set_defaults(_run=mod.run)
     return p
@@ -50,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         rc = int(args._run(args) or 0)
-        sys.stdout.flush()              # here, where a closed pipe is caught (not at exit)
+        if sys.stdout is not None:
+            sys.stdout.flush()          # here, where a closed pipe is caught (not at exit)
         return rc
     except StreamerError as e:
         print(f"error: {e}", file=sys.stderr)

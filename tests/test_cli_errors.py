@@ -113,6 +113,40 @@ def test_a_closed_stdout_ends_a_command_quietly(tmp_path):
         assert p.wait(60) == 0 and err == "", err
 
 
+ECHO_FOREVER = """
+import itertools, sys
+import streamer.runtime.subscribe as s
+from streamer.messages import Heartbeat
+class Sub:
+    stats = {}
+    def __iter__(self):
+        return (("x/heartbeat", {"seq": k}, Heartbeat(stamp_ns=k, node="x", state="running", pid=1, stats={})) for k in itertools.count())
+    def close(self):
+        pass
+s.subscribe = lambda *a, **k: Sub()
+from streamer.cli import main
+sys.exit(main(["echo", "x/heartbeat", "--endpoint", "tcp://127.0.0.1:9"]))
+"""
+
+
+def test_echo_into_a_closed_pipe_ends_quietly():
+    """`streamer echo … | head -1` ended in a traceback (stdout set to None, then flushed)."""
+    with subprocess.Popen([sys.executable, "-c", ECHO_FOREVER], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          cwd=REPO) as p:
+        assert b'"topic": "x/heartbeat"' in p.stdout.readline()
+        p.stdout.close()
+        err = p.stderr.read().decode()
+        assert p.wait(60) == 0 and err == "", err
+
+
+def test_verbosity_after_the_command_too():
+    """The one-line errors say -vv shows the traceback: it works after the sub-command too."""
+    from streamer.cli import build_parser
+    assert build_parser(["plan"]).parse_args(["plan", "x.toml", "-vv"]).verbose == 2
+    assert build_parser(["plan"]).parse_args(["-vv", "plan", "x.toml"]).verbose == 2
+    assert build_parser(["plan"]).parse_args(["plan", "x.toml"]).verbose == 0
+
+
 @pytest.mark.parametrize("value", ["0.5", "11"])
 def test_train_refuses_a_speed_tolerance_out_of_range(tmp_path, capsys, value):
     clip = _clip(tmp_path / "clips" / "a.npz", joints=np.ones((60, 16, 3), np.float32))

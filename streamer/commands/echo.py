@@ -44,9 +44,7 @@ def run(args: argparse.Namespace) -> int:
                 break
     except KeyboardInterrupt:
         pass
-    except BrokenPipeError:
-        sys.stdout = None  # type: ignore[assignment] - nobody is reading; exit quietly
-    finally:
+    finally:                    # (a closed stdout, `streamer echo … | head`, ends quietly in streamer.cli)
         sub.close()
         bad = {k: v for k, v in sub.stats.items() if k.startswith("bad_")}
         if bad:

@@ -142,7 +142,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", help="model file (default: configs/model-default.npz)")
     p.add_argument("--provisional", action="store_true", help="also print provisional labels")
     p.add_argument("--seconds", type=float, help="stop this many seconds after every node is started and ready (warm-up excluded)")
-    p.add_argument("--fresh", action="store_true", help="render the session again even if it exists")
+    p.add_argument("--fresh", action="store_true", help="render the session again even if it exists (also over a session.mcap the demo did not write)")
     p.add_argument("--view", action="store_true",
                    help="also serve the live view (skeleton, labels, timeline) on http://127.0.0.1:PORT/")
     p.add_argument("--view-port", type=int, default=8765, metavar="PORT", help="port of the live view (default 8765)")
@@ -155,6 +155,12 @@ def _announce_view(url: str) -> None:
         import webbrowser
         with contextlib.suppress(webbrowser.Error):
             webbrowser.open(url, new=2)
+
+
+def _identity(path: Path) -> str:
+    """The rendered session file's size and modification time (a file put in its place differs)."""
+    st = path.stat()
+    return f"{st.st_size} {st.st_mtime_ns}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -173,7 +179,11 @@ def run(args: argparse.Namespace) -> int:
     session = base / "session.mcap"
     stamp = base / "session.args"
     want = f"units={args.units} seed={args.seed}"
-    if args.fresh or not session.is_file() or not stamp.is_file() or stamp.read_text() != want:
+    made = stamp.read_text().splitlines() if stamp.is_file() else []
+    if session.is_file() and not args.fresh and (not made or made[1:] and made[1:] != [_identity(session)]):
+        raise ConfigError(f"{session} was not rendered by streamer demo (or was replaced since): not overwriting it",
+                          "pass another --dir, or --fresh to render over it")
+    if args.fresh or not session.is_file() or made[:1] != [want]:
         print(f"rendering a synthetic session ({args.units} units, seed {args.seed}) into {session} ...", flush=True)
         sp = argparse.ArgumentParser(prog="streamer synth")
         synth.add_arguments(sp)
@@ -181,9 +191,16 @@ def run(args: argparse.Namespace) -> int:
                                       "--streams", "synced", "--marker-layout", "compact", "--jpeg-quality", "85"]))
         if rc:
             return rc
-        stamp.write_text(want)
+        stamp.write_text(f"{want}\n{_identity(session)}")
     if args.view and not 1 <= args.view_port <= 65535:
         raise ConfigError(f"--view-port {args.view_port} is not a port", "use 1024..65535, e.g. 8765")
+    if args.view:
+        from streamer.view.web import bind
+        try:
+            bind("127.0.0.1", args.view_port).close()
+        except ConfigError:
+            raise ConfigError(f"--view-port {args.view_port} is taken (an earlier demo or another program)",
+                              "stop it, or pass another --view-port") from None
     cfg = write_config(base / "demo.toml", "session.mcap", model, speed=args.speed, provisional=args.provisional,
                        view_port=args.view_port if args.view else None)
     plan = validate(load_pipeline(cfg), kinds=KINDS)

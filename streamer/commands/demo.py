@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     stamp = base / "session.args"
     want = f"units={args.units} seed={args.seed}"
     made = stamp.read_text().splitlines() if stamp.is_file() else []
-    if session.is_file() and not args.fresh and (not made or made[1:] and made[1:] != [_identity(session)]):
+    if session.is_file() and not args.fresh and (not made or (made[1:] and made[1:] != [_identity(session)])):
         raise ConfigError(f"{session} was not rendered by streamer demo (or was replaced since): not overwriting it",
                           "pass another --dir, or --fresh to render over it")
     if args.fresh or not session.is_file() or made[:1] != [want]:

@@ -142,7 +142,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", help="model file (default: configs/model-default.npz)")
     p.add_argument("--provisional", action="store_true", help="also print provisional labels")
     p.add_argument("--seconds", type=float, help="stop this many seconds after every node is started and ready (warm-up excluded)")
-    p.add_argument("--fresh", action="store_true", help="render the session again even if it exists (also over a session.mcap the demo did not write)")
+    p.add_argument("--fresh", action="store_true",
+                   help="render the session again even if it exists (also over a session.mcap the demo did not write)")
     p.add_argument("--view", action="store_true",
                    help="also serve the live view (skeleton, labels, timeline) on http://127.0.0.1:PORT/")
     p.add_argument("--view-port", type=int, default=8765, metavar="PORT", help="port of the live view (default 8765)")

@@ -306,3 +306,39 @@ def test_restart_always_reruns_clean_exits(tmp_path, caplog):
         assert launcher.run(handle_signals=False) == 0
     assert "".join(out.buf).count("[tick] run\n") >= 2  # max_restarts does not limit clean exits
     assert not any(r.levelname == "ERROR" for r in caplog.records)
+
+
+def test_a_second_run_of_the_same_nodes_is_refused_before_starting_anything(tmp_path):
+    """Two runs of one pipeline name shared the run directory's sockets: the second read the
+    first one's camera. Now the second launcher refuses in one line, and starts no process."""
+    from streamer.errors import ConfigError
+    from streamer.runtime import transport
+    plan = dummy_plan(tmp_path)
+    transport.secure_run_dir(plan.run_dir)
+    started = []
+
+    def sleeper(n):
+        started.append(n.id)
+        return [sys.executable, "-c", "import time; time.sleep(30)"]
+
+    first = Launcher(plan, command=sleeper, out=Lines(), err=Lines(), ready_timeout=0.1, grace_s=1, term_s=0.5)
+    t = threading.Thread(target=first.run, kwargs={"handle_signals": False})
+    t.start()
+    try:
+        deadline = time.monotonic() + 20
+        while len(started) < len(plan.nodes) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        n_first = len(started)
+        second = Launcher(plan, command=sleeper, out=Lines(), err=Lines(), ready_timeout=0.1)
+        with pytest.raises(ConfigError, match=r"node '\w+' of pipeline '\w+' is already running \(launcher pid "
+                                              rf"{os.getpid()}") as e:
+            second.run(handle_signals=False)
+        assert "--run-dir" in e.value.remedy and len(started) == n_first
+        assert second._locks == []
+    finally:
+        first.request_stop("test over")
+        t.join(30)
+    # the first run's locks are gone with it: the same nodes start again
+    again = Launcher(plan, command=lambda n: [sys.executable, "-c", "pass"], out=Lines(), err=Lines(),
+                     ready_timeout=0.1)
+    assert again.run(handle_signals=False) == 0

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import fcntl
 import logging
 import os
 import signal
@@ -27,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO
 
+from streamer.errors import ConfigError
 from streamer.runtime.heartbeat_watch import HeartbeatWatch
 from streamer.runtime.plan import Plan, PlannedNode
 
@@ -73,6 +75,7 @@ class Launcher:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._signals = 0
+        self._locks: list[int] = []
         self.stop_reason = ""
 
     def _runner_command(self, n: PlannedNode) -> list[str]:
@@ -198,7 +201,36 @@ class Launcher:
                 c.state = "stopped"
 
     # ---- main loop -----------------------------------------------------------------------
+    def _claim(self) -> None:
+        """Hold ``<run dir>/<node>.lock`` for every node this launcher runs: a second run of the
+        same pipeline (or of another with the same name) would bind the same sockets and read the
+        first one's data. ConfigError naming the holder when one is taken."""
+        if not self.plan.run_dir.is_dir():
+            return
+        for c in self.children:
+            path = self.plan.run_dir / f"{c.node.id}.lock"
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                self._release()
+                raise ConfigError(f"node {c.node.id!r} of pipeline {self.plan.pipeline.name!r} is already running "
+                                  f"(launcher pid {holder}, run dir {self.plan.run_dir})",
+                                  "stop that run first, or give this one another name (the config's name) or "
+                                  "--run-dir") from None
+            os.ftruncate(fd, 0)
+            os.write(fd, str(os.getpid()).encode())
+            self._locks.append(fd)
+
+    def _release(self) -> None:
+        for fd in self._locks:
+            os.close(fd)
+        self._locks.clear()
+
     def run(self, seconds: float | None = None, handle_signals: bool = True) -> int:
+        self._claim()
         old = {}
         if handle_signals and threading.current_thread() is threading.main_thread():
             for s in (signal.SIGINT, signal.SIGTERM):
@@ -219,6 +251,7 @@ class Launcher:
             log.info("stopping: %s", self.stop_reason)
         finally:
             self.stop()
+            self._release()
             for s, h in old.items():
                 signal.signal(s, h)
         failed = [c.node.id for c in self.children if c.state == "failed"]

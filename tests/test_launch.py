@@ -130,7 +130,7 @@ def test_kill_middle_node_restarts_and_data_flows_again(tmp_path):
         assert killed_reader.truncated and len(killed) >= len(snapshot)
         assert all(a.record.equals(b.record) for a, b in zip(killed, snapshot))
         run.proc.send_signal(signal.SIGINT)  # Ctrl-C
-        assert run.finish() == 0, run.text()
+        assert run.finish() == 130, run.text()          # stopped by Ctrl-C, as any command
     finally:
         if run.proc.poll() is None:
             run.finish(0.1)
@@ -217,7 +217,7 @@ def test_exit_2_is_not_restarted_and_stop_escalates(tmp_path, caplog):
     launcher = Launcher(plan, command=cmd, out=Lines(), err=Lines(), ready_timeout=0.2, grace_s=0.5, term_s=0.5)
     t0 = time.monotonic()
     with caplog.at_level("INFO", logger="streamer.launch"):
-        assert launcher.run(handle_signals=False) == 1
+        assert launcher.run(handle_signals=False) == 2     # a user error, its line printed: 2, as the CLI
     msgs = [r.getMessage() for r in caplog.records]
     assert not any(m.startswith("restarting") for m in msgs)
     assert any("sending SIGTERM" in m for m in msgs)  # SIGINT ignored → escalated

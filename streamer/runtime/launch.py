@@ -61,7 +61,9 @@ class Child:
 
 
 class Launcher:
-    """Run ``nodes`` (default all) of ``plan``; :meth:`run` returns the exit code (0 ok, 1 failed)."""
+    """Run ``nodes`` (default all) of ``plan``; :meth:`run` returns the exit code: 0 ok, 1 a node
+    failed, 2 every failed node exited 2 (a configuration / user error, its line printed), 130 /
+    143 stopped by SIGINT / SIGTERM."""
 
     def __init__(self, plan: Plan, nodes: list[PlannedNode] | None = None, *,
                  command: Callable[[PlannedNode], list[str]] | None = None,
@@ -76,6 +78,7 @@ class Launcher:
         self._stop = threading.Event()
         self._signals = 0
         self._locks: list[int] = []
+        self._signum = 0
         self.stop_reason = ""
 
     def _runner_command(self, n: PlannedNode) -> list[str]:
@@ -165,6 +168,7 @@ class Launcher:
 
     def _on_signal(self, signum: int, _frame: object) -> None:
         self._signals += 1
+        self._signum = self._signum or signum
         self.request_stop(signal.Signals(signum).name)
 
     def request_stop(self, reason: str = "stop requested") -> None:
@@ -254,7 +258,8 @@ class Launcher:
             self._release()
             for s, h in old.items():
                 signal.signal(s, h)
-        failed = [c.node.id for c in self.children if c.state == "failed"]
+        failed = [c for c in self.children if c.state == "failed"]
         if failed:
-            log.error("failed: %s", ", ".join(failed))
-        return 1 if failed else 0
+            log.error("failed: %s", ", ".join(c.node.id for c in failed))
+            return 2 if all(c.exit_code == 2 for c in failed) else 1
+        return 128 + self._signum if self._signum else 0

@@ -21,6 +21,7 @@ already recorded. An existing file is never overwritten: a restarted recorder wr
 """
 from __future__ import annotations
 
+import logging
 import os
 import socket
 import time
@@ -57,6 +58,7 @@ class Recorder(Node):
         return {t: t for t in params["topics"]} | configured
 
     def open(self) -> None:
+        self.log.setLevel(min(self.log.getEffectiveLevel(), logging.INFO))   # where it writes is always shown
         want = Path(self.p["path"])
         self.want = want if want.is_absolute() else self.ctx.config_dir / want
         self.want.parent.mkdir(parents=True, exist_ok=True)
@@ -69,7 +71,7 @@ class Recorder(Node):
                         for c in dict.fromkeys(device_calibration_cameras(text).values())]
 
     def _start(self) -> None:
-        self.path = free_path(self.want)
+        self.path, self.n_written = free_path(self.want), 0
         self.writer = RecordingWriter(self.path, flush_every=1)
         self.writer.metadata({"node": self.id, "host": socket.gethostname(), "pid": os.getpid(),
                               "started_ns": time.time_ns(), "topics": ",".join(self.p["topics"])})
@@ -85,6 +87,7 @@ class Recorder(Node):
         if self.writer is None:
             self._start()
         self.writer.write(name, record)
+        self.n_written += 1
         self.count("recorded")
         return ()
 
@@ -95,5 +98,6 @@ class Recorder(Node):
         if w is not None:
             try:
                 w.close()
+                self.log.info("wrote %s (%d messages)", self.path, self.n_written)
             except OSError as e:
                 self.log.warning("closing %s: %s", self.path, e)

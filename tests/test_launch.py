@@ -131,6 +131,9 @@ def test_kill_middle_node_restarts_and_data_flows_again(tmp_path):
         assert all(a.record.equals(b.record) for a, b in zip(killed, snapshot))
         run.proc.send_signal(signal.SIGINT)  # Ctrl-C
         assert run.finish() == 130, run.text()          # stopped by Ctrl-C, as any command
+        text = run.text()                               # the user sees where each recording went
+        assert re.search(r"\[rec\] .*recording \d topics to \S*rec\.mcap", text), text
+        assert re.search(r"\[rec\] .*wrote \S*rec-1\.mcap \(\d+ messages\)", text), text
     finally:
         if run.proc.poll() is None:
             run.finish(0.1)

@@ -222,7 +222,7 @@ def test_truncated_recording_over_processes_one_line(tmp_path):
     r = run_streamer(tmp_path, example_replay(tmp_path, "cut.mcap"))
     assert r.returncode == 0, r.stderr
     assert [m.record.frame_index for m in read_all(tmp_path / "recordings" / "replayed.mcap")[0]] == list(range(301))
-    lines = [line for line in r.stderr.splitlines() if "truncated" in line]
+    lines = [line for line in r.stderr.splitlines() if "is truncated" in line]
     assert len(lines) == 1 and "[tick]" in lines[0] and "301 messages" in lines[0], r.stderr
     assert "Traceback" not in r.stderr + r.stdout
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -277,6 +278,11 @@ def test_mine_check_and_label_on_planted_clips(tmp_path):
     got = {b.sequence for b in load_behaviours(tmp_path / "b.toml").flat()}
     true = set(DEFAULT_PLANTS.values()) | set(STRUCTURAL.values())
     assert got <= true and len(got) >= 3, got          # from the true units: nothing unplanted
+    # the frequent sequences not kept are named (the user sees why a planted one may be missing)
+    left = sorted((q for q in tomllib.loads((tmp_path / "b.toml").read_text())["pattern"]
+                   if tuple(q["sequence"]) not in got), key=lambda q: (-q["support"], -len(q["sequence"])))
+    said = [line for line in r.stdout.splitlines() if line.strip().startswith("frequent, not kept")]
+    assert left and len(said) == 1 and "+".join(left[0]["sequence"]) + f" ({left[0]['support']})" in said[0], r.stdout
     r = cli("behaviours", "check", tmp_path / "b.toml", "--model", MODEL)
     assert r.returncode == 0 and r.stdout.strip().endswith(f"ok: {len(got)} behaviours, classes checked against {MODEL}")
     r = cli("behaviours", "label", tmp_path / "c", "--behaviours", tmp_path / "b.toml")

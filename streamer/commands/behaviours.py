@@ -83,6 +83,13 @@ def _mine(args) -> int:
         st = b.stats
         print(f"  {st['rank']:2d}. {b.name:40s} support {st['support']:3d} in {st['sequences']:3d} timelines  "
               f"gain {st['gain_bits']:7.1f} bits  duration {st['duration_s'][1] if st['duration_s'] else 0:.1f} s")
+    kept = {tuple(b.sequence) for b in bs.flat()}
+    left = sorted((r for r in bs.patterns if tuple(r["sequence"]) not in kept),
+                  key=lambda r: (-r["support"], -len(r["sequence"]), r["sequence"]))
+    if left:
+        print("  frequent, not kept (they do not shorten the description of these timelines; more timelines, or "
+              f"[[pattern]] in {args.out}): " + ", ".join(f"{'+'.join(r['sequence'])} ({r['support']})" for r in left[:5])
+              + (f", … {len(left) - 5} more" if len(left) > 5 else ""))
     return 0
 
 

@@ -45,3 +45,46 @@ def test_phase_and_iter():
         pass
     assert out.getvalue().startswith("compiling: done, in ")
     assert list(progress_iter([1, 2, 3], "x")) == [1, 2, 3]
+
+
+def _left_by(exc: BaseException, **kw) -> str:
+    out = io.StringIO()
+    try:
+        with Progress(stream=out, tty=False, **kw) as p:
+            p.update(3)
+            raise exc
+    except BaseException as e:
+        assert e is exc
+    return out.getvalue().splitlines()[-1]
+
+
+def test_a_block_left_by_an_exception_does_not_say_done():
+    last = _left_by(KeyboardInterrupt(), desc="segmenting", total=20, unit="clips")
+    assert last.startswith("segmenting: interrupted after 3/20 clips in ") and "done" not in last
+    last = _left_by(ValueError("bad clip"), desc="segmenting", total=20, unit="clips")
+    assert last.startswith("segmenting: failed after 3/20 clips in ")
+    out = io.StringIO()
+    try:
+        with phase("compiling", stream=out, tty=False):
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        pass
+    assert out.getvalue().startswith("compiling: interrupted after ") and out.getvalue().endswith(" s\n")
+    out = io.StringIO()
+    try:
+        with Progress("evaluating", 8, "clips", stream=out, tty=True) as p:
+            p.update()
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        pass
+    assert "interrupted" in out.getvalue()
+
+
+def test_iter_left_early_says_stopped(capsys):
+    for x in progress_iter(list(range(10)), "importing", unit="files"):
+        if x == 3:
+            break
+    last = capsys.readouterr().err.splitlines()[-1]
+    assert last.startswith("importing: stopped after 3/10 files in ")
+    list(progress_iter([1, 2], "importing", unit="files"))
+    assert capsys.readouterr().err.splitlines()[-1].startswith("importing: done, 2 files in ")

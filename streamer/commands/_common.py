@@ -23,7 +23,9 @@ class Progress:
     Not on a terminal (a log, CI, a pipe) it prints ``desc: i/n`` every ~10 % of ``total`` (or
     ``desc: i`` every ``every`` items when the total is unknown) and a closing ``desc: done,
     i in S s`` line, so logs stay short and the last line says what happened. Use as a context
-    manager; ``update(k)`` adds k items, ``note`` sets the text after the bar.
+    manager; ``update(k)`` adds k items, ``note`` sets the text after the bar. A block left by
+    an exception closes with ``desc: interrupted after i …`` (Ctrl-C) or ``desc: failed after
+    i …`` instead of ``done`` (on a terminal the bar's text says so).
     """
 
     def __init__(self, desc: str, total: int | None = None, unit: str = "it", every: int = 100,
@@ -65,24 +67,43 @@ class Progress:
             print(f"{self.desc}: {self.n}{of} {self.unit}" + (f" ({note})" if note else ""),
                   file=self.stream, flush=True)
 
-    def close(self) -> None:
+    def close(self, exc: BaseException | None = None) -> None:
+        """End the progress; ``exc``: the exception that ended the work early (not "done" then)."""
+        how = outcome(exc)
         if self._bar is not None:
+            if exc is not None:
+                self._bar.set_postfix_str(how, refresh=True)
             self._bar.close()
             self._bar = None
         elif self._t0 is not None:
-            count = f"{self.n} {self.unit} " if self.unit else ""
-            print(f"{self.desc}: done, {count}in {time.monotonic() - self._t0:.1f} s", file=self.stream, flush=True)
+            of = f"/{self.total}" if self.total and exc is not None else ""
+            count = f"{self.n}{of} {self.unit} " if self.unit else ""
+            took = f"{time.monotonic() - self._t0:.1f} s"
+            line = f"done, {count}in {took}" if exc is None else f"{how} after {count + 'in ' if count else ''}{took}"
+            print(f"{self.desc}: {line}", file=self.stream, flush=True)
         self._t0 = None
 
     def __enter__(self) -> Progress:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, typ, exc, tb) -> None:
+        self.close(exc)
+
+
+def outcome(exc: BaseException | None) -> str:
+    """How work ended: ``done``, ``interrupted`` (Ctrl-C), ``stopped`` (its consumer stopped
+    reading, :func:`progress_iter`) or ``failed``."""
+    if exc is None:
+        return "done"
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    return "stopped" if isinstance(exc, GeneratorExit) else "failed"
 
 
 def progress_iter(items, desc: str, total: int | None = None, unit: str = "it"):
-    """Iterate ``items`` with a :class:`Progress` (total from ``len`` when it has one)."""
+    """Iterate ``items`` with a :class:`Progress` (total from ``len`` when it has one). Its last
+    line says ``done`` only when ``items`` ran out; a loop left early (``break``, an error in
+    its body) closes it with ``stopped after i/n``."""
     n = total if total is not None else (len(items) if hasattr(items, "__len__") else None)
     with Progress(desc, n, unit) as p:
         for x in items:

@@ -107,22 +107,21 @@ def run(args: argparse.Namespace) -> int:
                           "leave --trim-still-ends out, or evaluate a frames model (`streamer train`'s default feature set)")
     else:
         warm_numba(model.fps)
-    bar = Progress("evaluating", len(sel.clips), "clips")
-    for clip in sel.clips:
-        sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels, args.trim_still_ends)
-        total.extend(s)
-        per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions, "outside": s.outside,
-                         "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})
-        if plots is not None and sc.continuous:
-            p = clip.path
-            stem, k = Path(p).stem, 1
-            while stem in stems:                       # same-named clips from different folders
-                stem, k = f"{Path(p).stem}-{k}", k + 1
-            stems.add(stem)
-            _plots.clip_timeline(plots / f"{stem}.timeline.png", sc, labels, model,
-                                 title=f"{Path(p).name}: {s.correct}/{s.n} units correct")
-        bar.update(note=f"{total.accuracy:.3f} of {total.n} units")
-    bar.close()
+    with Progress("evaluating", len(sel.clips), "clips") as bar:
+        for clip in sel.clips:
+            sc, s, labels = score_clip(model, clip, args.decoder, args.partial_labels, args.trim_still_ends)
+            total.extend(s)
+            per_clip.append({"clip": clip.path, "units": s.n, "correct": s.correct, "insertions": s.insertions, "outside": s.outside,
+                             "truth": s.truth, "pred": s.pred, "labels": [list(x) for x in labels]})
+            if plots is not None and sc.continuous:
+                p = clip.path
+                stem, k = Path(p).stem, 1
+                while stem in stems:                       # same-named clips from different folders
+                    stem, k = f"{Path(p).stem}-{k}", k + 1
+                stems.add(stem)
+                _plots.clip_timeline(plots / f"{stem}.timeline.png", sc, labels, model,
+                                     title=f"{Path(p).name}: {s.correct}/{s.n} units correct")
+            bar.update(note=f"{total.accuracy:.3f} of {total.n} units")
     unknown = Counter(t for t in total.truth if t not in model.classes)
     if unknown:
         log.warning("%d test units have labels the model was not trained on (scored as errors): %s",

@@ -21,7 +21,7 @@ import os
 import re
 from pathlib import Path
 
-from streamer.commands._common import progress_iter
+from streamer.commands._common import Progress
 from streamer.errors import ConfigError, SchemaError
 from streamer.io.clips import expand_paths
 
@@ -115,11 +115,37 @@ def _out_names(files: list[Path]) -> list[str]:
     return names
 
 
-def run(args) -> int:
+def _load(args, f: Path, rx: re.Pattern | None, scale: float | str):
+    """The clip of source file ``f``, or one line saying why it could not be read."""
     from streamer.io.bvh import load_bvh
-    from streamer.io.clips import cut_units, save_clip
     from streamer.io.importers import load_asf_amc, load_msr_action3d, load_utkinect
     from streamer.io.kinect_csv import load_kinect_csv
+
+    got = {}
+    if rx is not None:
+        m = rx.search(f.as_posix())
+        if m is None:
+            return f"{f.name}: its path {f.as_posix()!r} does not match --pattern"
+        got = {k: v for k, v in m.groupdict().items() if k in ("label", "subject") and v}
+    try:
+        if args.format == "msr":
+            return load_msr_action3d(f, level=not args.no_level)
+        if args.format == "utkinect":
+            return load_utkinect(f, labels=args.labels, fps=args.fps or 15.0, level=not args.no_level)
+        if args.format == "amc":
+            return load_asf_amc(f, fps=args.fps or 30.0)
+        if args.format == "bvh":
+            clip = load_bvh(f, up=args.up, label=got.get("label", args.label), fps=args.fps, scale=scale)
+            clip.subject = got.get("subject", args.subject)
+            return clip
+        return load_kinect_csv(f, fps=args.fps, label=got.get("label", args.label),
+                               subject=got.get("subject", args.subject), level=not args.no_level, scale=scale)
+    except SchemaError as e:
+        return f"{f.name}: {e}"
+
+
+def run(args) -> int:
+    from streamer.io.clips import cut_units, save_clip
 
     rx = _pattern(args)
     scale = _scale(args)
@@ -132,39 +158,20 @@ def run(args) -> int:
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     n, whole, failed = 0, 0, []
-    for f, stem in zip(progress_iter(files, f"importing {args.format}", unit="files"), names):
-        got = {}
-        if rx is not None:
-            m = rx.search(f.as_posix())
-            if m is None:
-                failed.append(f"{f.name}: its path {f.as_posix()!r} does not match --pattern")
-                continue
-            got = {k: v for k, v in m.groupdict().items() if k in ("label", "subject") and v}
-        try:
-            if args.format == "msr":
-                clip = load_msr_action3d(f, level=not args.no_level)
-            elif args.format == "utkinect":
-                clip = load_utkinect(f, labels=args.labels, fps=args.fps or 15.0, level=not args.no_level)
-            elif args.format == "amc":
-                clip = load_asf_amc(f, fps=args.fps or 30.0)
-            elif args.format == "bvh":
-                clip = load_bvh(f, up=args.up, label=got.get("label", args.label), fps=args.fps, scale=scale)
-                clip.subject = got.get("subject", args.subject)
+    with Progress(f"importing {args.format}", len(files), "files") as bar:
+        for f, stem in zip(files, names):
+            clip = _load(args, f, rx, scale)
+            if isinstance(clip, str):
+                failed.append(clip)
+            elif args.units and clip.is_continuous:
+                for u in cut_units(clip, args.context):
+                    save_clip(out / f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz", u)
+                    n += 1
             else:
-                clip = load_kinect_csv(f, fps=args.fps, label=got.get("label", args.label),
-                                       subject=got.get("subject", args.subject), level=not args.no_level,
-                                       scale=scale)
-        except SchemaError as e:
-            failed.append(f"{f.name}: {e}")
-            continue
-        if args.units and clip.is_continuous:
-            for u in cut_units(clip, args.context):
-                save_clip(out / f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz", u)
+                save_clip(out / (stem + ".npz"), clip)
                 n += 1
-        else:
-            save_clip(out / (stem + ".npz"), clip)
-            n += 1
-            whole += args.units
+                whole += args.units
+            bar.update()
     print(f"wrote {n} clips to {out}" + (f"; {len(failed)} failed:" if failed else ""))
     if whole:
         print(f"  {whole} single-action clips written whole (--units cuts continuous recordings only)")

@@ -119,11 +119,15 @@ def run(args: argparse.Namespace) -> int:
                 sink.write([o for o in out if o[0] in wanted])
                 for t, r in out if timeline is not None else ():
                     timeline.add(t, r)
-        finally:
-            warm.close()
+        except BaseException as e:
+            warm.close(e)
             if bar is not None:
-                bar.close()
+                bar.close(e)
             sink.close()
+            raise
+        warm.close()
+        bar.close()
+        sink.close()
     if timeline is not None:
         session = timeline.session()
         print(f"timeline -> {_plots.session_timeline(args.timeline, session, title=Path(args.recording).name)}",

@@ -122,6 +122,29 @@ def test_label_with_nothing_to_run_is_a_user_error(session, capsys):
     assert "'nope/out' is not in" in capsys.readouterr().err
 
 
+def test_interrupted_label_keeps_its_part_and_says_so(session, capsys, monkeypatch):
+    """Ctrl-C mid-way (exit 130): --out keeps the records written so far, and one line says it
+    holds only that part (no 'done' line)."""
+    import streamer.commands.label as label_cmd
+
+    class Cut(label_cmd.RecordingReader):
+        def __iter__(self):
+            for i, m in enumerate(super().__iter__()):
+                if i == 30:
+                    raise KeyboardInterrupt
+                yield m
+
+    monkeypatch.setattr(label_cmd, "RecordingReader", Cut)
+    out = session / "l.jsonl"
+    assert main(["label", str(session / "s.mcap"), "--config", str(session / "pipe.toml"), "--out", str(out)]) == 130
+    err = capsys.readouterr().err.splitlines()
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert 0 < len(rows) <= 30 and [r["frame_index"] for r in rows] == list(range(len(rows)))
+    assert err[-1] == f"label interrupted: {out} holds only the part done, {len(rows)} records from 30 of 150 messages"
+    assert not any("done" in line for line in err if line.startswith("labelling"))
+    assert not [p for p in session.iterdir() if ".tmp" in p.name]
+
+
 def test_inline_graph_routes_depth_first(session):
     plan = validate(load_pipeline(session / "pipe.toml"), kinds=KINDS)
     with InlineGraph(plan, ["pose", "pose2"]) as g:

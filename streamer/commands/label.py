@@ -20,7 +20,7 @@ from pathlib import Path
 from nodes import KINDS
 from streamer.codec import to_jsonable
 from streamer.commands import _plots
-from streamer.commands._common import Progress
+from streamer.commands._common import Progress, outcome
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
 from streamer.export.session import RecordCollector
@@ -124,6 +124,10 @@ def run(args: argparse.Namespace) -> int:
             if bar is not None:
                 bar.close(e)
             sink.close()
+            if args.out:                       # kept (keep_partial): say it is not the whole recording
+                read = f"{bar.n} of {bar.total or '?'}" if bar is not None else "0"
+                print(f"label {outcome(e)}: {args.out} holds only the part done, {sink.n} records "
+                      f"from {read} messages", file=sys.stderr)
             raise
         warm.close()
         bar.close()

@@ -337,3 +337,32 @@ def test_cli_writes_files(tmp_path):
     assert _synth_clips([str(tmp_path / "seed"), "--per-class", "seed", "--actions", "bend_up,march"]) == 0
     assert len(list((tmp_path / "seed").glob("bend_up_*.npz"))) == 43
     assert len(list((tmp_path / "seed").glob("march_*.npz"))) == 50
+
+
+def test_cli_refuses_to_mix_data_sets_or_write_nothing(tmp_path):
+    """synth-clips into a folder of clips would overwrite some, keep others and write a manifest of
+    only the new ones; a file as OUTDIR, or nothing to write, is refused too (one line each)."""
+    out = tmp_path / "clips"
+    assert _synth_clips([str(out), "--per-class", "1", "--actions", "bend"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(ConfigError, match="already holds clips") as e:
+        _synth_clips([str(out), "--per-class", "2", "--actions", "bend,kick"])
+    assert str(out) in str(e.value) and "new or empty directory" in e.value.remedy
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    (out / "bend_000.npz").unlink()                      # the manifest alone still describes a data set
+    with pytest.raises(ConfigError, match="already holds clips"):
+        _synth_clips([str(out), "--per-class", "1"])
+    (tmp_path / "f.txt").write_text("x")
+    with pytest.raises(ConfigError, match="is a file, not a directory") as e:
+        _synth_clips([str(tmp_path / "f.txt"), "--per-class", "1"])
+    assert e.value.remedy
+    with pytest.raises(ConfigError, match="nothing to write"):
+        _synth_clips([str(tmp_path / "none"), "--per-class", "0"])
+    assert not (tmp_path / "none").exists()
+    with pytest.raises(ConfigError, match="--rest-prob cannot be combined"):   # before any clip is written
+        _synth_clips([str(tmp_path / "both"), "--per-class", "1", "--continuous", "1", "--plant", "default",
+                      "--rest-prob", "0.3"])
+    assert not (tmp_path / "both").exists()
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("not a clip")          # other files are no obstacle
+    assert _synth_clips([str(tmp_path / "other"), "--per-class", "0", "--continuous", "1", "--units", "2"]) == 0

@@ -6,6 +6,7 @@ drawn round-robin from a pool of ``--performers``) and ``session_<nnn>.npz`` con
 with the parameters and the performers. Deterministic for a given ``--seed``. With ``--plant``
 the sessions hold planted behaviours (:mod:`streamer.synth.planted`) and the manifest lists every
 true behaviour occurrence per session (``behaviours``: file → [name, start frame, end frame]).
+OUTDIR must hold no clips yet (no ``*.npz``, no manifest): two data sets are never mixed.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(p) -> None:
-    p.add_argument("outdir", help="output directory (created)")
+    p.add_argument("outdir", help="output directory: new or without clips (created)")
     p.add_argument("--per-class", default="45",
                    help="single-unit clips per action (default 45), or 'seed' for the seed's table 1 "
                         "counts (bend 43, bend_up 43, squat 40, squat_up 40, kick 41, punch 66, "
@@ -54,6 +55,22 @@ def add_arguments(p) -> None:
                    help="sessions with --plant: chance that the next item is a planted behaviour (default 0.35)")
     p.add_argument("--rest-s", type=float, nargs=2, default=(0.1, 0.4), metavar=("LO", "HI"),
                    help="still time before/after each single clip, uniform in [LO, HI] s (default 0.1 0.4)")
+
+
+def _empty_outdir(out: Path) -> Path:
+    """``out``, created; refused when it is a file or already holds clips (two data sets would mix:
+    some clips overwritten, others kept, and a manifest that describes only the new ones)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"OUTDIR {str(out)!r} is a file, not a directory",
+                          "give the path of a new or empty directory for the clips")
+    old = sorted(p.name for p in out.glob("*.npz")) + (["synth_manifest.json"] if (out / "synth_manifest.json").exists()
+                                                       else [])
+    if old:
+        raise ConfigError(f"OUTDIR {str(out)!r} already holds clips ({len(old)} files: {', '.join(old[:3])}"
+                          f"{', …' if len(old) > 3 else ''})",
+                          "write into a new or empty directory, or delete its .npz clips and synth_manifest.json first")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def run(args) -> int:
@@ -89,8 +106,13 @@ def run(args) -> int:
         raise ConfigError(f"--dropout {args.dropout} is out of range", "give a fraction in [0, 1)")
     if args.noise_mm < 0:
         raise ConfigError(f"--noise-mm {args.noise_mm} is negative", "give a σ >= 0 (millimetres)")
-    out = Path(args.outdir)
-    out.mkdir(parents=True, exist_ok=True)
+    if not any(counts.values()) and not args.continuous:
+        raise ConfigError(f"--per-class {args.per_class} and no --continuous: nothing to write",
+                          "give --per-class N (N >= 1) and/or --continuous K")
+    plants = parse_plants(args.plant) if args.plant else {}
+    if plants and args.rest_prob > 0:
+        raise ConfigError("--rest-prob cannot be combined with --plant", "drop one of them")
+    out = _empty_outdir(Path(args.outdir))
     root = np.random.SeedSequence(args.seed)
     s_perf, s_clips, s_sess = root.spawn(3)
     prng = np.random.default_rng(s_perf)
@@ -116,9 +138,6 @@ def run(args) -> int:
                                 facing_deg=rng.normal(0, 10))
             write(out / f"{a}_{i:03d}.npz", m, rng)
             n += 1
-    plants = parse_plants(args.plant) if args.plant else {}
-    if plants and args.rest_prob > 0:
-        raise ConfigError("--rest-prob cannot be combined with --plant", "drop one of them")
     truth: dict[str, list] = {}
     for k in range(args.continuous):
         rng = np.random.default_rng(s_sess.spawn(1)[0])

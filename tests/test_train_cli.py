@@ -1,4 +1,6 @@
 """`streamer train` → model file → `streamer evaluate` on a few tiny synthetic clips."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -48,6 +50,23 @@ def test_train_then_evaluate(clips, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--trim-still-ends: for frames models only" in err and len(err.strip().splitlines()) == 1, err
     assert main(["evaluate", "--model", str(out), "--clips", str(clips / "test"), "--no-trim-still-ends"]) == 0
+
+
+def test_an_unwritable_out_is_refused_before_the_work(clips, tmp_path, capsys):
+    """`train --out nodir/m.npz` trained for minutes, then could not write the model."""
+    for fs in ("frames", "descriptor"):
+        assert main(["train", "--clips", str(clips / "train"), "--out", str(tmp_path / "nodir" / "m.npz"),
+                     "--feature-set", fs]) == 2
+        err = capsys.readouterr().err
+        assert err.strip().splitlines() == [f"error: cannot write '{tmp_path / 'nodir' / 'm.npz'}': directory "
+                                            f"'{tmp_path / 'nodir'}' does not exist — create it first, or choose "
+                                            "another path"], err
+    model = Path(__file__).resolve().parents[1] / "configs" / "model-default.npz"
+    assert main(["evaluate", "--model", str(model), "--clips", str(clips / "test"),
+                 "--json", str(tmp_path / "nodir" / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert "segmenting" not in err and "evaluating" not in err and "directory" in err and "does not exist" in err
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_decoder_settings_are_stored_in_the_model(clips, tmp_path):

@@ -19,7 +19,7 @@ from pathlib import Path
 from streamer.commands import _plots
 from streamer.commands._common import Progress, add_split, warm_numba
 from streamer.errors import ConfigError
-from streamer.io.atomic import atomic_write, ensure_dir, refuse_overwrite
+from streamer.io.atomic import atomic_write, ensure_dir, refuse_overwrite, refuse_unwritable
 from streamer.io.clips import expand_clip_paths
 from streamer.io.splits import select_clips, split_from_args
 from streamer.recognise.evaluation import UnitScore, format_confusion, format_summary, match_units
@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     model = load_model(args.model)
     paths = expand_clip_paths(args.clips)
     refuse_overwrite(args.json, [args.model, *paths], "--json")
+    refuse_unwritable(args.json)               # before the evaluation, not after it
     sel = select_clips(paths, split_from_args(args, "test"))
     plots = ensure_dir(args.plots) if args.plots else None
     stems: set[str] = set()

@@ -19,7 +19,7 @@ import time
 
 from streamer.commands._common import Progress, add_split, warm_numba
 from streamer.errors import ConfigError, SchemaError
-from streamer.io.atomic import refuse_overwrite
+from streamer.io.atomic import refuse_overwrite, refuse_unwritable
 from streamer.io.clips import expand_clip_paths
 from streamer.io.splits import select_clips, split_from_args
 from streamer.recognise.hmm_train import TOPOLOGIES, TrainParams
@@ -100,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--fps {args.fps} out of range", "use a frame rate in 1…1000 Hz")
     paths = expand_clip_paths(args.clips)
     refuse_overwrite(args.out, paths)
+    refuse_unwritable(args.out)                # before the training, not after it
     t0 = time.time()
     sel = select_clips(paths, split_from_args(args, "train"))
     clips = sel.clips

@@ -7,7 +7,8 @@ path through a file) become one-line :class:`~streamer.errors.ConfigError`\\ s.
 Every command writes its outputs so (:func:`atomic_write` for bytes in memory,
 :func:`atomic_path` for writers that want a path) after :func:`refuse_overwrite` checked that an
 output is none of the command's inputs — ``streamer label S.mcap --out S.mcap`` used to
-truncate the recording it was reading.
+truncate the recording it was reading — and, for a long command, :func:`refuse_unwritable`
+that it can be written at all.
 """
 from __future__ import annotations
 
@@ -53,6 +54,13 @@ def refuse_overwrite(out: str | Path | None, inputs: Iterable[str | Path], flag:
                               f"choose another {flag} file name")
     if Path(out).is_dir():
         raise ConfigError(f"{flag} {str(out)!r} is a directory", "give a file name")
+
+
+def refuse_unwritable(out: str | Path | None) -> None:
+    """ConfigError now, before the work, when ``out`` could not be written at the end (its
+    directory is missing or not writable): a temporary file is made there and removed."""
+    if out is not None:
+        _temp(Path(out)).unlink()
 
 
 def _temp(p: Path) -> Path:

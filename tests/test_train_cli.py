@@ -69,6 +69,30 @@ def test_an_unwritable_out_is_refused_before_the_work(clips, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_one_class_needs_a_background(clips, tmp_path, capsys, caplog):
+    """Clips of one action trained a model that labels every movement as it; that is refused unless
+    continuous clips give a frames model unlabelled time to learn a background from (a detector)."""
+    from streamer.synth.motion import generate_session, random_performer
+    kicks = str(clips / "train" / "kick_*.npz")
+    for fs in ("frames", "descriptor"):
+        assert main(["train", "--clips", kicks, "--out", str(tmp_path / "m.npz"), "--feature-set", fs]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("error: the training clips hold one class only ('kick')"), err
+    rng = np.random.default_rng(5)
+    perf = random_performer(rng)
+    (tmp_path / "sessions").mkdir()
+    for k in range(2):
+        save_clip(tmp_path / "sessions" / f"s{k}.npz", generate_session(["kick", "rest", "kick"], perf, rng).to_clip())
+    assert main(["train", "--clips", kicks, str(tmp_path / "sessions"), "--out", str(tmp_path / "m.npz"),
+                 "--feature-set", "descriptor"]) == 2                 # a segment-based model learns no background
+    assert "one class only ('kick')" in capsys.readouterr().err
+    assert main(["train", "--clips", kicks, str(tmp_path / "sessions"), "--out", str(tmp_path / "m.npz"),
+                 "--states", "3", "--iters", "2", "--mmi-iters", "0", "--lda-dims", "3"]) == 0
+    m = load_model(tmp_path / "m.npz")
+    assert m.classes == ("kick",) and m.has_background
+    assert any(r.levelname == "WARNING" and "one class only ('kick')" in r.getMessage() for r in caplog.records)
+
+
 def test_decoder_settings_are_stored_in_the_model(clips, tmp_path):
     out = tmp_path / "f.npz"
     assert main(["train", "--clips", str(clips / "train"), "--out", str(out), "--states", "3", "--iters", "2",

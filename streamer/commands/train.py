@@ -10,12 +10,19 @@ unlabelled frames of continuous clips; :mod:`streamer.recognise.frames`), or the
 segment-based HMM/MFS over motion primitives: ``descriptor`` (primitives from the plane, the
 AR features and the kinematic segment descriptor) or ``seed`` (the seed's plane and
 [β1 f1 β2 f2] only).
+
+Clips of one action are refused (the model would label every movement as it), unless continuous
+clips with unlabelled time give a frames model a background to tell it from: a detector of that
+action (a warning says so).
 """
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
+
+import numpy as np
 
 from streamer.commands._common import Progress, add_split, warm_numba
 from streamer.errors import ConfigError, SchemaError
@@ -29,6 +36,7 @@ from streamer.recognise.units import UnitParams
 
 HELP = "train a recognition model (multi-stream HMM per class) from clip files"
 FEATURE_SETS = ("frames", "descriptor", "seed")
+log = logging.getLogger(__name__)
 
 
 def _clusters(text: str) -> list[int]:
@@ -112,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
     if args.either_hand or args.proportions:
         flag = "--either-hand" if args.either_hand else "--proportions"
         raise ConfigError(f"{flag} needs a frames model", f"drop --feature-set or {flag}")
+    _one_class(clips, frames=False)
     warm_numba(fps)
     seg = []
     with Progress("segmenting", len(clips), "clips") as bar:
@@ -150,12 +159,15 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
     if args.decoder != "connected":
         raise ConfigError(f"--decoder {args.decoder} needs a segment-based model",
                           "use --feature-set descriptor or seed with --decoder units")
+    cls = _one_class(clips, frames=True)
     warm_up()
     params = FramesTrainParams(n_states=states, n_iter=args.iters, mmi_iters=args.mmi_iters, lda_dims=args.lda_dims,
                                speed=args.speed_tolerance, seed=args.seed, proportions=args.proportions != "as-seen")
     decoder = DecoderParams(**{"lag": FRAMES_LAG, "min_obs": 3, **_decoder_args(args)})
     with Progress("training frames HMMs", None, "steps", every=1) as bar:
         model = train_frames(clips, fps, params, decoder=decoder, progress=lambda m: bar.update(note=m))
+    if cls and not model.has_background:          # unlabelled time too short for a background
+        raise _one_class_error(cls, True)
     model.either_hand = bool(args.either_hand)
     model.train_params["command"] = "streamer train " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else ""
     model.train_params["n_clips"] = len(clips)
@@ -167,3 +179,34 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
           f"{'; training proportions' if model.features.bones else ''}; {time.time() - t0:.1f} s",
           file=sys.stderr)
     return 0
+
+
+def _unlabelled(clip) -> bool:
+    """Whether a continuous clip has frames outside its labelled units (a background to learn)."""
+    inside = np.zeros(len(clip.joints), bool)
+    for a, b in clip.segments:
+        inside[max(int(a), 0):max(int(b), 0)] = True
+    return bool(clip.is_continuous and not inside.all())
+
+
+def _one_class(clips, frames: bool) -> str | None:
+    """The class, when the clips label one only; refused unless a frames model can learn a
+    background from unlabelled time of continuous clips (then a detector of that class: a
+    warning). Otherwise every movement would be labelled as that class."""
+    classes = {c.label for c in clips if not c.is_continuous} | {x for c in clips if c.is_continuous
+                                                                  for x in c.segment_labels}
+    if len(classes) != 1:
+        return None                       # several, or none (the trainers say so)
+    (cls,) = classes
+    if not (frames and any(_unlabelled(c) for c in clips if c.is_continuous)):
+        raise _one_class_error(cls, frames)
+    log.warning("the training clips hold one class only (%r): the model is a detector of it against the "
+                "background learned from the continuous clips' unlabelled time", cls)
+    return cls
+
+
+def _one_class_error(cls: str, frames: bool) -> ConfigError:
+    how = ("or add continuous clips with unlabelled time (a background: a detector of one action)" if frames else
+           "or train a frames model (the default --feature-set) on continuous clips with unlabelled time")
+    return ConfigError(f"the training clips hold one class only ({cls!r}) and nothing to tell it from: "
+                       f"the model would label every movement {cls!r}", f"train on clips of two or more actions, {how}")

@@ -3,6 +3,7 @@ warning line per reason, or one `error:` line and exit 2 — never a traceback; 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -112,3 +113,27 @@ def test_subject_tokens():
     assert parse_subjects("1, 3 5") == ("1", "3", "5") and parse_subjects(None) is None
     sp = Split(subjects=("odd",), exclude_subjects=("s03",))
     assert [sp.keeps(Clip(np.zeros((2, 16, 3)), 30.0, "a", subject=f"s{k:02d}")) for k in (1, 2, 3)] == [True, False, False]
+
+
+def test_a_folder_of_raw_data_set_files_names_import_clips(tmp_path, capsys):
+    """`train --clips <MSR folder>` said "generate some with `streamer synth-clips`"; a folder of
+    files `import-clips` reads names that command instead (the clips source node too)."""
+    raw = tmp_path / "real_world_coordinates"
+    raw.mkdir()
+    (raw / "a01_s01_e01_skeleton3D.txt").write_text("0 0 0 1\n" * 20)
+    rc, _, err = _run(["train", "--clips", str(raw), "--out", str(tmp_path / "m.npz")], capsys)
+    assert rc == 2 and err.count("\n") == 1, err
+    assert f"`streamer import-clips msr {raw} <out>`" in err and "synth-clips" not in err
+    model = Path(__file__).resolve().parents[1] / "configs" / "model-default.npz"
+    rc, _, err = _run(["evaluate", "--model", str(model), "--clips", str(raw)], capsys)
+    assert rc == 2 and "`streamer import-clips msr " in err
+    (raw / "take.bvh").write_text("HIERARCHY\n")
+    rc, _, err = _run(["train", "--clips", str(raw), "--out", str(tmp_path / "m.npz")], capsys)
+    assert "files of bvh and msr" in err and f"`streamer import-clips <format> {raw} <out>`" in err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    rc, _, err = _run(["train", "--clips", str(empty), "--out", str(tmp_path / "m.npz")], capsys)
+    assert rc == 2 and "streamer synth-clips" in err
+    from streamer.io.clipstream import clip_files
+    with pytest.raises(ConfigError, match="import-clips <format> "):
+        clip_files(["real_world_coordinates"], tmp_path)

@@ -24,10 +24,10 @@ from pathlib import Path
 from streamer.commands._common import Progress
 from streamer.errors import ConfigError, SchemaError
 from streamer.io.clips import expand_paths
+from streamer.io.sources import PATTERNS as _PATTERNS
+from streamer.io.sources import formats_in
 
 HELP = "convert MSR Action3D / UTKinect / ASF-AMC / BVH / Kinect CSV skeleton files into streamer clips"
-_PATTERNS = {"msr": "a*_s*_e*_skeleton3D.txt", "utkinect": "joints_s*_e*.txt", "amc": "*.amc", "bvh": "*.bvh",
-             "kinect-csv": "*.csv"}
 
 
 def add_arguments(p) -> None:
@@ -59,8 +59,7 @@ def _sources(fmt: str, src: list[str]) -> list[Path]:
     out = {Path(f) for f in expand_paths(src, _PATTERNS[fmt], lambda s: ConfigError(
         f"source {s!r} does not exist", "pass files, directories or globs"))}
     if not out:
-        dirs = [Path(s) for s in src if Path(s).is_dir()]
-        other = [f for f in sorted(_PATTERNS) if f != fmt and any(next(d.rglob(_PATTERNS[f]), None) for d in dirs)]
+        other = [f for f in formats_in(src) if f != fmt]
         raise ConfigError(f"no {fmt} files ({_PATTERNS[fmt]}) found in {', '.join(src)}",
                           f"it holds {' and '.join(other)} files: pass that FORMAT" if other else
                           f"point SRC at the data set's skeleton files (named {_PATTERNS[fmt]})")

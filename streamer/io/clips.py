@@ -257,5 +257,8 @@ def expand_clip_paths(paths: list[str]) -> list[str]:
     out = expand_paths(paths, "*.npz", lambda p: SchemaError(f"clip path {p!r} does not exist",
                                                              "pass clip files, directories or globs"))
     if not out:
-        raise SchemaError(f"no clip files found in {paths}", "generate some with `streamer synth-clips`")
+        from streamer.io.sources import import_remedy
+        raise SchemaError(f"no clip files (.npz) found in {', '.join(map(str, paths))}",
+                          import_remedy(paths, "generate some with `streamer synth-clips`, or convert a data set's "
+                                               "files with `streamer import-clips`"))
     return sorted(out)

@@ -36,8 +36,9 @@ def clip_files(paths: list[str], base_dir: str | Path = ".") -> list[str]:
     out = expand_paths(full, "*.npz", lambda p: ConfigError(
         f"param 'paths': {p!r} does not exist", "give clip files, directories or globs (relative to the config file)"))
     if not out:
-        raise ConfigError(f"param 'paths': no .npz clip files in {', '.join(paths)}",
-                          "import some with `streamer import-clips` or make them with `streamer synth-clips`")
+        from streamer.io.sources import import_remedy
+        raise ConfigError(f"param 'paths': no .npz clip files in {', '.join(paths)}", import_remedy(
+            full, "import some with `streamer import-clips` or make them with `streamer synth-clips`"))
     return sorted(out)
 
 

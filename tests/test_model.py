@@ -66,6 +66,9 @@ def test_round_trip_descriptor_primitives(tmp_path, model):
 def test_missing_file(tmp_path):
     with pytest.raises(ModelError, match="does not exist"):
         load_model(tmp_path / "nope.npz")
+    with pytest.raises(ModelError, match="is a directory, not a model file") as e:      # `--model DIR`
+        load_model(tmp_path)
+    assert "the .npz file `streamer train --out MODEL.npz` wrote" in e.value.remedy
 
 
 def test_corrupted_and_truncated(tmp_path, model):

@@ -115,6 +115,9 @@ def model_feature_set(path: str | Path) -> str:
 def load_model(path: str | Path) -> Model | FramesModel:
     """Read a model file; :class:`ModelError` names the file, the problem and the fix."""
     path = str(path)
+    if os.path.isdir(path):
+        raise ModelError(f"model file {path!r} is a directory, not a model file",
+                         "pass the .npz file `streamer train --out MODEL.npz` wrote (e.g. configs/model-default.npz)")
     if not os.path.isfile(path):
         raise ModelError(f"model file {path!r} does not exist",
                          "train one with `streamer train --clips DIR --out MODEL.npz`")

@@ -122,6 +122,20 @@ def test_label_with_nothing_to_run_is_a_user_error(session, capsys):
     assert "'nope/out' is not in" in capsys.readouterr().err
 
 
+def test_label_of_a_clip_or_other_file_says_it_is_not_a_recording(session, capsys):
+    """`label clip.npz` said "its topics () feed none of the config's inputs"."""
+    from streamer.io.clips import Clip, save_clip
+    clip = session / "c.npz"
+    save_clip(clip, Clip(joints=np.zeros((5, 16, 3), np.float32), fps=30.0, label="bend"))
+    assert main(["label", str(clip), "--config", str(session / "pipe.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "is not an MCAP recording but a skeleton clip" in err, err
+    assert f"streamer evaluate --model MODEL.npz --clips {clip}" in err and "`clips` source node" in err
+    assert main(["label", str(session / "pipe.toml"), "--config", str(session / "pipe.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "is not an MCAP recording — pass an .mcap file" in err, err
+
+
 def test_interrupted_label_keeps_its_part_and_says_so(session, capsys, monkeypatch):
     """Ctrl-C mid-way (exit 130): --out keeps the records written so far, and one line says it
     holds only that part (no 'done' line)."""

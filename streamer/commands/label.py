@@ -69,9 +69,24 @@ def wanted_topics(plan: Plan, ids: list[str]) -> set[str]:
     return {f"{i}/{o}" for i in ids if i not in consumed for o in plan.node(i).outputs}
 
 
+def _refuse_not_mcap(path: str) -> None:
+    """ConfigError when ``path`` is not an MCAP recording (e.g. a skeleton clip), saying what runs on it."""
+    with open(path, "rb") as f:
+        head = f.read(5)
+    if head == b"\x89MCAP":
+        return
+    if head[:4] == b"PK\x03\x04" or path.endswith(".npz"):
+        raise ConfigError(f"{path!r} is not an MCAP recording but a skeleton clip (.npz)",
+                          f"score a clip with `streamer evaluate --model MODEL.npz --clips {path}`, or stream it "
+                          "through a pipeline with a `clips` source node (nodes/clips.py) and `streamer run`")
+    raise ConfigError(f"{path!r} is not an MCAP recording", "pass an .mcap file (from a recorder node, "
+                      "`streamer synth` or `streamer demo`)")
+
+
 def run(args: argparse.Namespace) -> int:
     if not Path(args.recording).is_file():
         raise ConfigError(f"recording {args.recording!r} not found", "pass the path of an .mcap file")
+    _refuse_not_mcap(args.recording)
     pipeline = load_pipeline(args.config)
     for nc in pipeline.nodes:   # no device offline: the recorder stored its calibration in the recording
         if nc.params.get("calibration") == "device":

@@ -185,3 +185,38 @@ def test_documented_command_parses(where, command, full):
         else:
             problem = "; ".join(_check_names(parser_of(argv), argv))
         assert not problem, f"{where}: `{command}`: {problem}"
+
+
+def readme_option_claims(text: str) -> list[tuple[str, set[str], set[str]]]:
+    """(clause, commands, options) of every README prose clause (a sentence split at '; ';
+    tables and fenced blocks left out) naming bare `--option`s, with the `streamer X` commands it
+    names or, naming none, those of the sentence's clause before it."""
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    out = []
+    for para in re.split(r"\n\s*\n", text):
+        para = " ".join(line for line in para.splitlines() if not line.lstrip().startswith("|"))
+        for sentence in re.split(r"\.\s", " ".join(para.split())):
+            cmds: set[str] = set()
+            for clause in sentence.split("; "):
+                cmds = set(re.findall(r"`streamer ([a-z][a-z-]*)", clause)) or cmds
+                opts = set(re.findall(r"`(--[a-z][a-z-]*)", clause))
+                if cmds and opts:
+                    out.append((clause, cmds, opts))
+    return out
+
+
+def test_readme_options_belong_to_the_commands_named_beside_them():
+    """The README said `import-clips …` with `--subjects`/`--split` pick the subject splits;
+    those are train / evaluate options. An option named in prose is one of the clause's commands'."""
+    def known(cmds):                          # (a command that does not exist: test_documented_command_parses)
+        subs = [_options(build_parser([c]))[1].get(c) for c in cmds]
+        return set().union(*(set(p._option_string_actions) for p in subs if p is not None))
+
+    claims = readme_option_claims((REPO / "README.md").read_text(encoding="utf-8"))
+    assert claims
+    for clause, cmds, opts in claims:
+        assert opts <= known(cmds), f"README: {sorted(opts - known(cmds))} are not options of {sorted(cmds)}: {clause}"
+    old = ("`streamer import-clips msr|utkinect|amc|bvh|kinect-csv SRC… OUT` converts skeletons; "
+           "`--subjects`/`--split configs/splits/….toml` pick the standard subject splits.")
+    ((_, cmds, opts),) = [c for c in readme_option_claims(old) if c[2]]
+    assert cmds == {"import-clips"} and not opts <= known(cmds)       # the check can fail

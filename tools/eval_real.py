@@ -48,6 +48,7 @@ import importlib.util
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -223,7 +224,7 @@ def live(model: Path, clips_dir: Path, speed: float, log) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(description=" ".join(__doc__.split("\n\n")[0].split()))
     ap.add_argument("--dataset", required=True, choices=sorted(SETS))
     ap.add_argument("--validation", action="store_true",
                     help="leave-one-subject-out over the TRAINING subjects only (tune with this)")
@@ -239,6 +240,10 @@ def main(argv=None) -> int:
     ap.add_argument("--speed", type=float, default=1.0, help="with --live: replay speed (1 = real time)")
     ap.add_argument("--context", type=float, default=0.0, metavar="SECONDS",
                     help="utkinect-units: seconds of the recording around each test unit (0 = trimmed)")
+    ap.add_argument("--keep", action="store_true",
+                    help="keep the work folder /tmp/eval-real-<dataset>-XXXX (models, evaluation JSON) after a "
+                         "successful run (without it: removed; a failed run keeps it). The log, "
+                         "/tmp/eval-real-<dataset>-XXXX.log beside it, is always kept")
     a = ap.parse_args(argv)
     spec = SETS[a.dataset]
     if a.context and not spec.get("units", False):
@@ -254,10 +259,20 @@ def main(argv=None) -> int:
     cache = Path(a.cache) if a.cache else cache_root / (a.dataset + ("-original" if a.labels == "original" else ""))
     cache.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix=f"eval-real-{a.dataset}-"))
-    log = open(work / "log.txt", "w")
+    log = open(f"{work}.log", "w")           # beside the work folder: kept when the folder is removed
     mode = "VALIDATION: leave-one-subject-out over the training subjects" if a.validation else \
         "TEST split (report only; tune with --validation)"
-    print(f"{spec['title']}\n{mode}; log {log.name}", flush=True)
+    print(f"{spec['title']}\n{mode}; log {log.name}; work folder {work} "
+          f"({'kept' if a.keep else 'removed at the end unless the run fails; --keep keeps it'})", flush=True)
+    with log:
+        _evaluate(a, spec, data, cache, work, log)
+    if not a.keep:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+def _evaluate(a, spec: dict, data: Path, cache: Path, work: Path, log) -> None:
+    """Import, every split (and fold), the table and the last line."""
     units = spec.get("units", False)
     clips = import_data(a.dataset, data, cache, a.labels, log, 0.0 if units else None)
     test_clips = None
@@ -292,8 +307,6 @@ def main(argv=None) -> int:
     ours = np.mean([(r["streamed"] or r["ours"]).accuracy for r in main_rows])
     lr, hm = (np.mean([r[k] for r in main_rows]) for k in ("lr", "hmm"))
     print(f"\n{a.dataset}{' validation' if a.validation else ''}: ours {ours:.3f} lr {lr:.3f} hmm {hm:.3f}")
-    log.close()
-    return 0
 
 
 def _streamed_cell(s) -> str:

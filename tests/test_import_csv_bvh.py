@@ -193,6 +193,13 @@ def test_cli_imports_kinect_csv_and_bvh(tmp_path, capsys):
     c = load_clip(tmp_path / "out" / "wave.npz")
     assert (c.label, c.subject, c.fps, c.n_frames) == ("wave", "s07", 30.0, 30)
     assert main(["import-clips", "bvh", str(src / "walk.bvh"), str(tmp_path / "b"), "--subject", "bd"]) == 0
+    capsys.readouterr()
+    # the same import again overwrites its own clips silently; another data set into the folder is named
+    assert main(["import-clips", "bvh", str(src / "walk.bvh"), str(tmp_path / "b"), "--subject", "bd"]) == 0
+    assert "also holds" not in capsys.readouterr().out
+    assert main(["import-clips", "kinect-csv", str(src / "wave.csv"), str(tmp_path / "b"), "--label", "wave"]) == 0
+    out = capsys.readouterr().out
+    assert "also holds 1 clips this import did not write (walk.npz)" in out and "empty folder" in out
     b = load_clip(tmp_path / "b" / "walk.npz")
     assert b.label == "walk" and b.subject == "bd" and b.n_frames == 2
 

@@ -156,7 +156,8 @@ def run(args) -> int:
         raise ConfigError(f"--context {args.context}", "give seconds in 0…3600, together with --units")
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
-    n, whole, failed = 0, 0, []
+    before = {q.name for q in out.glob("*.npz")}
+    n, whole, failed, written = 0, 0, [], set()
     with Progress(f"importing {args.format}", len(files), "files") as bar:
         for f, stem in zip(files, names):
             clip = _load(args, f, rx, scale)
@@ -164,9 +165,11 @@ def run(args) -> int:
                 failed.append(clip)
             elif args.units and clip.is_continuous:
                 for u in cut_units(clip, args.context):
+                    written.add(f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz")
                     save_clip(out / f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz", u)
                     n += 1
             else:
+                written.add(stem + ".npz")
                 save_clip(out / (stem + ".npz"), clip)
                 n += 1
                 whole += args.units
@@ -176,4 +179,9 @@ def run(args) -> int:
         print(f"  {whole} single-action clips written whole (--units cuts continuous recordings only)")
     for line in failed:
         print(f"  {line}")
+    other = sorted(before - written)
+    if other:
+        print(f"  note: {out} also holds {len(other)} clips this import did not write ({', '.join(other[:3])}"
+              f"{', …' if len(other) > 3 else ''}): train / evaluate on the folder read them too; import into an "
+              "empty folder to keep data sets apart")
     return 0 if n else 2

@@ -168,8 +168,11 @@ def main(argv=None) -> int:
         return 2
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "streamer" / "real" / a.dataset
     cache.mkdir(parents=True, exist_ok=True)
-    log = open(Path(tempfile.mkdtemp(prefix="eval-robust-")) / "log.txt", "w")
-    er.import_data(a.dataset, data, cache, "modified", log, 0.0 if a.dataset == "utkinect-units" else None)
+    fd, log_name = tempfile.mkstemp(prefix=f"eval-robust-{a.dataset}-", suffix=".log")   # the import's output
+    os.close(fd)
+    with open(log_name, "w") as log:        # kept only when the import fails (its message names it)
+        er.import_data(a.dataset, data, cache, "modified", log, 0.0 if a.dataset == "utkinect-units" else None)
+    os.unlink(log_name)
     paths = expand_clip_paths([str(cache)])
     params = FramesTrainParams(proportions=a.proportions == "training")
     print(f"{er.SETS[a.dataset]['title']}\nVALIDATION folds, held-out clips transformed; proportions "

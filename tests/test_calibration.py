@@ -271,19 +271,50 @@ def test_cli_calibrate_recording_per_camera_streams(session, tmp_path):
 
 
 # ---- real data --------------------------------------------------------------------------
-def test_ximea_stereo_baseline(shared_data):
+@pytest.fixture(scope="module")
+def ximea(shared_data):
+    """Detections of 13 of the 25 real XIMEA stereo pairs, and the reference baseline (m)."""
     import glob
     d = shared_data / "stereo-chessboard-ximea-barryliang"
     spec = BoardSpec(kind="chessboard", columns=6, rows=9, square_m=0.024)
     det = BoardDetector(spec)
     pairs = [(sorted(glob.glob(str(d / "left*.jpg")))[i], sorted(glob.glob(str(d / "right*.jpg")))[i]) for i in range(0, 25, 2)]
     dets = [[det.detect(cv2.imread(p[s], 0)) for p in pairs] for s in range(2)]
-    res = calibrate_rig(dets, spec, [(640, 512)] * 2, ["left", "right"])
     fs = cv2.FileStorage(str(d / "extrinsics.yml"), cv2.FILE_STORAGE_READ)
     T_ref = fs.getNode("T").mat().ravel() / 1000        # the reference is in mm
     fs.release()
-    assert abs(np.linalg.norm(res.cameras[1].t) - np.linalg.norm(T_ref)) < 0.002
+    return spec, dets, float(np.linalg.norm(T_ref))
+
+
+@pytest.mark.parametrize("model", ["k3", "rational"])
+def test_ximea_stereo_baseline(ximea, model):
+    """The reference was solved with the rational model: ours too (its k4-k6 were ignored by the
+    stereo step, a 13 px fit and a 203 mm baseline reported as fine)."""
+    spec, dets, base = ximea
+    res = calibrate_rig(dets, spec, [(640, 512)] * 2, ["left", "right"], model=model)
+    assert abs(np.linalg.norm(res.cameras[1].t) - base) < 0.002
     assert all(c.rms_px < 0.5 for c in res.cameras)
+    assert all(v["rms_px"] < 0.5 for v in res.info["pairs"].values())
+
+
+def test_a_poor_stereo_fit_is_refused(ximea):
+    """Images of the two cameras not taken together (here: the right ones shifted by one pair) fit
+    each camera alone but not the rig: one line, not a calibration."""
+    from streamer.calib.solve import CalibrationError
+    spec, dets, _ = ximea
+    shifted = [dets[0], dets[1][1:] + dets[1][:1]]
+    with pytest.raises(CalibrationError, match=r"stereo fit of left and right is poor: rms \d+\.\d+ px") as e:
+        calibrate_rig(shifted, spec, [(640, 512)] * 2, ["left", "right"])
+    assert "same instants" in e.value.remedy
+
+
+def test_calibrate_keeps_the_calibration_it_replaces(tmp_path):
+    from streamer.commands.calibrate import _keep_previous
+    out = tmp_path / "calibration.toml"
+    assert _keep_previous(str(out)) is None and not list(tmp_path.iterdir())
+    out.write_text("old rig")
+    assert _keep_previous(str(out)) == tmp_path / "calibration.toml.bak"
+    assert (tmp_path / "calibration.toml.bak").read_text() == "old rig"
 
 
 def test_caliscope_corners_and_extrinsics(shared_data):

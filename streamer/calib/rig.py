@@ -36,6 +36,8 @@ from streamer.calib.solve import (
 from streamer.geometry.camera import Camera
 
 log = logging.getLogger(__name__)
+#: a camera pair whose stereo RMS exceeds both this and POOR_PAIR_FACTOR × its cameras' own is refused
+POOR_PAIR_PX, POOR_PAIR_FACTOR = 3.0, 10.0
 
 #: board frame → z-up world frame for a board lying face-up on the floor (180° about x)
 FLOOR = np.diag([1.0, -1.0, -1.0])
@@ -176,6 +178,13 @@ def calibrate_rig(dets: list[list[Detection]], spec: BoardSpec, sizes: list[tupl
             if len(shared_views(dets[a], dets[b], spec, min_corners)) >= 3:
                 pairs[a, b] = stereo_pair(dets[a], dets[b], intr[a], intr[b], sizes[a], spec, a, b, min_corners,
                                           max_views=max_views)
+    for (a, b), pr in pairs.items():
+        worst = max(intr[a].rms, intr[b].rms)
+        if pr.rms > max(POOR_PAIR_PX, POOR_PAIR_FACTOR * worst):
+            raise CalibrationError(f"the stereo fit of {names[a]} and {names[b]} is poor: rms {pr.rms:.2f} px over "
+                                   f"{len(pr.views)} views, each camera alone {worst:.2f} px at most",
+                                   "check that the two cameras' images were taken at the same instants (pairs in the "
+                                   "same order) and the board's size; or try another --model")
     edges = spanning_tree(n, pairs)
     poses = chain(n, edges)
     missing = [names[c] for c in range(n) if poses[c] is None]

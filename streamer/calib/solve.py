@@ -156,6 +156,15 @@ def shared_views(da: list[Detection], db: list[Detection], spec: BoardSpec, min_
     return out
 
 
+def dist_flags(*dists: np.ndarray) -> int:
+    """The OpenCV flags under which fixed distortion vectors of these lengths are applied in full
+    (without them ``stereoCalibrate`` projects with k1 k2 p1 p2 k3 only: a rational model's k4–k6
+    ignored gave a 13 px stereo fit of 0.2 px cameras)."""
+    n = max(np.asarray(d).size for d in dists)
+    return ((cv2.CALIB_RATIONAL_MODEL if n > 5 else 0) | (cv2.CALIB_THIN_PRISM_MODEL if n > 8 else 0)
+            | (cv2.CALIB_TILTED_MODEL if n > 12 else 0))
+
+
 def stereo_pair(da: list[Detection], db: list[Detection], ia: Intrinsics, ib: Intrinsics, size_a: tuple[int, int],
                 spec: BoardSpec, a: int = 0, b: int = 1, min_corners: int = 6, min_views: int = 3,
                 max_views: int = 80, reject_factor: float = 3.0, reject_floor_px: float = 1.0) -> PairResult:
@@ -175,7 +184,7 @@ def stereo_pair(da: list[Detection], db: list[Detection], ia: Intrinsics, ib: In
             pb.append(ub.astype(np.float32).reshape(-1, 1, 2))
         rms, _, _, _, _, R, T, _, _, _, _, per_view = cv2.stereoCalibrateExtended(
             obj, pa, pb, ia.K, ia.dist, ib.K, ib.dist, tuple(size_a), None, None,
-            flags=cv2.CALIB_FIX_INTRINSIC, criteria=_CRIT)
+            flags=cv2.CALIB_FIX_INTRINSIC | dist_flags(ia.dist, ib.dist), criteria=_CRIT)
         err = np.sqrt(np.mean(np.asarray(per_view).reshape(len(views), 2) ** 2, axis=1))
         thr = max(reject_factor * float(np.median(err)), reject_floor_px)
         bad = err > thr

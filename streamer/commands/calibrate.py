@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -147,11 +148,13 @@ def from_depthai(args: argparse.Namespace) -> int:
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "source": f"depthai factory calibration ({device})", "sockets": list(args.sockets), "size": [w, h],
             "world": "camera0-level"}
+    kept = _keep_previous(args.out)
     save_calibration(args.out, cams, meta)
     for c, s in zip(cams, args.sockets):
         print(f"{c.name} ({s}): f = ({c.K[0, 0]:.1f}, {c.K[1, 1]:.1f}) px at {w}x{h}, "
               f"centre {np.round(c.center, 4).tolist()} m")
-    print(f"wrote {Path(args.out)} (world: camera 0 = {args.sockets[0]} held level, z up)")
+    print(f"wrote {Path(args.out)} (world: camera 0 = {args.sockets[0]} held level, z up)"
+          + (f"; the calibration it replaces is kept as {kept}" if kept else ""))
     return 0
 
 
@@ -215,9 +218,21 @@ def run(args: argparse.Namespace) -> int:
             "intrinsic_std_px": [[round(float(v), 3) for v in sd] for sd in res.info["intrinsic_std"]],
             "views_dropped_before_bundle": len(res.info.get("bundle_dropped_views", [])),
             "pairs": [f"{k} rms {v['rms_px']:.3f} px, {v['views']} views" for k, v in res.info["pairs"].items()]}
+    kept = _keep_previous(args.out)
     save_calibration(args.out, res.cameras, meta)
     for c in res.cameras:
         print(f"{c.name}: f = ({c.K[0, 0]:.1f}, {c.K[1, 1]:.1f}) px, rms {c.rms_px:.3f} px, "
               f"centre {np.round(c.center, 3).tolist()} m")
-    print(f"wrote {Path(args.out)}")
+    print("stereo pairs (cameras a-b): " + "; ".join(meta["pairs"]))
+    print(f"wrote {Path(args.out)}" + (f" (the calibration it replaces is kept as {kept})" if kept else ""))
     return 0
+
+
+def _keep_previous(out: str) -> Path | None:
+    """An existing calibration at ``out`` is copied to ``<out>.bak`` before it is replaced."""
+    p = Path(out)
+    if not p.is_file():
+        return None
+    bak = p.with_name(p.name + ".bak")
+    shutil.copy2(p, bak)
+    return bak

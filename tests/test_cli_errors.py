@@ -166,3 +166,17 @@ def test_proportions_needs_a_frames_model(tmp_path, capsys):
     one_error_line(capsys, ["train", "--clips", clip, "--out", tmp_path / "m.npz", "--proportions", "as-seen",
                             "--feature-set", "descriptor"], "--proportions needs a frames model")
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_echo_of_a_misspelt_output_is_one_line_and_silence_is_said(tmp_path, capsys, monkeypatch, caplog):
+    """`streamer echo pose/jionts` waited for ever; a subscriber of a pipeline that is not
+    running now says so after a while (and goes on waiting)."""
+    err = one_error_line(capsys, ["echo", "pose/jionts", "--config", REPO / "configs" / "live-oak.toml",
+                                  "--seconds", "1"], "node 'pose' has no output 'jionts'", "joints")
+    assert "heartbeat" in err
+    from streamer.runtime import subscribe as sub_mod
+    monkeypatch.setattr(sub_mod, "GONE_S", 0.3)
+    with caplog.at_level("WARNING", logger="streamer.subscribe"):
+        got = list(sub_mod.subscribe(["pose/joints"], config=REPO / "configs" / "live-oak.toml",
+                                     run_dir=tmp_path / "run", duration_s=1.0))
+    assert got == [] and "no heartbeat from pose" in caplog.text and "is the pipeline running" in caplog.text

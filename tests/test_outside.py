@@ -109,3 +109,31 @@ def test_a_stalled_outside_subscriber_never_slows_a_lossless_topic(run_dir):
     assert frames == list(range(n))
     assert st["sent_out"] == n and st["dropped_public_out"] > 0, st
     assert seen == {b"src/out", b"src/heartbeat"}, seen   # the public topics, never "=src/…"
+
+
+def test_a_slow_subscriber_whose_producer_exits_ends_and_says_the_end_was_lost(run_dir, monkeypatch, caplog):
+    """A subscriber reading slower than the stream: what the producer still held when it exited
+    (its `done` heartbeat too) never arrives and no later seq reveals it. It waited for ever;
+    now it ends once the producer is gone, with `lost_end_<producer>` counted and one warning."""
+    from streamer.runtime import subscribe as sub_mod
+    monkeypatch.setattr(sub_mod, "GONE_S", 1.5)
+    n = 3000
+    cfg = write_pipeline(run_dir / "p.toml", "outside4", [
+        {"id": "src", "kind": "ticker", "params": {"count": n, "rate_hz": 0}},
+        {"id": "sink", "kind": "relay", "inputs": {"in": "src/out"}},
+    ], done_linger_s=0.3, ready_timeout_s=60.0)
+    slow = subscribe(["src/out"], config=cfg, run_dir=run_dir, hwm=5, timeout_s=30)    # (a bound for the test)
+    got = []
+    with Nodes(cfg, run_dir) as ns:
+        ns.start("sink")
+        ns.start("src")
+        t = time.monotonic()
+        with caplog.at_level("WARNING", logger="streamer.subscribe"):
+            for _topic, _header, rec in slow:
+                got.append(rec.frame_index)
+                time.sleep(0.01)
+        assert time.monotonic() - t < 25, "it ended by its timeout only"
+        assert ns.wait_all(60) == {"src": 0, "sink": 0}
+    assert 0 < len(got) < n and got == sorted(got)
+    assert slow.stats["lost_end_src"] == 1
+    assert "src went away without its 'done' reaching this subscriber" in caplog.text

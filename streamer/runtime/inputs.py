@@ -74,7 +74,7 @@ class InputSet(UpstreamBook):
         self._caps: dict[zmq.Socket, tuple[int, bool]] = {}
         self._all_only: set[zmq.Socket] = set()
         self._big: set[bytes] = set()  # topics whose last body was ≥ _BIG_BODY bytes
-        self._watches: list[LinkWatch] = []
+        self.watches: list[LinkWatch] = []
         self._next_watch = 0.0
         self._poller = zmq.Poller()
         for b in bindings:
@@ -102,7 +102,7 @@ class InputSet(UpstreamBook):
             if all(b.policy == "all" for b in mine):
                 self._all_only.add(sock)
             self._sock_of[up_id] = sock
-            self._watches.append(LinkWatch(sock, ep, up_id, self.stats, self.log, limits.max_message_bytes))
+            self.watches.append(LinkWatch(sock, ep, up_id, self.stats, self.log, limits.max_message_bytes))
             self._poller.register(sock, zmq.POLLIN)
         self._rcvtimeo = -1
         self._data_subscribed = False
@@ -137,7 +137,7 @@ class InputSet(UpstreamBook):
         timeout_ms = 0 if any(self._fresh.values()) else max(0, int(timeout_ms))
         if (now := time.monotonic()) >= self._next_watch:   # connections cut by libzmq (linkwatch)
             self._next_watch = now + 0.05
-            for w in self._watches:
+            for w in self.watches:
                 w.check()
         if len(self._socks) == 1:
             sock, cap, latest_only = self._socks[0]
@@ -289,9 +289,9 @@ class InputSet(UpstreamBook):
                 out.append((b, header, rec))
 
     def close(self) -> None:
-        for w in self._watches:
+        for w in self.watches:
             w.close()
-        self._watches = []
+        self.watches = []
         for sock, _, _ in self._socks:
             sock.close(0)
         self._socks = []

@@ -43,6 +43,7 @@ class LinkWatch:
         self.stats, self.log, self.max_msg_bytes = stats, log, max_msg_bytes
         self.mon = sock.get_monitor_socket(_EVENTS)
         self.cut_at: float | None = None
+        self.down_since: float | None = None   # disconnected, and not connected again since (the peer is gone)
         self.reconnects = 0
         self._last_refused_log = -1e9
 
@@ -56,8 +57,11 @@ class LinkWatch:
                 break
             if ev & zmq.EVENT_DISCONNECTED:
                 self.cut_at = time.monotonic()
+                self.down_since = self.down_since or self.cut_at
             elif ev & _ALIVE:
                 self.cut_at = None
+                if ev & (zmq.EVENT_CONNECTED | zmq.EVENT_HANDSHAKE_SUCCEEDED):
+                    self.down_since = None
             elif ev & (zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
                        | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL):
                 self._refused()

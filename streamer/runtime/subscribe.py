@@ -11,8 +11,10 @@ slow reader's copies are dropped by the producer, the gaps counted here as ``gap
 never slow the pipeline; it never counts as one of the consumers a producer waits for.
 
 Records are decoded strictly (bad messages are counted in ``.stats`` and skipped). Iteration
-ends when every producer of the topics reports ``done`` (``stop_on_done``), after
-``timeout_s`` without a record, or after ``duration_s`` in total.
+ends when every producer of the topics reports ``done`` or has gone away (``stop_on_done``; a
+producer that exited before its ``done`` reached a slow subscriber is counted as
+``lost_end_<producer>`` and logged), after ``timeout_s`` without a record, or after
+``duration_s`` in total.
 """
 from __future__ import annotations
 
@@ -37,6 +39,9 @@ from streamer.runtime.inputs import InputSet
 from streamer.runtime.wiring import producer_of
 
 log = logging.getLogger("streamer.subscribe")
+#: seconds a producer stays disconnected before a subscriber takes it as gone (a restart by the
+#: launcher reconnects sooner); also the silence before "no heartbeat yet" is said
+GONE_S = 10.0
 
 
 def _key(value: Any, what: str) -> tuple[bytes, bytes | None]:
@@ -111,6 +116,7 @@ class Subscription:
         self._deadline = None if duration_s is None else time.monotonic() + duration_s
         self._buf: list = []
         self._closed = False
+        self._t0, self._quiet_said = time.monotonic(), False
 
     @property
     def upstreams(self):
@@ -124,7 +130,7 @@ class Subscription:
         last = time.monotonic()
         while not self._buf:
             now = time.monotonic()
-            if self._closed or (self.stop_on_done and self._inputs.all_done()) \
+            if self._closed or (self.stop_on_done and self._ended(now)) \
                     or (self.timeout_s is not None and now - last >= self.timeout_s) \
                     or (self._deadline is not None and now >= self._deadline):
                 self.close()
@@ -138,6 +144,30 @@ class Subscription:
             self._buf = [(b.topic, h, r) for b, h, r in got]
             self._buf.reverse()
         return self._buf.pop()
+
+    def _ended(self, now: float) -> bool:
+        """Every producer reported ``done``, or went away (disconnected for :data:`GONE_S`, nothing
+        left to read) without its ``done`` reaching us: a subscriber slower than the stream loses
+        the end the producer still held when it exited — counted (``lost_end_<producer>``) and
+        said once. Until a first heartbeat arrives, a warning after :data:`GONE_S` says so."""
+        if self._inputs.all_done():
+            return True
+        ups = self._inputs.upstreams
+        if not self._quiet_said and now - self._t0 >= GONE_S and not any(u.last_seen for u in ups.values()):
+            self._quiet_said = True
+            log.warning("no heartbeat from %s in %.0f s: is the pipeline running (streamer run CONFIG, and the same "
+                        "run dir)? still waiting", ", ".join(ups), now - self._t0)
+        gone = {w.name for w in self._inputs.watches if w.down_since is not None and now - w.down_since >= GONE_S
+                and not w.sock.get(zmq.EVENTS) & zmq.POLLIN}
+        if not ups or not all(u.done or u.id in gone for u in ups.values()):
+            return False
+        for u in ups.values():
+            if not u.done:
+                self.stats[f"lost_end_{u.id}"] += 1
+                log.warning("%s went away without its 'done' reaching this subscriber: the end of its stream was lost "
+                            "(a subscriber slower than the stream; read faster, or record the topic in the pipeline)",
+                            u.id)
+        return True
 
     def close(self) -> None:
         if not self._closed:

@@ -17,6 +17,7 @@ import os
 from pathlib import Path
 
 from nodes import KINDS
+from streamer.commands._common import add_run_dir
 from streamer.errors import ConfigError
 
 HELP = "render a synthetic session and label it live through the real pipeline processes"
@@ -147,6 +148,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--view", action="store_true",
                    help="also serve the live view (skeleton, labels, timeline) on http://127.0.0.1:PORT/")
     p.add_argument("--view-port", type=int, default=8765, metavar="PORT", help="port of the live view (default 8765)")
+    add_run_dir(p)
 
 
 def _announce_view(url: str) -> None:
@@ -204,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
                               "stop it, or pass another --view-port") from None
     cfg = write_config(base / "demo.toml", "session.mcap", model, speed=args.speed, provisional=args.provisional,
                        view_port=args.view_port if args.view else None)
-    plan = validate(load_pipeline(cfg), kinds=KINDS)
+    plan = validate(load_pipeline(cfg), args.run_dir, kinds=KINDS)
     print(format_plan(plan), flush=True)
     if args.view:
         _announce_view(f"http://127.0.0.1:{args.view_port}/")
@@ -213,5 +215,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"starting {len(plan.nodes)} processes; each warms up before its producer starts (the first run "
           "compiles numba kernels: ~1-2 min; later runs start in seconds). Ctrl-C stops.", flush=True)
     rc = Launcher(plan, ready_timeout=READY_TIMEOUT_S).run(args.seconds)
-    print(f"\nrepeat live: streamer run {cfg}\nlabel offline: streamer label {session} --config {cfg}")
+    rd = f" --run-dir {args.run_dir}" if args.run_dir else ""
+    print(f"\nrepeat live: streamer run {cfg}{rd}\nlabel offline: streamer label {session} --config {cfg}")
     return rc

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from streamer.capture import SOURCES
 from streamer.capture.oak_calibration import device_calibration_cameras, device_calibration_path
-from streamer.capture.session import LIVE, CameraSession
+from streamer.capture.session import LIVE, CameraSession, preflight
 from streamer.config import recording_remedy
 from streamer.errors import ConfigError
 from streamer.messages import FrameSet
@@ -65,14 +65,12 @@ class CameraNode(Node):
         "encoding": Param(str, "jpeg", help="jpeg, png or gray8", choices=("jpeg", "png", "gray8")),
         "quality": Param(int, 90, help="JPEG quality", min=1, max=100),
         "grey": Param(bool, True, help="deliver grey images (markers need no colour)"),
-        "speed": Param(float, 1.0, help="recording/video/images: × real time, 0 = as fast as possible",
-                       min=0.0, max=1000.0),
+        "speed": Param(float, 1.0, help="files: × real time, 0 = as fast as possible", min=0.0, max=1000.0),
         "restamp": Param(bool, True, help="files at speed > 0: stamp frames with the replay time"),
         "loop": Param(bool, False, help="recording/video/images: start again at the end"),
         "reopen_max_s": Param(float, 8.0, help="live: longest wait between attempts to reopen a lost camera (s)",
                               min=0.5, max=3600.0),
-        "late_ms": Param(float, 133.0, help="a set published this long after its capture counts as late (ms)",
-                         min=0.0, max=60_000.0),
+        "late_ms": Param(float, 133.0, help="a set this long after its capture is late (ms)", min=0.0, max=60_000.0),
     }
 
     @classmethod
@@ -81,6 +79,10 @@ class CameraNode(Node):
             raise ConfigError("param 'size' must be [width, height]", "or [] for the camera's default")
         if params["loop"] and params["source"] not in FILES:
             raise ConfigError(f"param 'loop' needs a file source, not {params['source']!r}", "remove loop = true")
+
+    @classmethod
+    def preflight(cls, params) -> None:        # `streamer run`: a camera not plugged in is said at once
+        preflight(params["source"], params["devices"], params["cameras"], params["device_id"] or None, params["paths"])
 
     @classmethod
     def missing_file_remedy(cls, name, path):

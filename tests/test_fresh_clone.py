@@ -14,6 +14,7 @@ import pytest
 
 from nodes.camera import CameraNode
 from nodes.recorder import Recorder
+from streamer.errors import CaptureError
 from streamer.messages import FrameSet
 from streamer.runtime.node import NodeContext
 
@@ -100,9 +101,22 @@ params = { path = "recordings/take.mcap", topics = ["camera/frames"] }
     r = subprocess.run([sys.executable, "-m", "streamer.cli", "run", "p.toml", "--run-dir",
                         str(tmp_path / "run"), "--seconds", "30"], capture_output=True, text=True, cwd=tmp_path,
                        timeout=120)
-    assert r.returncode != 0
-    assert "device /dev/video97 does not exist" in r.stdout + r.stderr
+    assert r.returncode == 2
+    assert "error: camera 'cam_0': device /dev/video97 does not exist" in r.stderr
+    assert "started" not in r.stdout + r.stderr          # said before any process starts (the preflight)
     assert not list((tmp_path / "recordings").glob("*.mcap"))
+
+
+def test_a_live_oak_config_without_a_device_is_refused_before_anything_starts(tmp_path):
+    """The OAK config said 'no DepthAI device found' only after every other node had warmed up
+    (50 s on a fresh install); the preflight says it at once."""
+    from streamer.capture.session import preflight
+    with pytest.raises(CaptureError, match="no DepthAI device found"):
+        preflight("depthai", [], ["left", "right"], None, [])
+    preflight("depthai", [], ["left", "right"], None, ["a.mp4", "b.mp4"])   # host-side replay: no device needed
+    with pytest.raises(CaptureError, match=r"camera 'cam_1': device /dev/video5 does not exist"):
+        preflight("v4l2", ["/dev/null", 5], ["cam_0"], None, [])
+    preflight("recording", [], [], None, [])
 
 
 def test_plan_on_a_shipped_behaviours_file_says_what_it_is(clone):

@@ -142,3 +142,16 @@ class CameraSession:
         if self.src is not None:
             self.src.close()
             self.src = None
+
+
+def preflight(source: str, devices: list, cameras: list, device_id: str | None, paths: list) -> None:
+    """Before a run starts any process: the live devices a camera source needs are present
+    (CaptureError naming the missing one). A V4L2 device that exists but does not open, or an
+    OAK replaying videos host-side, is left to the camera node itself."""
+    if source == "v4l2":
+        from streamer.capture.v4l2 import check_present
+        for name, dev in zip(list(cameras) + [f"cam_{i}" for i in range(len(cameras), len(devices))], devices):
+            check_present(name, dev)
+    elif source == "depthai" and not paths:
+        from streamer.capture.depthai import find_device
+        find_device(device_id)

@@ -36,6 +36,14 @@ def available_devices() -> list[str]:
     return sorted(glob.glob("/dev/video*"))
 
 
+def check_present(name: str, dev: int | str) -> None:
+    """CaptureError when camera ``name``'s device (``/dev/videoN`` or a path) does not exist."""
+    where = f"/dev/video{dev}" if isinstance(dev, int) else str(dev)
+    if not Path(where).exists():
+        raise CaptureError(f"camera {name!r}: device {where} does not exist",
+                           f"plug the camera in or pick one of {available_devices() or 'no /dev/video* devices on this host'}")
+
+
 def _fourcc_str(v: float) -> str:
     i = int(v)
     return "".join(chr((i >> (8 * k)) & 0xFF) for k in range(4))
@@ -90,9 +98,8 @@ class V4L2Source:
     def _open_one(self, name: str, dev: int | str) -> Any:
         where = self._describe(dev)
         have = available_devices()
-        if self._open is _default_opener and isinstance(dev, str) and not Path(dev).exists():
-            raise CaptureError(f"camera {name!r}: device {where} does not exist",
-                               f"plug the camera in or pick one of {have or 'no /dev/video* devices on this host'}")
+        if self._open is _default_opener and isinstance(dev, str):
+            check_present(name, dev)
         cap = self._open(dev)
         if cap is None or not cap.isOpened():
             raise CaptureError(f"camera {name!r}: {where} does not open with V4L2",

@@ -132,6 +132,11 @@ class Node:
         and before :meth:`open`, so keep it cheap (no devices, no big files)."""
 
     @classmethod
+    def preflight(cls, params: dict[str, Any]) -> None:
+        """``streamer run``'s check before any process starts (a camera that is not plugged in):
+        raise a StreamerError to refuse the run in one line. Default: nothing to check."""
+
+    @classmethod
     def missing_file_remedy(cls, name: str, path: Path) -> str | None:
         """The fix shown when path param ``name`` names a missing file (e.g. the command that
         makes it); None = the param's help."""

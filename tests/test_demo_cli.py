@@ -6,6 +6,8 @@ from __future__ import annotations
 import os
 import socket
 
+import pytest
+
 from streamer.cli import main
 from streamer.commands.demo import _identity
 
@@ -37,3 +39,23 @@ def test_a_taken_view_port_names_the_demo_option(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"--view-port {port} is taken" in err and "pass another --view-port" in err
     assert session.read_bytes() == b"rendered"
+
+
+class _Rendered(Exception):
+    pass
+
+
+def test_demo_re_renders_its_own_session(tmp_path, monkeypatch):
+    """synth refuses an existing OUT; the demo passes --overwrite for a session its stamp says it wrote."""
+    import streamer.commands.synth as synth
+
+    session = tmp_path / "session.mcap"
+    session.write_bytes(b"rendered by the demo")
+    (tmp_path / "session.args").write_text(f"units=3 seed=1\n{_identity(session)}")
+
+    def render(*a, **k):
+        raise _Rendered
+
+    monkeypatch.setattr(synth, "write_session", render)
+    with pytest.raises(_Rendered):                     # units changed → re-rendered, not refused
+        main(["demo", "--dir", str(tmp_path), "--units", "2"])

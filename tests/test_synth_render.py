@@ -357,3 +357,21 @@ def test_cli_bad_options_name_the_option_and_write_nothing(tmp_path, capsys, arg
     err = capsys.readouterr().err
     assert re.search(msg, err), err
     assert not out.exists()
+
+
+def test_cli_refuses_an_existing_out_unless_overwrite(tmp_path, capsys):
+    """``cp example.mcap real.mcap; streamer synth real.mcap`` rendered over the real recording."""
+    real = tmp_path / "real.mcap"
+    real.write_bytes(b"a real recording")
+    assert main(["synth", str(real), "--seconds", "0.2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "already exists" in err and "--overwrite" in err, err
+    assert real.read_bytes() == b"a real recording"
+    # the calibration recording too, before anything is rendered
+    new, calib = tmp_path / "new.mcap", tmp_path / "new_calib.mcap"
+    calib.write_bytes(b"a real calibration take")
+    assert main(["synth", str(new), "--seconds", "0.2", "--calibration-sequence", "1"]) == 2
+    assert "--calibration-out" in capsys.readouterr().err and not new.exists()
+    assert calib.read_bytes() == b"a real calibration take"
+    assert main(["synth", str(real), "--seconds", "0.2", "--overwrite"]) == 0
+    assert Counter(m.topic for m in read_all(real)[0])["camera/frames"] == 6

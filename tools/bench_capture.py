@@ -86,7 +86,7 @@ def prepare(base: Path, seconds: float, seed: int) -> None:
     """A rendered session as two MJPG videos + its true calibration (the camera node's inputs)."""
     rec = base / "session.mcap"
     subprocess.run([sys.executable, "-m", "streamer.cli", "synth", str(rec), "--seconds", str(seconds), "--seed",
-                    str(seed), *SYNTH], check=True, capture_output=True)
+                    str(seed), *SYNTH, "--overwrite"], check=True, capture_output=True)
     (base / "calibration.toml").write_bytes(recording_attachment(rec, "calibration.toml"))
     writers = {}
     for m in RecordingReader(rec):

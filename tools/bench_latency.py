@@ -88,7 +88,7 @@ params = {{ path = "{out}", topics = {topics} }}
 
 def render(out: Path, units: int, seed: int) -> None:
     subprocess.run([sys.executable, "-m", "streamer.cli", "synth", str(out), "--units", str(units), "--seed",
-                    str(seed), *SYNTH], check=True, capture_output=True, text=True)
+                    str(seed), *SYNTH, "--overwrite"], check=True, capture_output=True, text=True)
 
 
 def pct(x, q) -> float:

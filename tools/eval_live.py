@@ -79,7 +79,7 @@ SUMMARY_RE = re.compile(r"\[monitor\] (units: .*)$", re.M)
 def render(out: Path, units: int, seed: int) -> str:
     """``streamer synth`` a session in a child process; returns its report."""
     r = subprocess.run([sys.executable, "-m", "streamer.cli", "synth", str(out), "--units", str(units),
-                        "--seed", str(seed), *SYNTH_ARGS], capture_output=True, text=True, check=True)
+                        "--seed", str(seed), *SYNTH_ARGS, "--overwrite"], capture_output=True, text=True, check=True)
     return r.stdout
 
 

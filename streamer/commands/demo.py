@@ -191,7 +191,8 @@ def run(args: argparse.Namespace) -> int:
         sp = argparse.ArgumentParser(prog="streamer synth")
         synth.add_arguments(sp)
         rc = synth.run(sp.parse_args([str(session), "--units", str(args.units), "--seed", str(args.seed),
-                                      "--streams", "synced", "--marker-layout", "compact", "--jpeg-quality", "85"]))
+                                      "--streams", "synced", "--marker-layout", "compact", "--jpeg-quality", "85",
+                                      "--overwrite"]))   # its own session: refused above when it is not
         if rc:
             return rc
         stamp.write_text(f"{want}\n{_identity(session)}")

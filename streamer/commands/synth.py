@@ -88,6 +88,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--calibration-sequence", type=int, metavar="N",
                    help="also write N views of a ChArUco board moved in front of the rig to --calibration-out")
     p.add_argument("--calibration-out", help="calibration recording path (default: OUT with suffix _calib.mcap)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUT (and the calibration recording) if it "
+                   "exists (default: refuse, so a real recording is never rendered over)")
 
 
 _INF = float("inf")
@@ -165,9 +167,24 @@ def joint_marker_sizes(default: float, layout: str, overrides: list[str]) -> flo
     return sizes
 
 
+def refuse_existing(path: str | Path, flag: str, overwrite: bool) -> None:
+    """ConfigError when ``path`` exists and ``overwrite`` was not given (it may be a real recording)."""
+    if not overwrite and Path(path).is_file():
+        raise ConfigError(f"{flag} {str(path)!r} already exists: not rendering over it",
+                          "choose another name, or delete it / pass --overwrite")
+
+
+def _calibration_out(args: argparse.Namespace) -> Path:
+    return Path(args.calibration_out or Path(args.out).with_name(Path(args.out).stem + "_calib.mcap"))
+
+
 def run(args: argparse.Namespace) -> int:
     check_options(args)
     refuse_overwrite(args.out, [], "out")
+    refuse_existing(args.out, "OUT", args.overwrite)
+    if args.calibration_sequence:
+        refuse_overwrite(_calibration_out(args), [args.out], "--calibration-out")
+        refuse_existing(_calibration_out(args), "--calibration-out", args.overwrite)
     ensure_dir(Path(args.out).resolve().parent)        # before the rendering, not after it
     rng = np.random.default_rng(args.seed)
     msize = joint_marker_sizes(args.marker_m, args.marker_layout, args.joint_marker_m)
@@ -226,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
           f"\"{args.out}\")")
     if args.calibration_sequence:
         from streamer.synth.calibseq import write_calibration_session
-        out = Path(args.calibration_out or Path(args.out).with_name(Path(args.out).stem + "_calib.mcap"))
+        out = _calibration_out(args)
         out.parent.mkdir(parents=True, exist_ok=True)
         refuse_overwrite(out, [args.out], "--calibration-out")
         with atomic_path(out) as tmp:

@@ -159,6 +159,29 @@ def test_interrupted_label_keeps_its_part_and_says_so(session, capsys, monkeypat
     assert not [p for p in session.iterdir() if ".tmp" in p.name]
 
 
+def test_a_stage_failing_before_any_record_leaves_the_earlier_out_untouched(session, capsys, monkeypatch):
+    """A stage that fails to open (e.g. an invalid calibration TOML) wiped an earlier labels.jsonl
+    to 0 lines and printed a misleading "holds only the part done, 0 records" line first."""
+    import streamer.commands.label as label_cmd
+    from streamer.errors import ConfigError
+
+    class Broken(label_cmd.InlineGraph):
+        def __enter__(self):
+            raise ConfigError("calibration c.toml: invalid TOML", "fix it")
+
+    monkeypatch.setattr(label_cmd, "InlineGraph", Broken)
+    for name in ("l.jsonl", "l.mcap"):
+        out, fresh = session / name, session / f"new-{name}"
+        out.write_text("earlier labels\n")
+        for o in (out, fresh):
+            assert main(["label", str(session / "s.mcap"), "--config", str(session / "pipe.toml"),
+                         "--out", str(o)]) == 2
+            err = capsys.readouterr().err.splitlines()
+            assert err[-1].startswith("error: calibration c.toml") and not any("part done" in e for e in err), err
+        assert out.read_text() == "earlier labels\n" and not fresh.exists()
+    assert not [p for p in session.iterdir() if ".tmp" in p.name]
+
+
 def test_inline_graph_routes_depth_first(session):
     plan = validate(load_pipeline(session / "pipe.toml"), kinds=KINDS)
     with InlineGraph(plan, ["pose", "pose2"]) as g:

@@ -115,8 +115,13 @@ def run(args: argparse.Namespace) -> int:
     warm = Progress("opening stages (numba warm-up)", len(ids), "nodes")
     bar = None
     # written under a temporary name, renamed when done; an error mid-way still leaves a
-    # complete --out file of everything before it
-    with atomic_path(args.out, keep_partial=True) if args.out else contextlib.nullcontext() as tmp:
+    # complete --out file of everything before it — unless nothing was written (a stage that
+    # failed to open): then an earlier --out file stays as it was
+    sink = None
+
+    def wrote() -> bool:
+        return sink is not None and sink.n > 0
+    with atomic_path(args.out, keep_partial=wrote) if args.out else contextlib.nullcontext() as tmp:
         sink = _Sink(tmp, args.out, plan)
         try:
             with InlineGraph(plan, ids, on_open=lambda nid: warm.update(note=nid)) as g:
@@ -139,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             if bar is not None:
                 bar.close(e)
             sink.close()
-            if args.out:                       # kept (keep_partial): say it is not the whole recording
+            if args.out and wrote():           # kept (keep_partial): say it is not the whole recording
                 read = f"{bar.n} of {bar.total or '?'}" if bar is not None else "0"
                 print(f"label {outcome(e)}: {args.out} holds only the part done, {sink.n} records "
                       f"from {read} messages", file=sys.stderr)

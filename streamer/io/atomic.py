@@ -15,7 +15,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from streamer.errors import ConfigError
@@ -105,16 +105,17 @@ def atomic_write(path: str | Path, data: bytes | str) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path, *, keep_partial: bool = False) -> Iterator[Path]:
+def atomic_path(path: str | Path, *, keep_partial: bool | Callable[[], bool] = False) -> Iterator[Path]:
     """Yield a temporary path (an empty file) to write ``path`` through; renamed to ``path``
     when the block ends normally. On an exception it is removed (``keep_partial``: renamed
-    anyway, for outputs valid up to where they stopped, like an MCAP recording)."""
+    anyway, for outputs valid up to where they stopped, like an MCAP recording; a callable:
+    asked then, e.g. whether anything was written — if not, the previous file stays)."""
     p = Path(path)
     tmp = _temp(p)
     try:
         yield tmp
     except BaseException:
-        if keep_partial and tmp.exists():
+        if (keep_partial() if callable(keep_partial) else keep_partial) and tmp.exists():
             _place(tmp, p)
         else:
             tmp.unlink(missing_ok=True)

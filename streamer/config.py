@@ -165,6 +165,8 @@ def dataclass_from_dict(cls, d: Any, what: str, ranges: dict[str, tuple[float, f
 # ---- how to make a file a config names but that does not exist yet (shown by `streamer plan`) --
 #: the board `streamer markers` prints on A4 by default, as `streamer calibrate` options
 A4_BOARD = "--board charuco --columns 5 --rows 7 --square-m 0.035 --marker-m 0.026"
+#: where ``streamer run configs/record-webcams.toml`` writes a calibration take (docs/session-guide.md, 3a)
+CALIBRATION_TAKE = "configs/recordings/take.mcap"
 
 
 def shown(path: str | Path) -> str:
@@ -207,5 +209,6 @@ def recording_remedy(path: str | Path) -> str:
 
 def calibration_remedy(path: str | Path) -> str:
     """The command that makes a missing camera calibration."""
-    return (f"make it with `streamer calibrate --videos cam0.mp4 cam1.mp4 {A4_BOARD} --world camera0-level "
-            f"--out {shown(path)}` (see docs/session-guide.md), or for an OAK set calibration = \"device\"")
+    return (f"make it with `streamer run configs/record-webcams.toml` (a take: the board moved through both views) "
+            f"then `streamer calibrate --recording {CALIBRATION_TAKE} {A4_BOARD} --world camera0-level "
+            f"--out {shown(path)}` (docs/session-guide.md, 3a), or for an OAK set calibration = \"device\"")

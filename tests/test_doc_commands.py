@@ -163,6 +163,49 @@ def test_the_calibrate_commands_name_the_board_streamer_markers_prints():
     assert checked >= 3
 
 
+def _header_calibrate_commands(path: Path) -> list[str]:
+    """The ``streamer calibrate … --board …`` commands in a config's leading comment block."""
+    head = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        head.append(line.lstrip("#").strip())
+    text = "\n".join(head).replace("\\\n", " ")
+    cmds = []
+    for line in text.splitlines():
+        if "streamer calibrate" in line and "--board" in line:
+            toks = shlex.split(line[line.index("streamer calibrate"):])
+            cmds.append(" ".join(t for t in toks[:next((i for i, t in enumerate(toks) if t.startswith("(")),
+                                                        len(toks))]))
+    return cmds
+
+
+def test_config_headers_calibrate_with_the_board_streamer_markers_prints(capsys, tmp_path):
+    """live-webcams.toml's header said --square-m 0.04 --marker-m 0.03 for the 35 / 26 mm board the
+    sheet carries (a rig scaled by 14 %), and --videos where the guide records a take with
+    record-webcams.toml. The headers, the markers hint and plan's remedy must agree with both."""
+    from streamer.cli import main
+    from streamer.config import CALIBRATION_TAKE, calibration_remedy, load_pipeline
+
+    d = build_parser(["markers"]).parse_args(["markers", "--out", "x.pdf"])
+    board = {"--columns": d.board_columns, "--rows": d.board_rows, "--square-m": d.board_square_m,
+             "--marker-m": d.board_marker_m}
+    rec = next(n for n in load_pipeline(REPO / "configs" / "record-webcams.toml").nodes if n.kind == "recorder")
+    assert (REPO / "configs" / rec.params["path"]).resolve() == (REPO / CALIBRATION_TAKE).resolve()
+    assert main(["markers", "--out", str(tmp_path / "s.pdf")]) == 0
+    hint = capsys.readouterr().out.split("calibrate with: ")[1]
+    found = [(f"{c.name} header", cmd) for c in sorted((REPO / "configs").rglob("*.toml"))
+             for cmd in _header_calibrate_commands(c)]
+    found += [("streamer markers", hint[hint.index("streamer calibrate"):].split(" (")[0]),
+              ("plan remedy", calibration_remedy("configs/calibration.toml").split("`")[3])]
+    assert len(found) >= 4 and {"live-webcams.toml header", "record-webcams.toml header"} <= {w for w, _ in found}
+    for where, c in found:
+        toks = shlex.split(c)
+        got = {k: float(toks[toks.index(k) + 1]) for k in board if k in toks}
+        assert got == {k: float(v) for k, v in board.items()}, f"{where}: `{c}`"
+        assert toks[toks.index("--recording") + 1] == CALIBRATION_TAKE, f"{where}: `{c}`"
+
+
 def test_a_wrong_flag_is_caught():
     """The checks can fail: a flag, a choice and a sub-command the CLI lacks."""
     assert _parse(build_parser(["train"]), ["train", "--clips", "d", "--out", "m.npz", "--no-such"])

@@ -16,7 +16,7 @@ import argparse
 from streamer.calib.board import BoardSpec
 from streamer.calib.sheet import board_page, marker_pages
 from streamer.commands.synth import joint_marker_sizes
-from streamer.config import A4_BOARD
+from streamer.config import A4_BOARD, CALIBRATION_TAKE
 from streamer.errors import ConfigError
 from streamer.io.pages import write_pages
 from streamer.skeleton import DEFAULT_MARKER_IDS, JOINT_NAMES
@@ -61,9 +61,8 @@ def run(args: argparse.Namespace) -> int:
         opts = (f"--board charuco --columns {board.columns} --rows {board.rows} --square-m {board.square_m:g} "
                 f"--marker-m {board.marker_m:g}" + ("" if board.dictionary == "DICT_4X4_50" else
                                                      f" --dictionary {board.dictionary}"))
-        pages.append(board_page(board, args.paper, args.dpi,
-                                f"streamer calibrate --videos cam0.mp4 cam1.mp4 {opts} --world camera0-level "
-                                "--out configs/calibration.toml"))
+        pages.append(board_page(board, args.paper, args.dpi, f"streamer calibrate --recording {CALIBRATION_TAKE} {opts} "
+                                "--world camera0-level --out configs/calibration.toml"))
     files = write_pages(args.out, pages, title="streamer markers")
     n = sum(1 for s in sizes if s > 0)
     print(f"wrote {', '.join(map(str, files))}: {n} joint markers ({args.dictionary}, "
@@ -72,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
                          if board else "") + f", {args.paper} at {args.dpi:g} dpi")
     print("print at 100 % (actual size) and check the 100 mm scale bar on every page with a ruler")
     if board is not None:
-        print(f"calibrate with: streamer calibrate --videos cam0.mp4 cam1.mp4 {opts} --world camera0-level "
-              "--out configs/calibration.toml")
+        print(f"calibrate with: streamer run configs/record-webcams.toml (move the board through both views; "
+              f"Ctrl-C when done), then streamer calibrate --recording {CALIBRATION_TAKE} {opts} --world camera0-level "
+              "--out configs/calibration.toml (docs/session-guide.md, 3a)")
     return 0

@@ -79,8 +79,40 @@ def test_corrupted_and_truncated(tmp_path, model):
     with pytest.raises(ModelError, match="corrupted or truncated"):
         load_model(tmp_path / "t.npz")
     (tmp_path / "g.npz").write_bytes(b"garbage" * 100)
-    with pytest.raises(ModelError, match="corrupted or truncated"):
+    with pytest.raises(ModelError, match="is not a model file"):
         load_model(tmp_path / "g.npz")
+
+
+PIPE = """
+[[nodes]]
+id = "tick"
+kind = "ticker"
+params = {{ payload = "joints" }}
+[[nodes]]
+id = "recognise"
+kind = "recognise"
+params = {{ model = "{model}" }}
+inputs = {{ joints = "tick/out" }}
+"""
+
+
+@pytest.mark.parametrize("bad", ["truncated.npz", "pipe.toml"])
+def test_plan_names_an_unreadable_model_not_the_wiring(tmp_path, capsys, bad):
+    """A truncated frames model (or a .toml given as model =) was read as a segments model:
+    `streamer plan` said "kind 'recognise' has no input 'joints' — its inputs are: segments"."""
+    from pathlib import Path
+
+    from streamer.cli import main
+    from streamer.recognise.model import model_feature_set
+    raw = (Path(__file__).resolve().parents[1] / "configs" / "model-default.npz").read_bytes()
+    (tmp_path / "truncated.npz").write_bytes(raw[: len(raw) // 2])
+    (tmp_path / "pipe.toml").write_text(PIPE.format(model=bad))
+    with pytest.raises(ModelError, match="corrupted or truncated" if bad.endswith(".npz") else "is not a model file"):
+        model_feature_set(tmp_path / bad)
+    assert main(["plan", str(tmp_path / "pipe.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has no input" not in err and str(tmp_path / bad) in err, err
+    assert "node 'recognise'.params" in err and ("copy it again" in err), err
 
 
 def _rewrite(src, dst, change):

@@ -103,12 +103,14 @@ def _save_frames(path: str | Path, m: FramesModel) -> None:
 
 def model_feature_set(path: str | Path) -> str:
     """``"frames"`` or ``"segments"`` from a model file's metadata alone (cheap: for a node's
-    input declaration at plan time); an unreadable file says ``"segments"`` (loading it later
-    gives the real error)."""
+    input declaration at plan time). A file that cannot be read raises the :class:`ModelError`
+    :func:`load_model` gives (not a guess: a truncated frames model read as a segments model
+    made ``streamer plan`` report a wiring error)."""
     try:
         with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
             return "frames" if json.loads(str(z["meta"])).get("feature_set") == "frames" else "segments"
     except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, AttributeError):
+        load_model(path)          # raises the file's problem and its fix
         return "segments"
 
 
@@ -121,6 +123,15 @@ def load_model(path: str | Path) -> Model | FramesModel:
     if not os.path.isfile(path):
         raise ModelError(f"model file {path!r} does not exist",
                          "train one with `streamer train --clips DIR --out MODEL.npz`")
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError as e:
+        raise ModelError(f"model file {path!r} cannot be read ({e.strerror or e})", "check its permissions") from None
+    if head != b"PK\x03\x04":
+        raise ModelError(f"{path!r} is not a model file (not a .npz archive)",
+                         "pass the .npz file `streamer train --out MODEL.npz` wrote (e.g. configs/model-default.npz), "
+                         "or copy it again if it was damaged")
     try:
         with open(path, "rb") as f, np.load(f, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}

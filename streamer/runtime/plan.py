@@ -98,7 +98,7 @@ def _resolve_io(pl: Pipeline, nc: NodeConfig, kinds: NodeKinds) -> tuple[type[No
         specs = cls.input_specs(params)
         outs = cls.output_specs(params)
         wiring = cls.input_topics(params, dict(nc.inputs))
-    except ConfigError as e:
+    except StreamerError as e:       # e.g. a ModelError: the model file that decides the inputs is unreadable
         raise fail(pl, f"{where}.params", e.problem, e.remedy) from None
     return cls, params, specs, outs, wiring
 

@@ -60,16 +60,14 @@ class CameraNode(Node):
         "fourcc": Param(str, "MJPG", help="v4l2 pixel format (4 characters)", length=(4, 4)),
         "sockets": Param(list, ["CAM_B", "CAM_C"], help="depthai board sockets", items=str, length=(1, MAX_CAMERAS)),
         "device_id": Param(str, "", help="depthai device id (default: the first found)"),
-        "calibration_json": Param(str, None, path=True, help="depthai: a calibration JSON to use instead of the "
-                                  "device's (eepromToJsonFile)"),
+        "calibration_json": Param(str, None, path=True, help="depthai: a calibration JSON instead of the device's"),
         "encoding": Param(str, "jpeg", help="jpeg, png or gray8", choices=("jpeg", "png", "gray8")),
         "quality": Param(int, 90, help="JPEG quality", min=1, max=100),
         "grey": Param(bool, True, help="deliver grey images (markers need no colour)"),
         "speed": Param(float, 1.0, help="files: × real time, 0 = as fast as possible", min=0.0, max=1000.0),
         "restamp": Param(bool, True, help="files at speed > 0: stamp frames with the replay time"),
         "loop": Param(bool, False, help="recording/video/images: start again at the end"),
-        "reopen_max_s": Param(float, 8.0, help="live: longest wait between attempts to reopen a lost camera (s)",
-                              min=0.5, max=3600.0),
+        "reopen_max_s": Param(float, 8.0, help="live: longest wait between reopens of a lost camera (s)", min=0.5, max=3600.0),
         "late_ms": Param(float, 133.0, help="a set this long after its capture is late (ms)", min=0.0, max=60_000.0),
     }
 
@@ -87,6 +85,10 @@ class CameraNode(Node):
     @classmethod
     def missing_file_remedy(cls, name, path):
         return recording_remedy(path) if name == "path" else None
+
+    @classmethod
+    def declared_views(cls, p) -> tuple[list[str], list[int] | None]:   # for pose: names, [w, h] asked of live cameras
+        return p["cameras"], (p["size"] or None) if p["source"] in LIVE else None
 
     def open(self) -> None:
         p = self.p
@@ -107,14 +109,12 @@ class CameraNode(Node):
         self.session.open(p["cameras"])
 
     def produce(self):
-        for fs in self.session.framesets():
-            yield None if fs is None else ("frames", fs)
+        return (None if fs is None else ("frames", fs) for fs in self.session.framesets())
 
     def flush(self):
         self.session.update_stats()
         return ()
 
     def close(self) -> None:
-        s = getattr(self, "session", None)
-        if s is not None:
-            s.close()
+        if getattr(self, "session", None) is not None:
+            self.session.close()

@@ -2,9 +2,10 @@
 
 ArUco markers (one per joint) are detected in every image, triangulated over the views that
 saw them and corrected by IK (:mod:`streamer.pose.estimator`). Bad input is counted and skipped, the
-stream goes on: ``bad_image`` (does not decode / wrong size), ``missing_image`` (a camera
-delivered nothing), ``unknown_camera`` (name not in the calibration), ``unknown_marker``,
-``bad_frame`` (no usable image at all)::
+stream goes on: ``bad_image`` (does not decode / wrong size: also ``wrong_size``, one warning),
+``missing_image`` (a camera delivered nothing), ``unknown_camera`` (name not in the calibration),
+``unknown_marker``, ``bad_frame`` (no usable image at all). ``streamer plan`` checks a calibration
+file against the camera node's ``cameras`` and ``size``::
 
     [nodes.params]
     calibration = "calibration.toml"          # or calibration_from_recording = "session.mcap"
@@ -28,7 +29,7 @@ from streamer.io.replay import recording_calibration
 from streamer.messages import FrameSet, Joints3D
 from streamer.pose.estimator import PoseEstimator, warm_up
 from streamer.pose.ik import IKParams
-from streamer.pose.inputs import frameset_views
+from streamer.pose.inputs import check_calibration_views, frameset_views
 from streamer.pose.markers import ArucoJointDetector, aruco_dictionary, marker_lookup
 from streamer.runtime.node import POLICIES, Input, Node, Param
 from streamer.skeleton import DEFAULT_MARKER_IDS, N_JOINTS
@@ -63,6 +64,13 @@ class Pose(Node):
         if (params["calibration"] is None) == (params["calibration_from_recording"] is None):
             raise ConfigError("pose: give exactly one of 'calibration' and 'calibration_from_recording'",
                               "calibration = \"calib.toml\" or calibration_from_recording = \"session.mcap\"")
+
+    @classmethod
+    def check_upstream(cls, params, upstream) -> None:
+        prod, pcls, pparams = upstream.get("frames", ("", None, {}))
+        views = getattr(pcls, "declared_views", None)
+        if views is not None and params["calibration"] not in (None, DEVICE) and any(views(pparams)):
+            check_calibration_views(params["calibration"], *views(pparams), prod)
 
     @classmethod
     def missing_file_remedy(cls, name, path):

@@ -196,6 +196,41 @@ def test_pose_ik_and_marker_params_are_checked_by_plan(tmp_path):
         assert part in str(ei.value) and "\n" not in str(ei.value)
 
 
+def test_plan_checks_the_calibration_against_the_camera_node(tmp_path):
+    """configs/live-webcams.toml (size = [640, 480]) with a 640×512 calibration passed `streamer
+    plan`, then labelled nothing (every frame of the wrong size skipped); camera names the
+    calibration lacks, or a calibration that is not TOML, likewise. Each is one line now."""
+    import dataclasses
+    from pathlib import Path
+
+    from _kit import make_cams
+
+    from streamer.geometry.camera import save_calibration
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    for m in ("model-default.npz", "model-descriptor.npz"):
+        (tmp_path / m).symlink_to(configs / m)
+    text = (configs / "live-webcams.toml").read_text()
+    cams = [dataclasses.replace(c, name=f"cam_{i}", size=(640, 480)) for i, c in enumerate(make_cams(2))]
+    save_calibration(tmp_path / "calibration.toml", cams)
+    (tmp_path / "live.toml").write_text(text)
+    validate(load_pipeline(tmp_path / "live.toml"), tmp_path / "run", kinds=KINDS)          # they agree
+    save_calibration(tmp_path / "calibration.toml", [dataclasses.replace(c, size=(640, 512)) for c in cams])
+    cases = [(text, ["calibration.toml is for 640x512 images of 'cam_0'", "node 'camera' asks for size = [640, 480]",
+                     "re-calibrate at 640x480, or set size = [640, 512] in node 'camera'"]),
+             (text.replace('size = [640, 480]', 'size = [640, 512]').replace('"cam_0", "cam_1"', '"left", "cam_1"'),
+              ["has no camera 'left'", 'set cameras = ["cam_0", "cam_1"] in node \'camera\'']),
+             (text.replace('calibration = "calibration.toml"', 'calibration = "bad.toml"'), ["invalid TOML"])]
+    (tmp_path / "bad.toml").write_text("[cam_0\nsize = [640, 480]\n")
+    for cfg, parts in cases:
+        (tmp_path / "live.toml").write_text(cfg)
+        with pytest.raises(ConfigError, match=r"'pose'\.params") as ei:
+            validate(load_pipeline(tmp_path / "live.toml"), tmp_path / "run", kinds=KINDS)
+        assert all(p in str(ei.value) for p in parts) and "\n" not in str(ei.value), str(ei.value)
+    # a recorded source's frames have the recording's size: `size` is not checked there
+    (tmp_path / "live.toml").write_text(text.replace('source = "v4l2"', 'source = "video"\npaths = ["a", "b"]'))
+    validate(load_pipeline(tmp_path / "live.toml"), tmp_path / "run", kinds=KINDS)
+
+
 def test_every_numeric_param_of_every_kind_declares_a_range():
     """The rule behind the table above, for every kind in nodes/ (new kinds included)."""
     from nodes import kinds, node_class

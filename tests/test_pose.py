@@ -125,6 +125,20 @@ def test_bad_input_is_counted_and_the_stream_goes_on(tmp_path):
     assert (last.flags == FLAG_TRIANGULATED).mean() > 0.8                           # recovered
 
 
+def test_frames_of_another_size_than_the_calibration_warn_once(tmp_path, caplog):
+    """A 640x512 calibration with 640x480 cameras gave zero labels, silently (only bad_image counted)."""
+    import dataclasses
+    cams, X, rng = scene(3)
+    node = make_node(tmp_path, [dataclasses.replace(c, size=(640, 512)) for c in cams])
+    with caplog.at_level("WARNING"):
+        out = run_inline(node, [("frames", frame_set(cams, X[k], k, rng)) for k in range(3)])
+    warned = [r.getMessage() for r in caplog.records if "calibration is for" in r.getMessage()]
+    assert warned == [f"pose: camera {cams[0].name} delivers 640x480 frames but the calibration is for 640x512: its "
+                      "frames are skipped (counted bad_image, wrong_size) — re-calibrate at 640x480, or set the "
+                      "camera node's size = [640, 512]"], warned
+    assert out == [] and node.stats["bad_image"] == node.stats["wrong_size"] == 6 and node.stats["bad_frame"] == 3
+
+
 def test_unknown_marker_id_is_counted_and_ignored(tmp_path):
     cams, X, rng = scene(2)
     ids = list(range(16))

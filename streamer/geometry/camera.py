@@ -144,7 +144,8 @@ def load_calibration(path: str | Path) -> list[Camera]:
     try:
         raw = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"calibration {path}: invalid TOML: {e}") from None
+        raise ConfigError(f"calibration {path}: invalid TOML: {e}",
+                          "fix the file, or make it again with `streamer calibrate` (docs/session-guide.md)") from None
     return cameras_from_dict(raw, str(path))
 
 

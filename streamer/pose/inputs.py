@@ -9,6 +9,9 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from streamer.config import shown
+from streamer.errors import ConfigError
+from streamer.geometry.camera import load_calibration
 from streamer.messages import FrameSet
 
 
@@ -37,7 +40,8 @@ def frameset_views(fs: FrameSet, index: dict[str, int], sizes: Sequence[tuple[in
                    log: logging.Logger) -> list[np.ndarray | None] | None:
     """The views of ``fs`` in calibration order (``index``: camera name → position; ``sizes``: the
     calibrated (w, h) of each). Counted: ``unknown_camera``, ``missing_image``, ``bad_image``
-    (undecodable or of another size), ``bad_frame`` (no usable view: returns None)."""
+    (undecodable or of another size; the latter also ``wrong_size``, and its first occurrence
+    logged as one warning naming the sizes), ``bad_frame`` (no usable view: returns None)."""
     images: list[np.ndarray | None] = [None] * len(sizes)
     for i, cam in enumerate(fs.cameras[:len(fs.images)]):
         v = index.get(cam)
@@ -47,6 +51,12 @@ def frameset_views(fs: FrameSet, index: dict[str, int], sizes: Sequence[tuple[in
         img = decode_view(fs, i, stats, log)
         if img is not None and (img.shape[1], img.shape[0]) != tuple(sizes[v]):
             stats["bad_image"] += 1
+            stats["wrong_size"] += 1
+            if stats["wrong_size"] == 1:
+                (w, h), (cw, ch) = (img.shape[1], img.shape[0]), sizes[v]
+                log.warning("pose: camera %s delivers %dx%d frames but the calibration is for %dx%d: its frames "
+                            "are skipped (counted bad_image, wrong_size) — re-calibrate at %dx%d, or set the "
+                            "camera node's size = [%d, %d]", cam, w, h, cw, ch, w, h, cw, ch)
             img = None
         images[v] = img
     missing = len(sizes) - len({index.get(c) for c in fs.cameras} - {None})
@@ -56,3 +66,24 @@ def frameset_views(fs: FrameSet, index: dict[str, int], sizes: Sequence[tuple[in
         stats["bad_frame"] += 1
         return None
     return images
+
+
+def check_calibration_views(path: str, names: Sequence[str], size: Sequence[int] | None, producer: str) -> None:
+    """ConfigError when calibration ``path`` cannot be read, lacks one of the camera ``names``
+    the ``producer`` node declares, or calibrated one at another size than its ``size`` (w, h):
+    each would leave the pose node without a usable view (zero joints, zero labels)."""
+    cams = {c.name: tuple(c.size) for c in load_calibration(path)}
+    for name in names:
+        if name not in cams:
+            theirs = ", ".join(f'"{c}"' for c in cams)
+            raise ConfigError(f"calibration {shown(path)} has no camera {name!r} (node {producer!r} names its "
+                              f"cameras {', '.join(names)}; the calibration's are {', '.join(cams)})",
+                              f"set cameras = [{theirs}] in node {producer!r} (the calibration's, in its order), "
+                              "or re-calibrate these cameras")
+    want = tuple(size) if size else None
+    for name in names or cams:
+        if want is not None and cams[name] != want:
+            raise ConfigError(f"calibration {shown(path)} is for {cams[name][0]}x{cams[name][1]} images of {name!r} "
+                              f"but node {producer!r} asks for size = [{want[0]}, {want[1]}]",
+                              f"re-calibrate at {want[0]}x{want[1]}, or set size = [{cams[name][0]}, "
+                              f"{cams[name][1]}] in node {producer!r}")

@@ -137,6 +137,13 @@ class Node:
         raise a StreamerError to refuse the run in one line. Default: nothing to check."""
 
     @classmethod
+    def check_upstream(cls, params: dict[str, Any], upstream: dict[str, tuple[str, type[Node], dict[str, Any]]]) -> None:
+        """Checks against the nodes feeding this one — ``upstream``: input name → (producer id,
+        class, resolved params) — e.g. pose's calibration against the camera node's camera names
+        and sizes; raise ConfigError. Called by ``streamer plan``; keep it cheap like
+        :meth:`check_params`."""
+
+    @classmethod
     def missing_file_remedy(cls, name: str, path: Path) -> str | None:
         """The fix shown when path param ``name`` names a missing file (e.g. the command that
         makes it); None = the param's help."""

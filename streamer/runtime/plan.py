@@ -153,6 +153,10 @@ def validate(pipeline: Pipeline, run_dir: str | Path | None = None, *, kinds: No
             ins[name] = PlannedInput(name, wiring[name], prod, output, rtype, spec.policy)
             edges[prod].add(nc.id)
         planned_inputs[nc.id] = ins
+        try:
+            _cls.check_upstream(_params, {n: (i.producer, *resolved[i.producer][:2]) for n, i in ins.items()})
+        except ConfigError as e:
+            raise fail(pl, f"node {nc.id!r}.params", e.problem, e.remedy) from None
     level = levels(pl, edges)
     try:
         run_dir = Path(run_dir) if run_dir is not None else transport.default_run_dir(pl)

@@ -351,6 +351,18 @@ def test_bad_inputs_give_one_line(recording, tmp_path, capsys):
         main(["export", str(path), "--to", str(tmp_path / "o"), "--formats", "fbx"])
 
 
+def test_a_name_with_a_path_is_refused(recording, tmp_path, capsys):
+    """`--name ../evil` wrote DIR/../evil.trc, outside --to."""
+    path, _, _ = recording
+    for name in ("../evil", "sub/x", "..", "", str(tmp_path / "abs")):
+        assert main(["export", str(path), "--to", str(tmp_path / "o"), "--name", name, "--formats", "trc"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("error: --name") and "path separator" in err and len(err.strip().splitlines()) == 1, err
+    assert not list(tmp_path.rglob("*.trc"))
+    assert main(["export", str(path), "--to", str(tmp_path / "o"), "--name", "take..1", "--formats", "trc"]) == 0
+    assert (tmp_path / "o" / "take..1.trc").is_file()
+
+
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     import os
     target = tmp_path / "a.txt"

@@ -8,6 +8,7 @@ labels). Formats and their conventions: docs/export.md and :mod:`streamer.export
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from streamer.errors import ConfigError
@@ -41,8 +42,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trc-units", choices=("m", "mm"), default="m", help="TRC length unit (default m, as Pose2Sim)")
 
 
+def _check_name(name: str | None) -> None:
+    """ConfigError for a ``--name`` that is not a plain file name stem (``../evil`` wrote outside --to)."""
+    if name is None:
+        return
+    seps = {"/", os.sep, os.altsep} - {None}
+    if name in ("", ".", "..") or any(s in name for s in seps):
+        raise ConfigError(f"--name {name!r} is not a file name (it must not hold a path separator or be '..')",
+                          "give a plain name such as take1; choose the directory with --to")
+
+
 def run(args: argparse.Namespace) -> int:
     from streamer.export import export_session, load_session
+    _check_name(args.name)
     s = load_session(args.src, joints_topic=args.joints)
     if s.fps <= 0:
         raise ConfigError(f"{args.src[0]}: frame rate {s.fps}", "the recording's stamps must increase")

@@ -38,6 +38,15 @@ def test_schema_lock_matches():
         assert old["version"] == cur["version"], f"{name}: regenerate tests/schema_lock.json"
 
 
+def test_wire_format_says_spans_are_half_open():
+    """docs/wire-format.md names every record with a frame span in its half-open note."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "wire-format.md").read_text()
+    note = next(p for p in text.split("\n\n") if p.startswith("**Spans are half-open.**"))
+    assert "`[start_frame, end_frame)`" in note and "`[start_ns, end_ns)`" in note
+    spans = [n for n, c in RECORD_TYPES.items() if {"start_frame", "end_frame"} <= {s.name for s in c.specs()}]
+    assert spans and all(f"`{n}`" in note for n in spans), spans
+
+
 @pytest.mark.parametrize("mutate,reason", [
     (lambda f: f[:2], "frames"),
     (lambda f: [f[0], msgpack.packb({"v": 2, "type": "Joints3D", "tv": 1, "seq": 0, "sent_ns": 0}), f[2]], "envelope"),

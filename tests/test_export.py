@@ -285,6 +285,24 @@ def test_export_cli_writes_every_format_atomically(recording, tmp_path, capsys):
     assert (out / "x.trc").is_file() and (out / "x.annotations.json").is_file() and not (out / "x.bvh").exists()
 
 
+def test_json_states_the_rate_the_marker_files_state(recording, tmp_path):
+    """The annotations JSON said "fps": 30.000000300000004 (estimated from integer-ns stamps)
+    where the TRC, C3D and BVH of the same export say 30."""
+    import c3d
+
+    path, _, _ = recording
+    s = load_session([str(path)])
+    assert s.fps != 30.0 and s.fps == pytest.approx(30.0)          # the estimate is not exactly 30
+    res = export_session(s, tmp_path / "o", ["json", "trc", "c3d"])
+    by = {f.suffix: f for f in res.files}
+    doc = json.loads(by[".json"].read_text())
+    trc_rate = by[".trc"].read_text().splitlines()[2].split("\t")[0]
+    with open(by[".c3d"], "rb") as f, warnings.catch_warnings():
+        warnings.simplefilter("ignore")                              # "No analog data found in file."
+        c3d_rate = c3d.Reader(f).point_rate
+    assert doc["fps"] == 30.0 and trc_rate == "30" and c3d_rate == 30.0
+
+
 def test_elan_file_is_valid_xml_that_pympi_opens(recording, tmp_path):
     from pympi.Elan import Eaf
     path, _, units = recording

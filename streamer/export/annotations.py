@@ -19,6 +19,7 @@ import io
 import json
 import xml.etree.ElementTree as ET
 
+from streamer.export.mocap import stated_fps
 from streamer.export.session import Interval, Session
 
 _TIER = {"truth_unit": "truth units", "action_unit": "action units", "behaviour_unit": "behaviour units",
@@ -35,7 +36,7 @@ def _row(i: Interval) -> dict:
 
 def annotations_json(s: Session) -> str:
     """``{"format", "version", "source", "fps", "t0_ns", "n_frames", "levels": {level: [rows]}}``."""
-    doc = {"format": "streamer-annotations", "version": 1, "source": s.source, "fps": s.fps, "t0_ns": s.t0_ns,
+    doc = {"format": "streamer-annotations", "version": 1, "source": s.source, "fps": stated_fps(s.fps), "t0_ns": s.t0_ns,
            "n_frames": s.n_frames, "levels": {lv: [_row(i) for i in s.level(lv)] for lv in s.levels()}}
     return json.dumps(doc, indent=1) + "\n"
 

@@ -32,6 +32,12 @@ TRC_FROM_WORLD = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
 TRC_UNITS = {"m": 1.0, "mm": 1000.0}
 
 
+def stated_fps(fps: float) -> float:
+    """A rate estimated from stamps as the files state it: 6 significant digits
+    (30.000000300000004 → 30.0), the TRC header's, C3D's and the annotations JSON's."""
+    return float(f"{fps:.6g}")
+
+
 def trc_text(joints: np.ndarray, fps: float, name: str = "session.trc", units: str = "m") -> str:
     """The TRC file of ``joints`` (F, 16, 3) metres, world frame z-up, NaN = missing.
 
@@ -45,7 +51,8 @@ def trc_text(joints: np.ndarray, fps: float, name: str = "session.trc", units: s
     out = io.StringIO()
     out.write(f"PathFileType\t4\t(X/Y/Z)\t{Path(name).name}\n")
     out.write("DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames\n")
-    out.write(f"{fps:.6g}\t{fps:.6g}\t{F}\t{M}\t{units}\t{fps:.6g}\t1\t{F}\n")
+    r = f"{stated_fps(fps):g}"
+    out.write(f"{r}\t{r}\t{F}\t{M}\t{units}\t{r}\t1\t{F}\n")
     out.write("Frame#\tTime\t" + "\t\t\t".join(JOINT_NAMES) + "\t\t\n")
     out.write("\t\t" + "\t".join(f"X{i + 1}\tY{i + 1}\tZ{i + 1}" for i in range(M)) + "\n")
     out.write("\n")
@@ -64,7 +71,7 @@ def c3d_bytes(joints: np.ndarray, fps: float) -> bytes:
     X = np.asarray(joints, np.float64) * 1000.0
     if len(X) == 0:
         raise ConfigError("C3D: no frames to write", "export a session with joints")
-    w = c3d.Writer(point_rate=float(fps), analog_rate=0.0, point_scale=-1.0, point_units="mm  ")
+    w = c3d.Writer(point_rate=stated_fps(fps), analog_rate=0.0, point_scale=-1.0, point_units="mm  ")
     w.set_point_labels([n.ljust(16) for n in JOINT_NAMES])
     ok = np.isfinite(X).all(-1)
     pts = np.zeros((len(X), X.shape[1], 5), np.float32)

@@ -175,7 +175,7 @@ def test_echo_of_a_misspelt_output_is_one_line_and_silence_is_said(tmp_path, cap
                                   "--seconds", "1"], "node 'pose' has no output 'jionts'", "joints")
     assert "heartbeat" in err
     from streamer.runtime import subscribe as sub_mod
-    monkeypatch.setattr(sub_mod, "GONE_S", 0.3)
+    monkeypatch.setattr(sub_mod, "QUIET_S", 0.3)
     with caplog.at_level("WARNING", logger="streamer.subscribe"):
         got = list(sub_mod.subscribe(["pose/joints"], config=REPO / "configs" / "live-oak.toml",
                                      run_dir=tmp_path / "run", duration_s=1.0))

@@ -6,6 +6,7 @@ public copy, its drops counted ``dropped_public_<output>``)."""
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import threading
 import time
@@ -116,7 +117,7 @@ def test_a_slow_subscriber_whose_producer_exits_ends_and_says_the_end_was_lost(r
     (its `done` heartbeat too) never arrives and no later seq reveals it. It waited for ever;
     now it ends once the producer is gone, with `lost_end_<producer>` counted and one warning."""
     from streamer.runtime import subscribe as sub_mod
-    monkeypatch.setattr(sub_mod, "GONE_S", 1.5)
+    monkeypatch.setattr(sub_mod, "GONE_S", 2.0)
     n = 3000
     cfg = write_pipeline(run_dir / "p.toml", "outside4", [
         {"id": "src", "kind": "ticker", "params": {"count": n, "rate_hz": 0}},
@@ -136,4 +137,26 @@ def test_a_slow_subscriber_whose_producer_exits_ends_and_says_the_end_was_lost(r
         assert ns.wait_all(60) == {"src": 0, "sink": 0}
     assert 0 < len(got) < n and got == sorted(got)
     assert slow.stats["lost_end_src"] == 1
-    assert "src went away without its 'done' reaching this subscriber" in caplog.text
+    assert "src went away (no connection for 2 s) without its 'done' reaching this subscriber" in caplog.text
+
+
+def test_a_subscriber_waits_through_a_pipeline_stopped_by_a_signal(run_dir, monkeypatch):
+    """A producer stopped by Ctrl-C (its last state `stopping`) is no end of stream: the pipeline
+    may be started again, and the subscriber waits on (until its own timeout here)."""
+    from streamer.runtime import subscribe as sub_mod
+    monkeypatch.setattr(sub_mod, "GONE_S", 1.0)
+    cfg = write_pipeline(run_dir / "p.toml", "outside5", [
+        {"id": "src", "kind": "ticker", "params": {"count": 10**6, "rate_hz": 50.0}}], done_linger_s=0.3)
+    sub = subscribe(["src/out"], config=cfg, run_dir=run_dir, timeout_s=4.0)
+    got = 0
+    with Nodes(cfg, run_dir) as ns:
+        ns.start("src")
+        t = time.monotonic()
+        for _ in sub:
+            got += 1
+            if got == 20:
+                ns["src"].signal(signal.SIGINT)
+        waited = time.monotonic() - t
+        ns.wait_all(30)
+    assert got >= 20 and sub.stats["lost_end_src"] == 0
+    assert waited >= 4.0            # ended by its timeout, not taken for gone after GONE_S

@@ -40,8 +40,10 @@ from streamer.runtime.wiring import producer_of
 
 log = logging.getLogger("streamer.subscribe")
 #: seconds a producer stays disconnected before a subscriber takes it as gone (a restart by the
-#: launcher reconnects sooner); also the silence before "no heartbeat yet" is said
-GONE_S = 10.0
+#: launcher, up to 8 s of backoff and a warm start, reconnects sooner)
+GONE_S = 30.0
+#: seconds without any heartbeat before "no heartbeat yet" is said
+QUIET_S = 10.0
 
 
 def _key(value: Any, what: str) -> tuple[bytes, bytes | None]:
@@ -147,26 +149,27 @@ class Subscription:
 
     def _ended(self, now: float) -> bool:
         """Every producer reported ``done``, or went away (disconnected for :data:`GONE_S`, nothing
-        left to read) without its ``done`` reaching us: a subscriber slower than the stream loses
-        the end the producer still held when it exited — counted (``lost_end_<producer>``) and
-        said once. Until a first heartbeat arrives, a warning after :data:`GONE_S` says so."""
+        left to read, its last state not ``stopping``: a pipeline stopped by a signal may start
+        again) without its ``done`` reaching us: a subscriber slower than the stream loses the end
+        the producer still held when it exited — counted (``lost_end_<producer>``) and said once.
+        Until a first heartbeat arrives, a warning after :data:`QUIET_S` says so."""
         if self._inputs.all_done():
             return True
         ups = self._inputs.upstreams
-        if not self._quiet_said and now - self._t0 >= GONE_S and not any(u.last_seen for u in ups.values()):
+        if not self._quiet_said and now - self._t0 >= QUIET_S and not any(u.last_seen for u in ups.values()):
             self._quiet_said = True
             log.warning("no heartbeat from %s in %.0f s: is the pipeline running (streamer run CONFIG, and the same "
                         "run dir)? still waiting", ", ".join(ups), now - self._t0)
         gone = {w.name for w in self._inputs.watches if w.down_since is not None and now - w.down_since >= GONE_S
-                and not w.sock.get(zmq.EVENTS) & zmq.POLLIN}
+                and not w.sock.get(zmq.EVENTS) & zmq.POLLIN and ups[w.name].state != "stopping"}
         if not ups or not all(u.done or u.id in gone for u in ups.values()):
             return False
         for u in ups.values():
             if not u.done:
                 self.stats[f"lost_end_{u.id}"] += 1
-                log.warning("%s went away without its 'done' reaching this subscriber: the end of its stream was lost "
-                            "(a subscriber slower than the stream; read faster, or record the topic in the pipeline)",
-                            u.id)
+                log.warning("%s went away (no connection for %.0f s) without its 'done' reaching this subscriber: "
+                            "ended; if it had finished, the end of its stream was lost (a subscriber slower than the "
+                            "stream: read faster, or record the topic in the pipeline)", u.id, GONE_S)
         return True
 
     def close(self) -> None:

@@ -303,7 +303,7 @@ def test_a_poor_stereo_fit_is_refused(ximea):
     from streamer.calib.solve import CalibrationError
     spec, dets, _ = ximea
     shifted = [dets[0], dets[1][1:] + dets[1][:1]]
-    with pytest.raises(CalibrationError, match=r"stereo fit of left and right is poor: rms \d+\.\d+ px") as e:
+    with pytest.raises(CalibrationError, match=r"stereo fit of left and right is poor: rms \d+\.\d+ px.*right is not connected") as e:
         calibrate_rig(shifted, spec, [(640, 512)] * 2, ["left", "right"])
     assert "same instants" in e.value.remedy
 
@@ -317,7 +317,7 @@ def test_calibrate_keeps_the_calibration_it_replaces(tmp_path):
     assert (tmp_path / "calibration.toml.bak").read_text() == "old rig"
 
 
-def test_caliscope_corners_and_extrinsics(shared_data):
+def test_caliscope_corners_and_extrinsics(shared_data, monkeypatch, caplog):
     from streamer.calib import load_board
     d = shared_data / "charuco-4cam-caliscope"
     spec = load_board(d / "charuco.toml")
@@ -355,6 +355,22 @@ def test_caliscope_corners_and_extrinsics(shared_data):
             R0, T0 = relative(ca, cb)
             R1, T1 = relative(res.cameras[a], res.cameras[b])
             assert np.linalg.norm(T1 - T0) < 0.01 and angle_deg(R1 @ R0.T) < 1.0
+    # one poor pair of a 4-camera rig is left out with a warning, not a refusal of the rig
+    import dataclasses
+
+    from streamer.calib import rig as rig_mod
+    real = rig_mod.stereo_pair
+
+    def poor_01(*a, **k):
+        pr = real(*a, **k)
+        return dataclasses.replace(pr, rms=50.0) if (pr.a, pr.b) == (0, 1) else pr
+    monkeypatch.setattr(rig_mod, "stereo_pair", poor_01)
+    with caplog.at_level("WARNING", logger=rig_mod.__name__):
+        again = calibrate_rig(dets, spec, [(1280, 720)] * 4, intrinsics=intr, refine="extrinsics")
+    assert "the stereo fit of cam_0 and cam_1 is poor: rms 50.00 px" in caplog.text and "left out" in caplog.text
+    R0, T0 = relative(res.cameras[0], res.cameras[1])
+    R1, T1 = relative(again.cameras[0], again.cameras[1])
+    assert np.linalg.norm(T1 - T0) < 0.01 and angle_deg(R1 @ R0.T) < 1.0
 
 
 def test_cli_calibrate_input_errors_name_the_problem_and_the_fix(tmp_path, capsys):

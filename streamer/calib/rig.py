@@ -178,16 +178,23 @@ def calibrate_rig(dets: list[list[Detection]], spec: BoardSpec, sizes: list[tupl
             if len(shared_views(dets[a], dets[b], spec, min_corners)) >= 3:
                 pairs[a, b] = stereo_pair(dets[a], dets[b], intr[a], intr[b], sizes[a], spec, a, b, min_corners,
                                           max_views=max_views)
-    for (a, b), pr in pairs.items():
+    poor = {}
+    for (a, b), pr in list(pairs.items()):
         worst = max(intr[a].rms, intr[b].rms)
-        if pr.rms > max(POOR_PAIR_PX, POOR_PAIR_FACTOR * worst):
-            raise CalibrationError(f"the stereo fit of {names[a]} and {names[b]} is poor: rms {pr.rms:.2f} px over "
-                                   f"{len(pr.views)} views, each camera alone {worst:.2f} px at most",
-                                   "check that the two cameras' images were taken at the same instants (pairs in the "
-                                   "same order) and the board's size; or try another --model")
+        if pr.rms > max(POOR_PAIR_PX, POOR_PAIR_FACTOR * worst):       # not a rig edge: its pose is wrong
+            poor[a, b] = (f"the stereo fit of {names[a]} and {names[b]} is poor: rms {pr.rms:.2f} px over "
+                          f"{len(pr.views)} views, each camera alone {worst:.2f} px at most")
+            log.warning("%s; the pair is left out of the rig", poor[a, b])
+            del pairs[a, b]
     edges = spanning_tree(n, pairs)
     poses = chain(n, edges)
     missing = [names[c] for c in range(n) if poses[c] is None]
+    if missing and poor:
+        raise CalibrationError(f"{'; '.join(poor.values())}, and without it {', '.join(missing)} is not "
+                               "connected to the rig",
+                               "check that the cameras' images were taken at the same instants (pairs in the same "
+                               "order; unsynchronised webcams: hold the board still in each view) and the board's "
+                               "size; or try another --model")
     if missing:
         raise CalibrationError(f"camera(s) {', '.join(missing)} never saw the board together with the others "
                                "(≥ 3 shared views needed)", "record views that overlap between cameras")

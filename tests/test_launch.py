@@ -345,3 +345,22 @@ def test_a_second_run_of_the_same_nodes_is_refused_before_starting_anything(tmp_
     again = Launcher(plan, command=lambda n: [sys.executable, "-c", "pass"], out=Lines(), err=Lines(),
                      ready_timeout=0.1)
     assert again.run(handle_signals=False) == 0
+
+
+def test_a_run_dir_that_cannot_lock_runs_without_locks(tmp_path, monkeypatch, caplog):
+    """flock unsupported (some network mounts, e.g. a --run-dir shared by hosts): not taken for
+    "already running" — the run goes on, with one warning."""
+    import errno
+    import fcntl
+
+    from streamer.runtime import transport
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+    plan = dummy_plan(tmp_path)
+    transport.secure_run_dir(plan.run_dir)
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    with caplog.at_level("WARNING", logger="streamer.launch"):
+        rc = Launcher(plan, command=lambda n: [sys.executable, "-c", "pass"], out=Lines(), err=Lines(),
+                      ready_timeout=0.1).run(handle_signals=False)
+    assert rc == 0 and "cannot lock files (No locks available)" in caplog.text

@@ -54,8 +54,10 @@ def run(args: argparse.Namespace) -> int:
     plan = validate(load_pipeline(args.config), args.run_dir, kinds=KINDS)
     print(format_plan(plan), flush=True)
     nodes = local_nodes(plan, args.only, args.host)
-    for n in nodes:                  # a camera not plugged in: said now, not after the others warmed up
-        n.cls.preflight(n.params)
     logging.getLogger("streamer.launch").setLevel(logging.INFO)
     transport.secure_run_dir(plan.run_dir)
-    return Launcher(plan, nodes, ready_timeout=args.ready_timeout).run(args.seconds)
+    launcher = Launcher(plan, nodes, ready_timeout=args.ready_timeout)
+    launcher.claim()                 # a second run is said first (its OAK would look absent: in use)
+    for n in nodes:                  # a camera not plugged in: said now, not after the others warmed up
+        n.cls.preflight(n.params)
+    return launcher.run(args.seconds)

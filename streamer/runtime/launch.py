@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import errno
 import fcntl
 import logging
 import os
@@ -78,6 +79,7 @@ class Launcher:
         self._stop = threading.Event()
         self._signals = 0
         self._locks: list[int] = []
+        self._claimed = False
         self._signum = 0
         self.stop_reason = ""
 
@@ -205,18 +207,26 @@ class Launcher:
                 c.state = "stopped"
 
     # ---- main loop -----------------------------------------------------------------------
-    def _claim(self) -> None:
+    def claim(self) -> None:
         """Hold ``<run dir>/<node>.lock`` for every node this launcher runs: a second run of the
         same pipeline (or of another with the same name) would bind the same sockets and read the
-        first one's data. ConfigError naming the holder when one is taken."""
-        if not self.plan.run_dir.is_dir():
+        first one's data. ConfigError naming the holder when one is taken. :meth:`run` claims
+        them if this was not called first (``streamer run`` does, before its device preflight). A
+        file system without locks (some network mounts) is run without them, with a warning."""
+        if self._claimed or not self.plan.run_dir.is_dir():
             return
+        self._claimed = True
         for c in self.children:
             path = self.plan.run_dir / f"{c.node.id}.lock"
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
+            except OSError as e:
+                if e.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                    os.close(fd)
+                    log.warning("run dir %s cannot lock files (%s): a second run of these nodes is not refused",
+                                self.plan.run_dir, e.strerror or e)
+                    return
                 holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
                 os.close(fd)
                 self._release()
@@ -232,9 +242,10 @@ class Launcher:
         for fd in self._locks:
             os.close(fd)
         self._locks.clear()
+        self._claimed = False
 
     def run(self, seconds: float | None = None, handle_signals: bool = True) -> int:
-        self._claim()
+        self.claim()
         old = {}
         if handle_signals and threading.current_thread() is threading.main_thread():
             for s in (signal.SIGINT, signal.SIGTERM):

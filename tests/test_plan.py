@@ -196,7 +196,7 @@ def test_pose_ik_and_marker_params_are_checked_by_plan(tmp_path):
         assert part in str(ei.value) and "\n" not in str(ei.value)
 
 
-def test_plan_checks_the_calibration_against_the_camera_node(tmp_path):
+def test_plan_checks_the_calibration_against_the_camera_node(tmp_path, caplog):
     """configs/live-webcams.toml (size = [640, 480]) with a 640×512 calibration passed `streamer
     plan`, then labelled nothing (every frame of the wrong size skipped); camera names the
     calibration lacks, or a calibration that is not TOML, likewise. Each is one line now."""
@@ -226,6 +226,14 @@ def test_plan_checks_the_calibration_against_the_camera_node(tmp_path):
         with pytest.raises(ConfigError, match=r"'pose'\.params") as ei:
             validate(load_pipeline(tmp_path / "live.toml"), tmp_path / "run", kinds=KINDS)
         assert all(p in str(ei.value) for p in parts) and "\n" not in str(ei.value), str(ei.value)
+    # a third camera the calibration lacks: pose triangulates from the two calibrated ones (a warning)
+    save_calibration(tmp_path / "calibration.toml", cams)
+    (tmp_path / "live.toml").write_text(text.replace("devices = [0, 2]", "devices = [0, 2, 4]")
+                                        .replace('"cam_0", "cam_1"', '"cam_0", "cam_1", "cam_2"'))
+    with caplog.at_level("WARNING"):
+        validate(load_pipeline(tmp_path / "live.toml"), tmp_path / "run", kinds=KINDS)
+    assert "has no camera 'cam_2' of node 'camera': pose uses the 2 calibrated ones" in caplog.text
+    save_calibration(tmp_path / "calibration.toml", [dataclasses.replace(c, size=(640, 512)) for c in cams])
     # a recorded source's frames have the recording's size: `size` is not checked there
     (tmp_path / "live.toml").write_text(text.replace('source = "v4l2"', 'source = "video"\npaths = ["a", "b"]'))
     validate(load_pipeline(tmp_path / "live.toml"), tmp_path / "run", kinds=KINDS)

@@ -14,6 +14,8 @@ from streamer.errors import ConfigError
 from streamer.geometry.camera import load_calibration
 from streamer.messages import FrameSet
 
+log = logging.getLogger(__name__)
+
 
 def decode_view(fs: FrameSet, i: int, stats: Counter, log: logging.Logger) -> np.ndarray | None:
     """Image ``i`` of ``fs`` as uint8 (H, W) grey; None (counted) when missing or undecodable."""
@@ -73,15 +75,18 @@ def check_calibration_views(path: str, names: Sequence[str], size: Sequence[int]
     the ``producer`` node declares, or calibrated one at another size than its ``size`` (w, h):
     each would leave the pose node without a usable view (zero joints, zero labels)."""
     cams = {c.name: tuple(c.size) for c in load_calibration(path)}
-    for name in names:
-        if name not in cams:
-            theirs = ", ".join(f'"{c}"' for c in cams)
-            raise ConfigError(f"calibration {shown(path)} has no camera {name!r} (node {producer!r} names its "
-                              f"cameras {', '.join(names)}; the calibration's are {', '.join(cams)})",
-                              f"set cameras = [{theirs}] in node {producer!r} (the calibration's, in its order), "
-                              "or re-calibrate these cameras")
+    extra = [n for n in names if n not in cams]
+    if extra and len(names) - len(extra) >= 2:       # pose triangulates from the calibrated ones
+        log.warning("calibration %s has no camera %s of node %r: pose uses the %d calibrated ones", shown(path),
+                    ", ".join(map(repr, extra)), producer, len(names) - len(extra))
+    elif extra:
+        theirs = ", ".join(f'"{c}"' for c in cams)
+        raise ConfigError(f"calibration {shown(path)} has no camera {extra[0]!r} (node {producer!r} names its "
+                          f"cameras {', '.join(names)}; the calibration's are {', '.join(cams)})",
+                          f"set cameras = [{theirs}] in node {producer!r} (the calibration's, in its order), "
+                          "or re-calibrate these cameras")
     want = tuple(size) if size else None
-    for name in names or cams:
+    for name in [n for n in names if n in cams] or cams:
         if want is not None and cams[name] != want:
             raise ConfigError(f"calibration {shown(path)} is for {cams[name][0]}x{cams[name][1]} images of {name!r} "
                               f"but node {producer!r} asks for size = [{want[0]}, {want[1]}]",

@@ -85,12 +85,17 @@ def test_header_styles_separators_gaps_and_labels(tmp_path):
 
 def test_times_of_day_and_iso_date_times(tmp_path):
     ref = load_kinect_csv(_write_csv(tmp_path / "ref.csv", np.arange(6) * 1000 / 30))
-    for name, fmt in (("clock", lambda t: f"12:59:{59.9 + t:06.3f}".replace("60.", "00.")),
+    clock = (lambda t: f"12:59:{59.9 + t:06.3f}".replace("60.", "00."))
+    for name, fmt in (("clock", clock), ("midnight", clock),
                       ("iso", lambda t: f"2014-03-01 12:00:{t:06.3f}")):
         p = _write_csv(tmp_path / f"{name}.csv", np.arange(6) * 1000 / 30)
         rows = p.read_text().splitlines()
         p.write_text("\n".join(["Time" + rows[0][len("time_ms"):]] +
                                [fmt(k / 30) + r[r.index(","):] for k, r in enumerate(rows[1:])]))
+        if name == "midnight":                                    # 23:59:59.900 … 00:00:00.067: the day rolls
+            rows = p.read_text().splitlines()
+            p.write_text("\n".join(rows[:1] + [("23:59:" if r.startswith("12:59:59") else "00:00:") + r[6:]
+                                               for r in rows[1:]]))
         if name == "clock":                                       # 12:59:59.900 … 13:00:00.067: the hour rolls
             rows = p.read_text().splitlines()
             p.write_text("\n".join(rows[:1] + [r if r.startswith("12:59:59") else "13:00:" + r[6:] for r in rows[1:]]))
@@ -120,6 +125,21 @@ def test_one_row_per_joint_equals_one_row_per_frame(tmp_path, caplog):
     assert "2 performers" in caplog.text and "72057594037928" in caplog.text
     assert c.segment_labels == wide.segment_labels and c.segments.tolist() == wide.segments.tolist()
     np.testing.assert_allclose(c.joints, wide.joints, atol=1e-6, equal_nan=True)
+    # JointType as numbers: the SDK v1 order (0 HipCenter … 19 FootRight), or v2's when > 19 occurs
+    # (2 the neck, 20 SpineShoulder = our shoulder centre, 21-24 hand tips and thumbs)
+    v2 = {"HipCenter": 0, "Spine": 1, "ShoulderCenter": 20} | {n: k for k, n in enumerate(KINECT_V1) if k > 2}
+    for name, num in (("v1", {n: k for k, n in enumerate(KINECT_V1)}), ("v2", v2)):
+        rows = [long[0]]
+        for ln in long[1:]:
+            cells = ln.split(";")
+            if cells[1] != "5":
+                cells[2] = str(num[cells[2]])
+                rows.append(";".join(cells))
+                if name == "v2" and cells[2] == "20":        # v2's neck and a thumb: not our joints
+                    rows += [";".join(cells[:2] + [k] + cells[3:]) for k in ("2", "22")]
+        (tmp_path / f"{name}.csv").write_text("\n".join(rows))
+        np.testing.assert_allclose(load_kinect_csv(tmp_path / f"{name}.csv").joints, wide.joints, atol=1e-6,
+                                   equal_nan=True)
     # a frame column instead of the time: needs --fps; a joint twice in one frame: one clear line
     frames = ["frame,joint,x,y,z"] + [",".join([str(i // 20), *ln.split(";")[2:6]]) for i, ln in enumerate(
         [x for x in long[1:] if ";5;" not in x][:40])]
@@ -164,6 +184,11 @@ def test_millimetres_and_centimetres_are_told_from_the_trunk_or_given(tmp_path, 
         assert c.extra["scale"] == 1.0 / k
         np.testing.assert_allclose(c.joints, m.joints, atol=2e-5)
     assert load_kinect_csv(src, scale=0.02).extra["scale"] == 0.02          # given, not told
+    tall = tmp_path / "tall.csv"                                             # a jittery tall adult's 0.77 m trunk
+    rows = [r.split(",") for r in _write_csv(tall, [0, 33.3, 66.7]).read_text().splitlines()]
+    tall.write_text("\n".join([",".join(rows[0])] + [",".join([r[0]] + [f"{float(v) * 1.7:.4f}" for v in r[1:]])
+                                                     for r in rows[1:]]))
+    assert load_kinect_csv(tall).extra["scale"] == 1.0
     big = tmp_path / "odd.csv"                                               # a trunk of 4.5 units: no known unit
     rows = [r.split(",") for r in _write_csv(big, [0, 33.3, 66.7]).read_text().splitlines()]
     big.write_text("\n".join([",".join(rows[0])] + [",".join([r[0]] + [f"{float(v) * 10:.3f}" for v in r[1:]])

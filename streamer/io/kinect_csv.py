@@ -13,8 +13,8 @@ milliseconds, microseconds or nanoseconds are told apart by the median frame ste
 optional ``label`` / ``action`` column: frame-wise action names (empty = none), whose runs
 become the clip's ``segments``. A file of one row per joint and frame (columns ``joint``, ``x``,
 ``y``, ``z`` and a time or ``frame`` column; with a body / skeleton id column, the performer of
-the most rows) is read the same way. Empty cells and all-zero joints (Kinect's "not tracked") are
-missing.
+the most rows; joints named, or numbered as the SDK's JointType) is read the same way. Empty
+cells and all-zero joints (Kinect's "not tracked") are missing.
 
 Joints map as for MSR/UTKinect (:data:`streamer.io.importers._KINECT_MAP`: wrists → ``*_hand``,
 ankles → ``*_foot``; Kinect's Left/Right are the performer's own); Kinect's y-up camera frame
@@ -54,13 +54,31 @@ _JOINT_COLUMNS = ("joint", "jointtype", "jointname", "name")
 _FRAME_COLUMNS = ("frame", "frameno", "framenumber", "frameindex", "frameid")
 _BODY_COLUMNS = ("body", "bodyid", "bodyindex", "skeleton", "skeletonid", "trackingid", "person", "personid")
 #: metres per file unit → the range of the median HipCenter–ShoulderCenter distance (file units) that
-#: tells it: a small child's trunk (0.2 m) to a tall adult's (0.75 m)
-_SCALES = ((1.0, (0.2, 0.75)), (0.01, (20.0, 75.0)), (0.001, (200.0, 750.0)))
+#: tells it: a small child's trunk (~0.2 m) to a tall adult's (~0.6 m), with room for a jittery
+#: tracker (the units are 10 × apart)
+_SCALES = ((1.0, (0.12, 1.2)), (0.01, (12.0, 120.0)), (0.001, (120.0, 1200.0)))
 
 
 def _key(name: str) -> str:
     k = re.sub(r"[^a-z0-9]", "", name.lower())
     return _ALIASES.get(k, k)
+
+
+#: Kinect SDK v2 JointType numbers → names (0–19 as v1's, but 2 is the neck and 20 the v1 shoulder centre)
+_V2_NUMBERS = {2: "Neck", 20: "SpineShoulder", 21: "HandTipLeft", 22: "ThumbLeft", 23: "HandTipRight", 24: "ThumbRight"}
+
+
+def _joint_names(cells: list[str]) -> dict[str, str]:
+    """Joint numbers (a JointType enum column) → names: the SDK v1 order, or v2's when a number
+    above 19 occurs. Names map to themselves."""
+    nums = {int(c) for c in cells if c.isdigit()}
+    v2 = bool(nums) and max(nums) > 19
+
+    def name(k: int) -> str:
+        if v2 and k in _V2_NUMBERS:
+            return _V2_NUMBERS[k]
+        return KINECT_V1[k] if k < len(KINECT_V1) else f"joint{k}"
+    return {str(k): name(k) for k in nums}
 
 
 def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
@@ -86,11 +104,12 @@ def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
             log.warning("%s: %d performers (column %r); keeping %r, the one of the most rows", path,
                         len(set(ids)), rows[0][bc], keep)
         body = [r for r, i in zip(body, ids) if i == keep]
+    names = _joint_names([r[jc].strip() for r in body])
     frames: dict[str, dict[str, list[str]]] = {}
     labels: dict[str, str] = {}
     for r in body:
         f = frames.setdefault(r[fc].strip(), {})
-        j = r[jc].strip()
+        j = names.get(r[jc].strip(), r[jc].strip())
         if j in f:
             raise SchemaError(f"Kinect CSV {path}: joint {j!r} twice at {rows[0][fc]} {r[fc].strip()!r}",
                               "keep one performer's rows (or add a body / skeleton id column)")
@@ -228,6 +247,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
         clock = [_clock(r[t_col]) if t_col < len(r) else None for r in body]
         if all(c is not None for c in clock):              # 12:03:04.125 or 2014-03-01 12:03:04.125
             t_src = np.array(clock) - clock[0]
+            t_src += 86400.0 * np.cumsum(np.diff(t_src, prepend=t_src[0]) < -43200.0)   # a time of day past midnight
         else:
             t_src = _seconds(np.array([num(r, t_col) for r in body]), t_unit, path)
         if not np.all(np.isfinite(t_src)) or np.any(np.diff(t_src) <= 0):

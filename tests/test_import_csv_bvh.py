@@ -85,7 +85,8 @@ def test_header_styles_separators_gaps_and_labels(tmp_path):
 
 def test_times_of_day_and_iso_date_times(tmp_path):
     ref = load_kinect_csv(_write_csv(tmp_path / "ref.csv", np.arange(6) * 1000 / 30))
-    clock = (lambda t: f"12:59:{59.9 + t:06.3f}".replace("60.", "00."))
+    def clock(t):
+        return f"12:59:{59.9 + t:06.3f}".replace("60.", "00.")
     for name, fmt in (("clock", clock), ("midnight", clock),
                       ("iso", lambda t: f"2014-03-01 12:00:{t:06.3f}")):
         p = _write_csv(tmp_path / f"{name}.csv", np.arange(6) * 1000 / 30)

@@ -33,7 +33,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     for name in [chosen] if chosen in names else names:
         mod = importlib.import_module(f"streamer.commands.{name}")
         sp = sub.add_parser(name.replace("_", "-"), help=mod.HELP, description=mod.HELP)
-        sp.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+        sp.add_argument("-v", "--verbose", action="count", default=0, dest="verbose_after",
                         help="more logging (-vv for debug; also before the command)")
         mod.add_arguments(sp)
         sp.set_defaults(_run=mod.run)
@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    args.verbose += getattr(args, "verbose_after", 0)     # -v before and after the command add up
     logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
                         format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
     if not getattr(args, "_run", None):

@@ -142,9 +142,11 @@ def test_echo_into_a_closed_pipe_ends_quietly():
 def test_verbosity_after_the_command_too():
     """The one-line errors say -vv shows the traceback: it works after the sub-command too."""
     from streamer.cli import build_parser
-    assert build_parser(["plan"]).parse_args(["plan", "x.toml", "-vv"]).verbose == 2
-    assert build_parser(["plan"]).parse_args(["-vv", "plan", "x.toml"]).verbose == 2
-    assert build_parser(["plan"]).parse_args(["plan", "x.toml"]).verbose == 0
+    def level(*argv):
+        a = build_parser(list(argv)).parse_args(list(argv))
+        return a.verbose + a.verbose_after
+    assert level("plan", "x.toml", "-vv") == level("-vv", "plan", "x.toml") == level("-v", "plan", "x.toml", "-v") == 2
+    assert level("plan", "x.toml") == 0
 
 
 @pytest.mark.parametrize("value", ["0.5", "11"])

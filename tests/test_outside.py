@@ -119,8 +119,8 @@ def test_a_slow_subscriber_whose_producer_exits_ends_and_says_the_end_was_lost(r
     from streamer.runtime import subscribe as sub_mod
     monkeypatch.setattr(sub_mod, "GONE_S", 2.0)
     n = 3000
-    cfg = write_pipeline(run_dir / "p.toml", "outside4", [
-        {"id": "src", "kind": "ticker", "params": {"count": n, "rate_hz": 0}},
+    cfg = write_pipeline(run_dir / "p.toml", "outside4", [     # 3 s of stream: the subscriber is connected in it
+        {"id": "src", "kind": "ticker", "params": {"count": n, "rate_hz": 1000.0}},
         {"id": "sink", "kind": "relay", "inputs": {"in": "src/out"}},
     ], done_linger_s=0.3, ready_timeout_s=60.0)
     slow = subscribe(["src/out"], config=cfg, run_dir=run_dir, hwm=5, timeout_s=30)    # (a bound for the test)

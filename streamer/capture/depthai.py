@@ -130,7 +130,8 @@ class DepthAISource:
             return self._device.readCalibration()
         except RuntimeError as e:
             raise CaptureError(f"DepthAI device {self.device_name} has no readable calibration: {e}",
-                               "calibrate with a board (streamer calibrate --videos …)") from None
+                               "calibrate with a board (record a take of it, then streamer calibrate "
+                               "--recording TAKE.mcap: docs/session-guide.md, 3a)") from None
 
     def open(self) -> None:
         dai = import_depthai()

@@ -87,7 +87,7 @@ def cameras_from_depthai(calib: Any, sockets: Sequence[str] = ("CAM_B", "CAM_C")
         except RuntimeError as e:
             raise CalibrationError(f"the DepthAI calibration has no intrinsics for socket {sname} ({e})",
                                    "pick the sockets the device has (streamer devices), or calibrate with a board "
-                                   "(streamer calibrate --videos …)") from None
+                                   "(a take of it, then streamer calibrate --recording TAKE.mcap)") from None
         if model != dai.CameraModel.Perspective:
             raise CalibrationError(f"socket {sname} is calibrated with the {str(model).rsplit('.', 1)[-1]} model",
                                    "only the perspective (OpenCV rational) model is supported: calibrate with a board")
@@ -98,7 +98,8 @@ def cameras_from_depthai(calib: Any, sockets: Sequence[str] = ("CAM_B", "CAM_C")
                 T = np.array(calib.getCameraExtrinsics(socks[0], sock), np.float64)   # x_sock = R x_ref + t, cm
             except RuntimeError as e:
                 raise CalibrationError(f"the DepthAI calibration links no extrinsics {sockets[0]} → {sname} ({e})",
-                                       "calibrate the pair with a board (streamer calibrate --videos …)") from None
+                                       "calibrate the pair with a board (a take of it, then streamer "
+                                       "calibrate --recording TAKE.mcap)") from None
             R0, t0 = T[:3, :3], T[:3, 3] * CM
         # world → camera: x_c = R0 (LEVELᵀ x_w) + t0
         cams.append(Camera(name=str(name), size=(int(size[0]), int(size[1])),

@@ -157,7 +157,7 @@ def run(args) -> int:
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     before = {q.name for q in out.glob("*.npz")}
-    n, whole, failed, written = 0, 0, [], set()
+    whole, failed, written = 0, [], set()
     with Progress(f"importing {args.format}", len(files), "files") as bar:
         for f, stem in zip(files, names):
             clip = _load(args, f, rx, scale)
@@ -165,15 +165,15 @@ def run(args) -> int:
                 failed.append(clip)
             elif args.units and clip.is_continuous:
                 for u in cut_units(clip, args.context):
-                    written.add(f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz")
-                    save_clip(out / f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz", u)
-                    n += 1
+                    name = f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz"
+                    save_clip(out / name, u)
+                    written.add(name)
             else:
-                written.add(stem + ".npz")
                 save_clip(out / (stem + ".npz"), clip)
-                n += 1
+                written.add(stem + ".npz")
                 whole += args.units
             bar.update()
+    n = len(written)
     print(f"wrote {n} clips to {out}" + (f"; {len(failed)} failed:" if failed else ""))
     if whole:
         print(f"  {whole} single-action clips written whole (--units cuts continuous recordings only)")

@@ -95,7 +95,8 @@ def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
         raise SchemaError(f"Kinect CSV {path}: one row per joint, but no time or frame column",
                           "add a time column (time_s) or a frame column (and pass --fps)")
     lc = next((head.index(k) for k in _LABEL_COLUMNS if k in head), None)
-    body = [r for r in rows[1:] if len(r) > max(jc, fc, *(head.index(a) for a in "xyz")) and r[jc].strip()]
+    xyz = [head.index(a) for a in "xyz"]
+    body = [r for r in rows[1:] if len(r) > max(jc, fc, *xyz) and r[jc].strip()]
     bc = next((head.index(k) for k in _BODY_COLUMNS if k in head), None)
     if bc is not None:
         ids = [r[bc].strip() if bc < len(r) else "" for r in body]
@@ -113,7 +114,7 @@ def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
         if j in f:
             raise SchemaError(f"Kinect CSV {path}: joint {j!r} twice at {rows[0][fc]} {r[fc].strip()!r}",
                               "keep one performer's rows (or add a body / skeleton id column)")
-        f[j] = [r[head.index(a)] for a in "xyz"]
+        f[j] = [r[c] for c in xyz]
         if lc is not None and lc < len(r) and r[lc].strip():
             labels.setdefault(r[fc].strip(), r[lc].strip())
     joints = list(dict.fromkeys(j for f in frames.values() for j in f))

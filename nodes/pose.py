@@ -29,7 +29,7 @@ from streamer.io.replay import recording_calibration
 from streamer.messages import FrameSet, Joints3D
 from streamer.pose.estimator import PoseEstimator, warm_up
 from streamer.pose.ik import IKParams
-from streamer.pose.inputs import check_calibration_views, frameset_views
+from streamer.pose.inputs import check_calibration_views, frameset_views, warn_if_not_z_up
 from streamer.pose.markers import ArucoJointDetector, aruco_dictionary, marker_lookup
 from streamer.runtime.node import POLICIES, Input, Node, Param
 from streamer.skeleton import DEFAULT_MARKER_IDS, N_JOINTS
@@ -85,6 +85,8 @@ class Pose(Node):
         else:
             self._setup(load_calibration(p["calibration"]) if p["calibration"] else
                         recording_calibration(p["calibration_from_recording"]))
+            if p["calibration"]:
+                warn_if_not_z_up(p["calibration"], self.log)
         warm_up()
 
     def _setup(self, cams) -> None:

@@ -209,7 +209,7 @@ def test_too_few_views_says_how_many(session):
         calibrate_rig(blank, DEFAULT_BOARD, [c.size for c in cams])
 
 
-def test_cli_calibrate_images(session, tmp_path):
+def test_cli_calibrate_images(session, tmp_path, capsys):
     cams, _, views, _ = session
     for k, v in enumerate(views):
         for c in range(2):
@@ -225,6 +225,7 @@ def test_cli_calibrate_images(session, tmp_path):
     meta = tomllib.loads(out.read_text())["metadata"]
     assert meta["board"] == "charuco" and meta["frames"] == len(views)
     assert meta["refine"] == "all" and len(meta["intrinsic_std_px"]) == 2
+    assert meta["world"] == "camera0" and "note: world = camera 0's optical frame" in capsys.readouterr().out
     assert all(0 < sd[0] < 0.01 * c.K[0, 0] for sd, c in zip(meta["intrinsic_std_px"], got))   # focal σ < 1 %
     vids = []
     for c in range(2):
@@ -236,7 +237,8 @@ def test_cli_calibrate_images(session, tmp_path):
     out2 = tmp_path / "cal_v.toml"
     assert main(["calibrate", "--videos", *vids, "--columns", str(b.columns), "--rows", str(b.rows), "--every", "2",
                  "--square-m", str(b.square_m), "--marker-m", str(b.marker_m), "--dictionary", b.dictionary,
-                 "--model", "k2", "--out", str(out2)]) == 0
+                 "--model", "k2", "--world", "camera0-level", "--out", str(out2)]) == 0
+    assert "note: world" not in capsys.readouterr().out
     assert tomllib.loads(out2.read_text())["metadata"]["frames"] == (len(views) + 1) // 2
     assert main(["calibrate", "--images", str(tmp_path / "c0_00[0-2].png"), str(tmp_path / "c1_00[0-2].png"),
                  "--columns", "5", "--rows", "7", "--square-m", "0.16", "--marker-m", "0.12", "--out", str(out)]) == 2

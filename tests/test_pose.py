@@ -139,6 +139,22 @@ def test_frames_of_another_size_than_the_calibration_warn_once(tmp_path, caplog)
     assert out == [] and node.stats["bad_image"] == node.stats["wrong_size"] == 6 and node.stats["bad_frame"] == 3
 
 
+@pytest.mark.parametrize("world,warns", [("camera0", True), ("camera0-level", False), (None, False)])
+def test_a_calibration_not_z_up_warns_at_open_and_at_plan(tmp_path, caplog, world, warns):
+    """`streamer calibrate` without --world wrote camera 0's optical frame (y down) as the world: the
+    joints were right, the labels wrong, and nothing said so."""
+    from streamer.pose.inputs import check_calibration_views
+    cams, _, _ = scene(1)
+    save_calibration(tmp_path / "calib.toml", cams, {"world": world} if world else None)
+    node = Pose("pose", {"calibration": "calib.toml"}, NodeContext.for_tests("pose", tmp_path))
+    with caplog.at_level("WARNING"):
+        node.open()
+        check_calibration_views(str(tmp_path / "calib.toml"), [c.name for c in cams], None, "camera")
+    said = [r.getMessage() for r in caplog.records if "not z up" in r.getMessage()]
+    assert len(said) == (2 if warns else 0), said
+    assert all("--world camera0-level" in m for m in said)
+
+
 def test_unknown_marker_id_is_counted_and_ignored(tmp_path):
     cams, X, rng = scene(2)
     ids = list(range(16))

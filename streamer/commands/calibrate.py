@@ -225,6 +225,10 @@ def run(args: argparse.Namespace) -> int:
               f"centre {np.round(c.center, 3).tolist()} m")
     print("stereo pairs (cameras a-b): " + "; ".join(meta["pairs"]))
     print(f"wrote {Path(args.out)}" + (f" (the calibration it replaces is kept as {kept})" if kept else ""))
+    if args.world == "camera0":
+        print("note: world = camera 0's optical frame (y down, not z up): fine for geometry, wrong for "
+              "recognition — for a capture rig pass --world camera0-level (camera 0 level) or --world board:F "
+              "(the board flat on the floor in frame F)")
     return 0
 
 

@@ -149,6 +149,17 @@ def load_calibration(path: str | Path) -> list[Camera]:
     return cameras_from_dict(raw, str(path))
 
 
+def calibration_world(path: str | Path) -> str | None:
+    """The world frame a ``streamer calibrate`` file records in its ``[metadata]`` (``camera0``,
+    ``camera0-level``, ``board:F``, …), or None when it records none or cannot be read."""
+    try:
+        meta = tomllib.loads(Path(path).read_text()).get("metadata", {})
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return None
+    world = meta.get("world") if isinstance(meta, dict) else None
+    return world if isinstance(world, str) else None
+
+
 def cameras_from_dict(raw: dict[str, Any], where: str = "calibration") -> list[Camera]:
     keys = sorted((k for k in raw if k.startswith("cam_")), key=lambda k: int(k[4:]) if k[4:].isdigit() else 1 << 30)
     if not keys:

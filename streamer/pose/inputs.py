@@ -11,7 +11,7 @@ import numpy as np
 
 from streamer.config import shown
 from streamer.errors import ConfigError
-from streamer.geometry.camera import load_calibration
+from streamer.geometry.camera import calibration_world, load_calibration
 from streamer.messages import FrameSet
 
 log = logging.getLogger(__name__)
@@ -70,11 +70,24 @@ def frameset_views(fs: FrameSet, index: dict[str, int], sizes: Sequence[tuple[in
     return images
 
 
+def warn_if_not_z_up(path: str, log: logging.Logger = log) -> bool:
+    """Warn (and return True) when calibration ``path`` was made with ``--world camera0``:
+    its world is camera 0's optical frame (y down), and the recogniser takes z as up."""
+    if calibration_world(path) != "camera0":
+        return False
+    log.warning("calibration %s: its world is camera 0's optical frame (y down, not z up): joints are "
+                "triangulated right, but the recogniser's up is wrong and its labels will be too — "
+                "re-run `streamer calibrate` with --world camera0-level (camera 0 level) or --world board:F "
+                "(the board flat on the floor in frame F), docs/capture.md", shown(path))
+    return True
+
+
 def check_calibration_views(path: str, names: Sequence[str], size: Sequence[int] | None, producer: str) -> None:
     """ConfigError when calibration ``path`` cannot be read, lacks one of the camera ``names``
     the ``producer`` node declares, or calibrated one at another size than its ``size`` (w, h):
     each would leave the pose node without a usable view (zero joints, zero labels)."""
     cams = {c.name: tuple(c.size) for c in load_calibration(path)}
+    warn_if_not_z_up(path)
     extra = [n for n in names if n not in cams]
     if extra and len(names) - len(extra) >= 2:       # pose triangulates from the calibrated ones
         log.warning("calibration %s has no camera %s of node %r: pose uses the %d calibrated ones", shown(path),

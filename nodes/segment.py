@@ -38,6 +38,9 @@ class SegmentNode(Node):
     @classmethod
     def check_params(cls, params) -> None:
         SegmentParams.from_dict({k: params[k] for k in _SEG_PARAMS if params.get(k) is not None})
+        if params.get("model"):
+            from streamer.recognise.model import model_feature_set
+            model_feature_set(params["model"])       # an unreadable model is one line at plan, not at open
 
     def open(self) -> None:
         primitives, seg_defaults, fps = None, {}, 30.0

@@ -115,6 +115,20 @@ def test_plan_names_an_unreadable_model_not_the_wiring(tmp_path, capsys, bad):
     assert "node 'recognise'.params" in err and ("copy it again" in err), err
 
 
+def test_plan_names_an_unreadable_segment_model(tmp_path, capsys):
+    """The segment node read its model only at open: `streamer plan` passed a truncated one and
+    `streamer run` failed once every other node had warmed up."""
+    from pathlib import Path
+
+    from streamer.cli import main
+    raw = (Path(__file__).resolve().parents[1] / "configs" / "model-descriptor.npz").read_bytes()
+    (tmp_path / "bad.npz").write_bytes(raw[:3000])
+    (tmp_path / "pipe.toml").write_text(PIPE.replace('"recognise"', '"segment"').format(model="bad.npz"))
+    assert main(["plan", str(tmp_path / "pipe.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "node 'segment'.params" in err and "corrupted or truncated" in err, err
+
+
 def _rewrite(src, dst, change):
     with np.load(src) as z:
         d = {k: z[k] for k in z.files}

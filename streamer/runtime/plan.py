@@ -92,7 +92,7 @@ def _resolve_io(pl: Pipeline, nc: NodeConfig, kinds: NodeKinds) -> tuple[type[No
         raise fail(pl, f"{where}.kind", e.problem, e.remedy) from None
     try:
         params = cls.resolve_params(nc.params, pl.config_dir)
-    except ConfigError as e:
+    except StreamerError as e:       # check_params may read a file: a ModelError too
         raise fail(pl, f"{where}.params", e.problem, e.remedy) from None
     try:
         specs = cls.input_specs(params)

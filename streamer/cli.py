@@ -25,14 +25,16 @@ def _command_modules() -> list[str]:
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The parser; given ``argv`` naming a sub-command, only that command's module is imported
     (some import OpenCV/numba/scipy, seconds that ``streamer plan`` should not pay)."""
-    p = argparse.ArgumentParser(prog="streamer", description="Live action recognition from two synchronised cameras.")
+    # no abbreviations: `synth-clips --n 1` was taken as --noise-mm 1, silently
+    p = argparse.ArgumentParser(prog="streamer", description="Live action recognition from two synchronised cameras.",
+                                allow_abbrev=False)
     p.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     names = _command_modules()
     chosen = next((a.replace("-", "_") for a in argv or () if not a.startswith("-")), None)
     for name in [chosen] if chosen in names else names:
         mod = importlib.import_module(f"streamer.commands.{name}")
-        sp = sub.add_parser(name.replace("_", "-"), help=mod.HELP, description=mod.HELP)
+        sp = sub.add_parser(name.replace("_", "-"), help=mod.HELP, description=mod.HELP, allow_abbrev=False)
         sp.add_argument("-v", "--verbose", action="count", default=0, dest="verbose_after",
                         help="more logging (-vv for debug; also before the command)")
         mod.add_arguments(sp)

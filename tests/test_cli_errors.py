@@ -182,3 +182,13 @@ def test_echo_of_a_misspelt_output_is_one_line_and_silence_is_said(tmp_path, cap
         got = list(sub_mod.subscribe(["pose/joints"], config=REPO / "configs" / "live-oak.toml",
                                      run_dir=tmp_path / "run", duration_s=1.0))
     assert got == [] and "no heartbeat from pose" in caplog.text and "is the pipeline running" in caplog.text
+
+
+@pytest.mark.parametrize("argv", [["synth-clips", "{d}", "--n", "1"], ["behaviours", "mine", "{d}", "--out", "b.toml",
+                                                                       "--sup", "2"]])
+def test_an_abbreviated_option_is_refused_not_guessed(tmp_path, capsys, argv):
+    """`streamer synth-clips D --n 1` was taken as `--noise-mm 1` and wrote 360 clips."""
+    with pytest.raises(SystemExit) as e:
+        main([a.format(d=tmp_path / "c") for a in argv])
+    assert e.value.code == 2 and "unrecognized arguments" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()

@@ -22,7 +22,7 @@ HELP = "behaviour units: mine recurring sequences of action units, check behavio
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION")
-    m = sub.add_parser("mine", help="mine recurring sequences of action units into a behaviour file")
+    m = sub.add_parser("mine", allow_abbrev=False, help="mine recurring sequences of action units into a behaviour file")
     m.add_argument("src", nargs="+", help="clip files (.npz), recordings (.mcap), `streamer label` outputs (.jsonl), "
                                           "directories or globs; one timeline each")
     m.add_argument("--out", required=True, help="behaviour file to write (.toml)")
@@ -45,10 +45,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     m.add_argument("--max-behaviours", type=int, default=50, help="select at most this many (default 50)")
     m.add_argument("--topic", help="recordings/label outputs: the topic to read (default: the ActionLabel topic, "
                                    "else truth/units)")
-    c = sub.add_parser("check", help="validate a behaviour file (and its classes against a model)")
+    c = sub.add_parser("check", allow_abbrev=False, help="validate a behaviour file (and its classes against a model)")
     c.add_argument("file", help="behaviour file (.toml)")
     c.add_argument("--model", help="recognition model whose classes the behaviours must use")
-    lab = sub.add_parser("label", help="run the live behaviour tracker offline over sources' final units")
+    lab = sub.add_parser("label", allow_abbrev=False, help="run the live behaviour tracker offline over sources' final units")
     lab.add_argument("src", nargs="+", help="recordings (.mcap) or `streamer label` outputs (.jsonl) with ActionLabels, "
                                             "or clip files")
     lab.add_argument("--behaviours", required=True, help="behaviour file (.toml)")

@@ -55,7 +55,7 @@ def test_the_named_commands_make_the_configs_plan(clone):
     (here a synchronised-only session, as `streamer demo` writes: the camera node pairs its sets)."""
     r = cli("plan", "configs/examples/replay.toml", cwd=clone)
     cmd = re.search(r"make it with `streamer (run [^`]+)`", r.stderr).group(1).split()
-    assert cli(*cmd, "--seconds", "20", cwd=clone).returncode == 0
+    assert cli(*cmd, "--seconds", "3", cwd=clone).returncode == 0    # the ticker would go on for 10 s
     assert cli("plan", "configs/examples/replay.toml", cwd=clone).returncode == 0
     r = cli("plan", "configs/replay-session.toml", cwd=clone)
     synth = re.search(r"make it with `streamer (synth [^`]+)`", r.stderr).group(1).split()

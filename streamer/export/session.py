@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from streamer.errors import SchemaError
+from streamer.export.timebase import joints_array
 from streamer.recognise.labels import KEY, add_final_label
-from streamer.skeleton import LIMB_NAMES, N_JOINTS
+from streamer.skeleton import LIMB_NAMES
 
 log = logging.getLogger(__name__)
 
@@ -195,26 +196,6 @@ def _from_clip(path: str) -> Session:
     return s
 
 
-def _joints_array(rows: list[dict]) -> tuple[np.ndarray, float, int, int]:
-    """(T, 16, 3) with NaN rows for missing frames, fps, t0_ns, first frame index."""
-    rows = sorted(rows, key=lambda d: d["frame_index"])
-    fi = np.array([d["frame_index"] for d in rows], np.int64)
-    ns = np.array([d["stamp_ns"] for d in rows], np.int64)
-    keep = np.r_[True, np.diff(fi) > 0]                      # duplicate frame indices: first wins
-    rows, fi, ns = [r for r, k in zip(rows, keep) if k], fi[keep], ns[keep]
-    df = np.diff(fi)
-    fps = float(np.median(1e9 * df / np.maximum(np.diff(ns), 1))) if len(fi) > 1 else 30.0
-    if not np.isfinite(fps) or fps <= 0:
-        fps = 30.0
-    out = np.full((int(fi[-1] - fi[0]) + 1, N_JOINTS, 3), np.nan)
-    for r, f in zip(rows, fi - fi[0]):
-        j = np.asarray(r["joints"], np.float64).reshape(N_JOINTS, 3)
-        if r.get("valid") is not None:
-            j = np.where(np.asarray(r["valid"], bool)[:, None], j, np.nan)
-        out[f] = j
-    return out, fps, int(ns[0]), int(fi[0])
-
-
 def _interval_fps(raw: _Raw) -> float | None:
     rates = [1e9 * (d["end_frame"] - d["start_frame"]) / (d["end_ns"] - d["start_ns"])
              for d in raw.intervals()
@@ -281,7 +262,7 @@ def _merge(raws: list[_Raw | Session], source: str) -> Session:
     if isinstance(base, Session):
         session = Session(base.source, base.fps, base.joints, 0, base.joints_topic)
     elif base is not None:
-        j, fps, t0, _ = _joints_array(base.joints)
+        j, fps, t0, _ = joints_array(base.joints)
         session = Session(base.source, fps, j, t0, base.joints_topic)
     else:
         session = Session(source, 30.0)

@@ -149,6 +149,22 @@ def test_bvh_own_reader_reads_the_export(motion, tmp_path):
     assert np.abs(clip.joints - want).max() < 1e-4
 
 
+@pytest.mark.parametrize("lost", [("l_hip",), ("l_hip", "r_hip", "l_knee", "r_knee", "l_foot", "r_foot"),
+                                  ("l_shoulder",)])
+def test_bvh_reproduces_the_measured_joints_when_a_hip_or_shoulder_is_lost(motion, lost):
+    """The pelvis → chest and chest → neck bones can be aimed without the hip or shoulder line
+    that twists them: a lost hip (or no legs at all: an upper-body capture) leaves the chest
+    and everything above it where they were measured, not where the last pelvis frame puts them."""
+    _, noisy, _ = motion
+    X = noisy.copy()
+    X[60:120, [JOINT_INDEX[n] for n in lost]] = np.nan
+    m = solve_bvh(X, FPS)
+    err = np.linalg.norm(bvh_joint_positions(m) - X, axis=-1)
+    up = [JOINT_INDEX[n] for n in ("chest", "neck", "head", "r_shoulder", "r_elbow", "r_hand")]
+    assert np.nanmax(err[60:120][:, up]) < 1e-5
+    assert not m.filled[60:120][:, up].any()
+
+
 def test_trc_read_by_opensim_equals_the_joints(motion, tmp_path):
     opensim = pytest.importorskip("opensim")
     _, noisy, _ = motion

@@ -29,8 +29,10 @@ Channels ``Zrotation Xrotation Yrotation`` (R = Rz·Rx·Ry), angles unwrapped ac
 
 Missing joints (NaN): a joint whose bone cannot be aimed in a frame (either end missing) keeps
 its previous local rotation (the T-pose before its first good frame); a missing pelvis holds the
-previous root position. :func:`solve_bvh` returns those masks (``held``, ``filled``) so callers
-can report them.
+previous root position. The pelvis and chest frames, aimed along the spine and twisted by the
+hip / shoulder line, take the other line's twist while theirs is missing, and the shortest arc
+from their last frame when neither is seen (their bone still lands). :func:`solve_bvh` returns
+those masks (``held``, ``filled``) so callers can report them.
 """
 from __future__ import annotations
 
@@ -135,6 +137,20 @@ def _fill(local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return out, bad
 
 
+def _frame(X: np.ndarray, name: str, aim: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """(F, 3, 3) global frame of the pelvis or chest: its bone ``aim`` (F, 3) with the twist of
+    its own line (hips / shoulders), else of the other one's; where neither is seen but the bone
+    is, the shortest arc from the last frame's (so the bone, and all below it, still land)."""
+    out, rest_frame = np.full((len(X), 3, 3), np.nan), _basis(rest, FRAMES[name][2])
+    for other in (name, *(n for n in FRAMES if n != name)):
+        a, b = FRAMES[other][1]
+        R = _basis(aim, X[:, a] - X[:, b]) @ rest_frame.T
+        out = np.where(np.isfinite(out).all((-1, -2))[:, None, None], out, R)
+    held, bad = _fill(out)
+    swing = _swing(held @ _unit(rest), _unit(aim)) @ held
+    return np.where((bad & np.isfinite(aim).all(-1))[:, None, None], swing, out)
+
+
 def bone_lengths(joints: np.ndarray) -> np.ndarray:
     """(16,) metres: length of the bone parent(j) → j (NaN for the root): the median over every
     frame with both ends finite, like the pose stage's :class:`streamer.pose.bones.BoneLengths`
@@ -196,10 +212,8 @@ def solve_bvh(joints: np.ndarray, fps: float, scale: float = 1.0, lengths: np.nd
         p = PARENT[k]
         Rp = np.broadcast_to(np.eye(3), (F, 3, 3)) if p < 0 else glob[p]
         if name in FRAMES:
-            aim, (a, b), rest_t = FRAMES[name]
-            c = NAMES.index(aim)
-            R = _basis(X[:, HIERARCHY[c][1]] - X[:, j], X[:, a] - X[:, b]) @ _basis(offsets[c], rest_t).T
-            lk = np.swapaxes(Rp, -1, -2) @ R
+            c = NAMES.index(FRAMES[name][0])
+            lk = np.swapaxes(Rp, -1, -2) @ _frame(X, name, X[:, HIERARCHY[c][1]] - X[:, j], offsets[c])
         elif children[k]:
             c = next(c for c in children[k] if HIERARCHY[c][3] is not None)
             u = Rp @ _unit(offsets[c])

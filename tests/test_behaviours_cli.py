@@ -442,6 +442,26 @@ def test_exports_carry_the_behaviour_level(bfile, tmp_path):
     assert h[1] > h[0]                                   # one more row
 
 
+def test_export_refuses_the_behaviours_of_several_sessions(bfile, tmp_path, capsys):
+    """`behaviours label` over a folder writes every session's behaviours to one file (a
+    "source" per line): exported with one recording they would all land in it."""
+    from streamer.cli import main
+    from streamer.export import load_session
+    for name in ("a", "b"):
+        with open(tmp_path / f"{name}.jsonl", "w") as f:
+            for lab in labels(provisional=False):
+                f.write(json.dumps({"topic": "recognise/labels", **to_jsonable(lab)}) + "\n")
+    for out, src in (("one.jsonl", [tmp_path / "a.jsonl"]), ("all.jsonl", [tmp_path / "a.jsonl", tmp_path / "b.jsonl"])):
+        assert main(["behaviours", "label", *map(str, src), "--behaviours", str(bfile), "--out", str(tmp_path / out)]) == 0
+    one = load_session([str(tmp_path / "a.jsonl"), str(tmp_path / "one.jsonl")])
+    assert [i.label for i in one.level("behaviour_unit")] == ["combo", "march_pick", "combo"]
+    capsys.readouterr()
+    assert main(["export", str(tmp_path / "a.jsonl"), str(tmp_path / "all.jsonl"), "--to", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "2 sessions (a, b" in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_random_units_never_spell_a_plant():
     for seed in range(20):
         script, occ = planted_script(np.random.default_rng(seed), 40, DEFAULT_PLANTS, 0.35)

@@ -1,10 +1,10 @@
 """What an export reads: a session's joints and its annotations, from any source.
 
 Sources: an MCAP recording (joints from a ``Joints3D`` topic such as ``pose/joints``, else a
-``TruthJoints`` topic such as ``truth/joints``; ``LimbSegment``, ``ActionLabel``,
-``BehaviourLabel`` and ``TruthUnit`` records if present), a ``streamer label`` output (``.jsonl`` or ``.mcap``) or a
-clip file (``.npz``, DESIGN §5). Several sources merge: joints come from the first that has
-them, each annotation level from the last that has it (a recording plus its offline labels).
+``TruthJoints`` topic such as ``truth/joints``; ``LimbSegment``, ``ActionLabel``, ``BehaviourLabel``
+and ``TruthUnit`` records if present), a ``streamer label`` output (``.jsonl`` or ``.mcap``), a clip
+(``.npz``, DESIGN §5) or a ``streamer behaviours label`` output of one session. Several sources
+merge: joints come from the first that has them, each annotation level from the last that has it.
 
 Time base: frame 0 is the first joints frame; ``t0_ns`` its capture time (``stamp_ns``).
 Frames missing from a recording (dropped) become NaN rows, so frame ``f`` is at ``f / fps``
@@ -180,6 +180,10 @@ def _from_jsonl(path: str) -> _Raw:
             j = np.array([[np.nan if v is None else v for v in row] for row in d["joints"]], np.float64)
             raw.joints.append({"frame_index": d["frame_index"], "stamp_ns": d["stamp_ns"], "joints": j,
                                "valid": d.get("valid")})
+    if len(srcs := sorted({str(d["source"]) for d in raw.behaviours if "source" in d})) > 1:
+        raise SchemaError(f"{path} holds the behaviours of {len(srcs)} sessions ({', '.join(srcs[:3])}"
+                          f"{', …' if len(srcs) > 3 else ''}): an export is of one session",
+                          "export each session with its own: `streamer behaviours label ITS_LABELS --out B.jsonl`")
     return raw
 
 
@@ -198,8 +202,7 @@ def _from_clip(path: str) -> Session:
 
 def _interval_fps(raw: _Raw) -> float | None:
     rates = [1e9 * (d["end_frame"] - d["start_frame"]) / (d["end_ns"] - d["start_ns"])
-             for d in raw.intervals()
-             if d["end_ns"] > d["start_ns"] and d["end_frame"] > d["start_frame"]]
+             for d in raw.intervals() if d["end_ns"] > d["start_ns"] and d["end_frame"] > d["start_frame"]]
     return float(np.median(rates)) if rates else None
 
 
@@ -245,8 +248,7 @@ def load_session(sources: list[str], joints_topic: str | None = None) -> Session
     for src in sources:
         p = Path(src)
         if not p.is_file():
-            raise SchemaError(f"export source {src!r} not found", "pass a .mcap recording, a .jsonl label output "
-                              "or a .npz clip")
+            raise SchemaError(f"export source {src!r} not found", "pass a .mcap recording, a .jsonl label output or a .npz clip")
         suffix = p.suffix.lower()
         read = {".npz": _from_clip, ".jsonl": _from_jsonl, ".mcap": lambda s: _from_mcap(s, joints_topic)}.get(suffix)
         if read is None:

@@ -334,6 +334,20 @@ def test_elan_file_is_valid_xml_that_pympi_opens(recording, tmp_path):
     assert len(eaf.get_annotation_data_for_tier("action units posterior")) == len(units)
 
 
+def test_elan_tier_annotations_do_not_overlap_where_labels_share_a_frame(motion, tmp_path):
+    """UTKinect's label files end a unit on the frame the next starts on (sitDown 562-730,
+    standUp 730-862): the clip's units overlap by one frame, an ELAN tier's may not."""
+    from pympi.Elan import Eaf
+    exact, _, _ = motion
+    save_clip(tmp_path / "c.npz", Clip(joints=exact[:90].astype(np.float32), fps=FPS,
+                                      segments=np.array([(0, 31), (30, 61), (61, 90)]), segment_labels=("a", "b", "c")))
+    res = export_session(load_session([str(tmp_path / "c.npz")]), tmp_path / "o", ["eaf", "json"])
+    got = sorted(Eaf(str(tmp_path / "o" / "c.eaf")).get_annotation_data_for_tier("truth units"))
+    assert got == [(0, 1033, "a"), (1033, 2033, "b"), (2033, 3000, "c")]
+    doc = json.loads(next(p for p in res.files if p.suffix == ".json").read_text())
+    assert [r["start_frame"] for r in doc["levels"]["truth_unit"]] == [0, 30, 61]        # the data as it is
+
+
 def test_label_output_merges_with_the_recording(recording, tmp_path):
     path, _, units = recording
     lines = [json.dumps({"topic": "recognise/labels", "type": "ActionLabel", "unit_index": 0, "start_frame": 100 + 10,

@@ -9,7 +9,9 @@ of every closed segment). Times are seconds from the session's frame 0, frames a
 ELAN: ``TIME_UNITS`` milliseconds, one tier per level (``truth units``, ``action units``, …) and
 for primitives one tier per limb (``primitives left_arm``, … — a tier's annotations may not
 overlap, and the four limbs' primitives do), plus a symbolic-association child tier
-``action units posterior`` holding the label's posterior.
+``action units posterior`` holding the label's posterior. An annotation that starts before the
+previous one of its tier ends (labels sharing a boundary frame, as UTKinect's do) starts at
+that end in the ELAN file.
 """
 from __future__ import annotations
 
@@ -92,8 +94,10 @@ def annotations_eaf(s: Session, media: str | None = None) -> str:
         tier = ET.Element("TIER", {"LINGUISTIC_TYPE_REF": "interval", "TIER_ID": name})
         post = ET.Element("TIER", {"LINGUISTIC_TYPE_REF": "posterior", "PARENT_REF": name,
                                    "TIER_ID": f"{name} posterior"})
-        for i in rows:
-            a, b = max(0.0, i.start_s), max(i.end_s, max(0.0, i.start_s) + 0.001)
+        end = 0.0
+        for i in rows:          # a tier's annotations may not overlap: one that starts before the last ends starts there
+            a = max(0.0, i.start_s, end)
+            b = end = max(i.end_s, a + 0.001)
             n += 1
             aid = f"a{n}"
             ann = ET.SubElement(ET.SubElement(tier, "ANNOTATION"), "ALIGNABLE_ANNOTATION", {

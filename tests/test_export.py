@@ -365,6 +365,23 @@ def test_label_output_merges_with_the_recording(recording, tmp_path):
     assert any("no joints" in n for n in res.notes)
 
 
+def test_labels_of_two_recognisers_are_not_mixed_in_one_tier(recording, tmp_path, capsys):
+    path, _, units = recording
+    rec = [json.dumps({"topic": topic, "type": "ActionLabel", "unit_index": 0, "start_frame": 100 + a,
+                       "end_frame": 100 + b, "start_ns": ns(a), "end_ns": ns(b), "label": lab, "final": True,
+                       "classes": [lab], "posterior": [1.0]}) for topic, a, b, lab in
+           [("recognise/labels", 10, 50, "kick"), ("recognise2/labels", 12, 48, "punch")]]
+    (tmp_path / "l.jsonl").write_text("\n".join(rec) + "\n")
+    assert main(["export", str(path), str(tmp_path / "l.jsonl"), "--to", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "several ActionLabel topics (recognise/labels, recognise2/labels)" in err and "--labels" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+    s = load_session([str(path), str(tmp_path / "l.jsonl")], labels_topic="recognise2/labels")
+    assert [(i.start_frame, i.label) for i in s.level("action_unit")] == [(12, "punch")]
+    assert [i.label for i in load_session([str(path)], labels_topic="recognise/labels").level("action_unit")] == \
+        [lab for *_, lab in units]
+
+
 def test_clip_export(motion, tmp_path):
     exact, _, units = motion
     save_clip(tmp_path / "c.npz", Clip(joints=exact.astype(np.float32), fps=FPS,

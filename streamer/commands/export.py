@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated subset of bvh,trc,c3d,json,csv,eaf,png (default: all the sources support)")
     p.add_argument("--joints", metavar="TOPIC", help="joints topic of a recording (default pose/joints, else "
                                                       "another Joints3D topic, else truth/joints)")
+    p.add_argument("--labels", metavar="TOPIC", help="ActionLabel topic to export, when a source has several (e.g. "
+                                                      "two recognisers'; default: its only one)")
     p.add_argument("--name", help="file name stem (default: the first source's)")
     p.add_argument("--bvh-units", choices=("m", "cm", "mm"), default="m",
                    help="BVH length unit (default m: Blender's default import scale; cm for MotionBuilder)")
@@ -55,7 +57,7 @@ def _check_name(name: str | None) -> None:
 def run(args: argparse.Namespace) -> int:
     from streamer.export import export_session, load_session
     _check_name(args.name)
-    s = load_session(args.src, joints_topic=args.joints)
+    s = load_session(args.src, joints_topic=args.joints, labels_topic=args.labels)
     if s.fps <= 0:
         raise ConfigError(f"{args.src[0]}: frame rate {s.fps}", "the recording's stamps must increase")
     res = export_session(s, args.to, args.formats, stem=args.name, bvh_units=args.bvh_units,

@@ -122,7 +122,7 @@ class RecordCollector:
             self.by_topic.setdefault(topic, []).append(d)
             self.kind[topic] = t
         elif t in KEY and r.final:                  # final labels, revisions applied
-            add_final_label(self.raw.finals(t), self.last_label, (t, topic), r.to_dict(), KEY[t])
+            add_final_label(self.raw.finals(t), self.last_label, (t, topic), {**r.to_dict(), "topic": topic}, KEY[t])
         elif t == "LimbSegment":
             self.raw.segments.append(r.to_dict())
         elif t == "TruthUnit":
@@ -242,8 +242,9 @@ def _intervals(raw: _Raw, t0_ns: int, fps: float) -> dict[str, list[Interval]]:
     return out
 
 
-def load_session(sources: list[str], joints_topic: str | None = None) -> Session:
-    """Read and merge ``sources`` (see the module docstring); SchemaError names a bad file."""
+def load_session(sources: list[str], joints_topic: str | None = None, labels_topic: str | None = None) -> Session:
+    """Read and merge ``sources`` (see the module docstring); SchemaError names a bad file.
+    ``labels_topic``: the ActionLabel topic to take (default: a source's only one)."""
     raws: list[_Raw | Session] = []
     for src in sources:
         p = Path(src)
@@ -255,7 +256,22 @@ def load_session(sources: list[str], joints_topic: str | None = None) -> Session
             raise SchemaError(f"export source {src!r}: unknown kind {suffix or '(no suffix)'}",
                               "pass a .mcap recording, a .jsonl label output or a .npz clip")
         raws.append(read(src))
+    _one_labels_topic([r for r in raws if isinstance(r, _Raw)], labels_topic)
     return _merge(raws, sources[0])
+
+
+def _one_labels_topic(raws: list[_Raw], chosen: str | None) -> None:
+    """Keep the final labels of one ActionLabel topic (one tier cannot hold two recognisers')."""
+    have = [sorted({str(d.get("topic", "")) for d in r.labels}) for r in raws]
+    for r, topics in zip(raws, have):
+        if chosen is None and len(topics) > 1:
+            raise SchemaError(f"{r.source}: final labels on several ActionLabel topics ({', '.join(topics)})",
+                              "choose one with --labels TOPIC")
+        if chosen is not None:
+            r.labels = [d for d in r.labels if d.get("topic") == chosen]
+    if chosen is not None and not any(chosen in t for t in have):
+        raise SchemaError(f"--labels {chosen!r}: no final ActionLabels on it",
+                          f"the sources have them on: {', '.join(sorted({t for ts in have for t in ts})) or '(none)'}")
 
 
 def _merge(raws: list[_Raw | Session], source: str) -> Session:

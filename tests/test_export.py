@@ -392,6 +392,22 @@ def test_clip_export(motion, tmp_path):
     assert [r.split(",")[7] for r in rows] == [lab for _, _, lab in units]
 
 
+def test_a_clip_whose_bones_are_never_seen_exports_without_bvh(motion, tmp_path, capsys):
+    """Without --formats, a format the source cannot fill is skipped with a note (docs/export.md):
+    two joints give no bone lengths for a BVH, but TRC, C3D and the annotations are written."""
+    exact, _, _ = motion
+    X = exact[:40].copy()
+    X[:, 2:] = np.nan
+    save_clip(tmp_path / "c.npz", Clip(joints=X.astype(np.float32), fps=FPS, label="kick"))
+    assert main(["export", str(tmp_path / "c.npz"), "--to", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr()
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted(
+        f"c{x}" for x in (".trc", ".c3d", ".annotations.json", ".annotations.csv", ".eaf", ".timeline.png"))
+    assert "never seen together): skipped bvh" in out.err
+    assert main(["export", str(tmp_path / "c.npz"), "--to", str(tmp_path / "o"), "--formats", "bvh"]) == 2
+    assert "leave out bvh" in capsys.readouterr().err
+
+
 def test_bad_inputs_give_one_line(recording, tmp_path, capsys):
     path, _, _ = recording
     with RecordingWriter(tmp_path / "empty.mcap"):

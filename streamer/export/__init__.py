@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from streamer.errors import ConfigError
+from streamer.errors import ConfigError, SchemaError
 from streamer.export.session import Session, load_session
 from streamer.io.atomic import atomic_write, ensure_dir
 
@@ -102,7 +102,13 @@ def export_session(s: Session, outdir: str | Path, formats: list[str] | None = N
         path = out / (stem + SUFFIX[f])
         if f == "bvh":
             from streamer.export.bvh import bvh_joint_positions, format_bvh, solve_bvh
-            m = solve_bvh(s.joints, s.fps, scale=scale, stretch=not bvh_rigid)
+            try:
+                m = solve_bvh(s.joints, s.fps, scale=scale, stretch=not bvh_rigid)
+            except SchemaError as e:        # bones never seen: a format this source cannot fill
+                if formats is not None:
+                    raise
+                res.notes.append(f"{e.problem}: skipped bvh")
+                continue
             err = np.linalg.norm(bvh_joint_positions(m, scale) - s.joints, axis=-1)
             err = np.where(m.filled | ~np.isfinite(err), 0.0, err)
             res.bvh_error_m = float(err.max(initial=0.0))

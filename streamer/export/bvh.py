@@ -178,7 +178,7 @@ def _length(lengths: np.ndarray, joint: int, name: str) -> float:
     if not np.isfinite(v):
         from streamer.errors import SchemaError
         raise SchemaError(f"BVH: no length for the bone to {name} (its joints are never seen together)",
-                          "export a session in which the whole body is visible at least once")
+                          "export a session in which the whole body is visible at least once, or leave out bvh")
     return v
 
 

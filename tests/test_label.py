@@ -109,6 +109,12 @@ inputs = { in = "labs/labels" }
     rc, rows = label(capsys, tmp_path / "s.mcap", "--config", tmp_path / "pipe.toml")
     assert rc == 0
     assert [(r["topic"], r["type"], r["label"]) for r in rows] == [("lab/out", "ActionLabel", "punch")]
+    # the recorded labs/labels and the relayed lab/out: a timeline's one row of labels cannot hold both
+    assert main(["label", str(tmp_path / "s.mcap"), "--config", str(tmp_path / "pipe.toml"),
+                 "--timeline", str(tmp_path / "t.png")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --timeline") and "(lab/out, labs/labels)" in err and "--labels TOPIC" in err
+    assert err.count("\n") == 0 and not (tmp_path / "t.png").exists()
 
 
 def test_label_with_nothing_to_run_is_a_user_error(session, capsys):

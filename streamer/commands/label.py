@@ -93,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
             nc.params = {k: v for k, v in nc.params.items() if k != "calibration"} | {
                 "calibration_from_recording": str(Path(args.recording).resolve())}
     plan = validate(pipeline, kinds=KINDS)
-    recorded = set(recording_channels(args.recording))
+    channels = recording_channels(args.recording)
+    recorded = set(channels)
     forced = {t.strip() for t in (args.topics or "").split(",") if t.strip()}
     for t in sorted(forced - recorded):
         raise ConfigError(f"--topics: {t!r} is not in {args.recording}",
@@ -111,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
     timeline = RecordCollector(args.recording) if args.timeline else None
     if args.timeline:                          # fail before the work, not after it
         ensure_dir(Path(args.timeline).resolve().parent)
+        made = {f"{i}/{o}" for i in ids for o, k in plan.node(i).outputs.items() if k is ActionLabel}
+        _one_labels_row(args, made | {t for t, k in channels.items() if k == "ActionLabel"})
     reader = RecordingReader(args.recording)
     warm = Progress("opening stages (numba warm-up)", len(ids), "nodes")
     bar = None
@@ -160,6 +163,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"{sink.n} records from {reader.count} messages ({', '.join(sorted(wanted))}) -> {args.out}",
               file=sys.stderr)
     return 0
+
+
+def _one_labels_row(args: argparse.Namespace, topics: set[str]) -> None:
+    """ConfigError when the timeline's one row of final labels would hold two recognisers'."""
+    if len(topics) > 1:
+        raise ConfigError(f"--timeline draws one recogniser's labels; {args.recording} with {args.config} gives "
+                          f"several ActionLabel topics ({', '.join(sorted(topics))})",
+                          f"write them with --out X.jsonl, then `streamer export {args.recording} X.jsonl "
+                          "--labels TOPIC --formats png`")
 
 
 class _Sink:

@@ -82,6 +82,20 @@ def test_evaluate_plots(clips, tmp_path, capsys):
         check_png(out / f"{name}.timeline.png", min_w=1000, min_h=300)
 
 
+def test_evaluate_timeline_of_a_model_without_primitives_has_no_empty_limb_rows(tmp_path):
+    """A frames model (the default) labels no segments: its clip timelines have no limb rows."""
+    from types import SimpleNamespace
+
+    from streamer.commands._plots import clip_timeline
+    sc = SimpleNamespace(fps=30.0, truth=[(0, 30, "punch"), (30, 75, "kick")], n_frames=75)
+    clip_timeline(tmp_path / "t.png", sc, [(2, 31, "punch"), (31, 70, "squat")], SimpleNamespace(primitives=None))
+    got = check_png(tmp_path / "t.png", min_h=100)
+    want = check_png(timeline_png(truth=[(0.0, 1.0, "punch"), (1.0, 2.5, "kick")],
+                                  labels=[(2 / 30, 31 / 30, "punch"), (31 / 30, 70 / 30, "squat")], duration=2.5),
+                     min_h=100)
+    assert got.shape == want.shape
+
+
 def test_label_timeline(tmp_path, capsys):
     """`streamer label … --timeline`: the recorded true units, the final labels and the limbs'
     primitives of a session replayed through segment → recognise."""

@@ -23,7 +23,8 @@ def clip_timeline(path: str | Path, sc, labels: list[tuple[int, int, str]], mode
     for limb, s, e, p in (labelled(sc, model.primitives) if getattr(model, "primitives", None) else []):
         prims[LIMB_NAMES[limb]].append((s / fps, e / fps, p))
     png = timeline_png(truth=[(s / fps, e / fps, c) for s, e, c in sc.truth],
-                       labels=[(s / fps, e / fps, c) for s, e, c in labels], primitives=prims,
+                       labels=[(s / fps, e / fps, c) for s, e, c in labels],
+                       primitives=prims if any(prims.values()) else None,       # a frames model has none
                        duration=sc.n_frames / fps, title=title)
     return atomic_write(path, png)
 

@@ -45,6 +45,16 @@ def test_timeline_png_draws_rows_and_marks_disagreement():
     assert plain.shape[0] < img.shape[0]                # fewer rows, shorter picture
 
 
+def test_behaviours_too_short_for_their_name_are_in_the_legend():
+    """A behaviour box narrower than its name shows no text: the legend names its colour."""
+    labels = [(float(k), k + 1.0, c) for k, c in enumerate(["a", "b", "c", "d", "e", "f", "g", "h", "i"] * 6)]
+    beh = [(0.0, 0.4, "pick_up"), (9.0, 9.4, "squat_and_rise")]
+    plain = check_png(timeline_png(labels=labels), min_h=100)
+    both = check_png(timeline_png(labels=labels, behaviours=beh), min_h=100)
+    row = round(0.42 * 110)                              # one timeline row at the default dpi
+    assert both.shape[0] - plain.shape[0] > row + 20    # the behaviours row and a second legend row (11 entries)
+
+
 def test_confusion_png_grows_with_long_class_names():
     short = ["a", "b", "c"]
     long = ["depositFloorR", "elbowToKnee1RepsLelbowStart", "rotateArmsBothBackward1Reps"]

@@ -56,7 +56,7 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
     Parameters
     ----------
     truth, labels : (start s, end s, class) intervals.
-    behaviours : (start s, end s, behaviour name) intervals, named in their boxes.
+    behaviours : (start s, end s, behaviour name) intervals, named in their boxes and the legend.
     primitives : limb name (:data:`streamer.skeleton.LIMB_NAMES`) → (start s, end s, primitive
         number) intervals; limbs without data are drawn empty, None = no primitive rows.
     duration : the time axis length, s (default: the last interval end).
@@ -77,7 +77,9 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
     t_end = float(duration or max(ends, default=1.0)) or 1.0
     classes = [c for _, _, c in list(truth) + list(labels)]
     colours = class_colours(classes)
-    n_legend = len(colours) + bool(truth and labels)
+    from matplotlib import colormaps
+    bcol = {b: colormaps["Pastel2"](i % 8) for i, b in enumerate(sorted({b for _, _, b in behaviours}))}
+    n_legend = len(colours) + len(bcol) + bool(truth and labels)
     top, row_h, axis_h, legend_h = (0.4 if title else 0.15), 0.42, 0.5, 0.28 * -(-n_legend // 10)
     width = float(np.clip(6 + t_end / 6, 10, 26))
     height = top + row_h * len(rows) + axis_h + legend_h
@@ -87,17 +89,13 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
     fig_w_px = width * dpi * 0.9
     y = {name: len(rows) - 1 - i for i, name in enumerate(rows)}
     if behaviours:
-        from matplotlib import colormaps
-        names = sorted({b for _, _, b in behaviours})
-        _boxes(ax, y["behaviours"], behaviours, lambda b, k: colormaps["Pastel2"](names.index(b) % 8), fig_w_px, t_end,
-               dpi, fontsize=7)
+        _boxes(ax, y["behaviours"], behaviours, lambda b, k: bcol[b], fig_w_px, t_end, dpi, fontsize=7)
     if truth:
         _boxes(ax, y["truth"], truth, lambda c, k: colours.get(c, "0.7"), fig_w_px, t_end, dpi)
     if "labels" in y:
         wrong = [truth and _best_truth(s, e, truth) not in (None, c) for s, e, c in labels]
         _boxes(ax, y["labels"], labels, lambda c, k: colours.get(c, "0.7"), fig_w_px, t_end, dpi,
                hatch=lambda k: "////" if wrong[k] else None)
-    from matplotlib import colormaps
     pal = colormaps["Set3"]
     for limb in limbs:
         spans = [(s, e, str(int(p))) for s, e, p in (primitives or {}).get(limb, ())]
@@ -118,6 +116,7 @@ def timeline_png(*, truth: Sequence[Span] = (), labels: Sequence[Span] = (),
     if title:
         fig.suptitle(title, x=0.085, ha="left", y=1 - 0.08 / height, va="top", fontsize=10)
     handles = [Patch(facecolor=colours[c], label=c) for c in sorted(colours)]
+    handles += [Patch(facecolor=bcol[b], label=b) for b in bcol]     # a box too short for its name is told by colour
     if truth and labels:
         handles.append(Patch(facecolor="white", edgecolor="0.3", hatch="////", label="label ≠ truth"))
     if handles:

@@ -416,7 +416,10 @@ def test_bad_inputs_give_one_line(recording, tmp_path, capsys):
         w.write("truth/units", TruthUnit(stamp_ns=ns(0), start_frame=0, end_frame=9, start_ns=ns(0),
                                          end_ns=ns(9), label="kick"))
     (tmp_path / "file").write_text("x")
-    cases = [([str(tmp_path / "empty.mcap")], "holds no records"),
+    (tmp_path / "prov.jsonl").write_text(json.dumps({"topic": "recognise/labels", "type": "ActionLabel", "final": False,
+                                                      "unit_index": 0, "label": "kick"}) + "\n")
+    cases = [([str(tmp_path / "empty.mcap")], "holds no joints and no final labels"),
+             ([str(tmp_path / "prov.jsonl")], "provisional ones are not exported"),     # labels, none decided
              ([str(tmp_path / "nojoints.mcap"), "--formats", "bvh"], "has no joints"),
              ([str(path), "--joints", "cam/joints"], "not a joints topic"),
              ([str(tmp_path / "missing.mcap")], "not found"),

@@ -51,9 +51,11 @@ def plan_formats(s: Session, formats: list[str] | None) -> tuple[list[str], list
     """Formats to write and notes on defaults left out; ConfigError when an asked one cannot be."""
     joints, annots = _has_joints(s), bool(s.intervals)
     if not joints and not annots:
-        what = "holds no records" if s.joints is None and not s.intervals else "has no measured joints"
-        raise ConfigError(f"{s.source} {what} and no annotations: nothing to export",
-                          "pass a recording with pose/joints or truth/joints, a `streamer label` output or a clip")
+        what = "holds no joints" if s.joints is None else "has no measured joints"
+        raise ConfigError(f"{s.source} {what} and no final labels, segments or true units: nothing to export",
+                          "pass a recording with pose/joints or truth/joints, a clip, or a `streamer label` output "
+                          "with final labels (provisional ones are not exported: a session too short for a unit to "
+                          "be decided has none)")
     if formats is None:
         out = [f for f in FORMATS if (f in JOINT_FORMATS and joints) or (f in ANNOTATION_FORMATS and annots)]
         notes = []

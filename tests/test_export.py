@@ -408,6 +408,18 @@ def test_a_clip_whose_bones_are_never_seen_exports_without_bvh(motion, tmp_path,
     assert "leave out bvh" in capsys.readouterr().err
 
 
+def test_several_clips_are_refused_not_merged(motion, tmp_path, capsys):
+    """`streamer export clips/*.npz --to out/` wrote one file set: the first clip's joints under
+    the last clip's true units. Sources merge into one session; two clips are two sessions."""
+    exact, _, _ = motion
+    for name, lab in (("a", "kick"), ("b", "squat")):
+        save_clip(tmp_path / f"{name}.npz", Clip(joints=exact[:30].astype(np.float32), fps=FPS, label=lab))
+    assert main(["export", str(tmp_path / "a.npz"), str(tmp_path / "b.npz"), "--to", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: 2 clips given") and "export each on its own" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
 def test_bad_inputs_give_one_line(recording, tmp_path, capsys):
     path, _, _ = recording
     with RecordingWriter(tmp_path / "empty.mcap"):

@@ -54,9 +54,20 @@ def _check_name(name: str | None) -> None:
                           "give a plain name such as take1; choose the directory with --to")
 
 
+def _check_one_clip(src: list[str]) -> None:
+    """ConfigError for several clips (``export clips/*.npz``): sources merge into one session, so
+    the files would hold the first clip's joints under the last one's true units."""
+    clips = [s for s in src if s.lower().endswith(".npz")]
+    if len(clips) > 1:
+        raise ConfigError(f"{len(clips)} clips given ({', '.join(clips[:2])}{', …' if len(clips) > 2 else ''}): "
+                          "an export is of one session (a clip or a recording, with its label outputs)",
+                          'export each on its own, e.g. for f in clips/*.npz; do streamer export "$f" --to out/; done')
+
+
 def run(args: argparse.Namespace) -> int:
     from streamer.export import export_session, load_session
     _check_name(args.name)
+    _check_one_clip(args.src)
     s = load_session(args.src, joints_topic=args.joints, labels_topic=args.labels)
     if s.fps <= 0:
         raise ConfigError(f"{args.src[0]}: frame rate {s.fps}", "the recording's stamps must increase")

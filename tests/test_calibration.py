@@ -311,11 +311,12 @@ def test_a_poor_stereo_fit_is_refused(ximea):
 
 
 def test_calibrate_keeps_the_calibration_it_replaces(tmp_path):
-    from streamer.commands.calibrate import _keep_previous
+    from streamer.io.atomic import keep_previous
     out = tmp_path / "calibration.toml"
-    assert _keep_previous(str(out)) is None and not list(tmp_path.iterdir())
+    assert keep_previous(str(out)) is None and not list(tmp_path.iterdir())
     out.write_text("old rig")
-    assert _keep_previous(str(out)) == tmp_path / "calibration.toml.bak"
+    assert keep_previous(str(out), "old rig") is None and not (tmp_path / "calibration.toml.bak").exists()
+    assert keep_previous(str(out)) == tmp_path / "calibration.toml.bak"
     assert (tmp_path / "calibration.toml.bak").read_text() == "old rig"
 
 

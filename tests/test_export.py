@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import warnings
@@ -299,6 +300,22 @@ def test_export_cli_writes_every_format_atomically(recording, tmp_path, capsys):
     assert rows[0].split(",")[:3] == ["level", "tier", "index"] and len(rows) == 1 + 3 + 3 + 4
     assert main(["export", str(path), "--to", str(out), "--formats", "trc,json", "--name", "x"]) == 0
     assert (out / "x.trc").is_file() and (out / "x.annotations.json").is_file() and not (out / "x.bvh").exists()
+
+
+def test_a_re_export_keeps_a_file_edited_since_as_bak(recording, tmp_path, capsys):
+    """Re-exporting wrote over an .eaf the user had corrected in ELAN (docs/export.md suggests it)."""
+    path, _, _ = recording
+    out = tmp_path / "out"
+    assert main(["export", str(path), "--to", str(out), "--formats", "eaf,trc"]) == 0
+    assert main(["export", str(path), "--to", str(out), "--formats", "eaf,trc"]) == 0      # the same files again
+    eaf = out / "s.eaf"
+    eaf.write_text(re.sub(r' DATE="[^"]*"', ' DATE="2000-01-01T00:00:00+00:00"', eaf.read_text(), count=1))
+    assert main(["export", str(path), "--to", str(out), "--formats", "eaf,trc"]) == 0      # a later second
+    assert not list(out.glob("*.bak")) and "replaced" not in capsys.readouterr().err
+    (out / "s.eaf").write_text("<corrected in ELAN/>")
+    assert main(["export", str(path), "--to", str(out), "--formats", "eaf,trc"]) == 0
+    assert (out / "s.eaf.bak").read_text() == "<corrected in ELAN/>" and not (out / "s.trc.bak").exists()
+    assert "s.eaf replaced: the file it replaces is kept as s.eaf.bak" in capsys.readouterr().err
 
 
 def test_json_states_the_rate_the_marker_files_state(recording, tmp_path):

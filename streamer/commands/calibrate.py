@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,7 +28,7 @@ from streamer.capture import ImageSource, RecordingSource, VideoSource, frameset
 from streamer.commands._common import Progress, phase
 from streamer.errors import ConfigError
 from streamer.geometry.camera import save_calibration
-from streamer.io.atomic import refuse_overwrite
+from streamer.io.atomic import keep_previous, refuse_overwrite
 from streamer.io.recording import RecordingReader
 
 HELP = "calibrate cameras from ChArUco/chessboard views (recording, videos or images) → calibration TOML"
@@ -148,7 +147,7 @@ def from_depthai(args: argparse.Namespace) -> int:
             "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "source": f"depthai factory calibration ({device})", "sockets": list(args.sockets), "size": [w, h],
             "world": "camera0-level"}
-    kept = _keep_previous(args.out)
+    kept = keep_previous(args.out)
     save_calibration(args.out, cams, meta)
     for c, s in zip(cams, args.sockets):
         print(f"{c.name} ({s}): f = ({c.K[0, 0]:.1f}, {c.K[1, 1]:.1f}) px at {w}x{h}, "
@@ -218,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
             "intrinsic_std_px": [[round(float(v), 3) for v in sd] for sd in res.info["intrinsic_std"]],
             "views_dropped_before_bundle": len(res.info.get("bundle_dropped_views", [])),
             "pairs": [f"{k} rms {v['rms_px']:.3f} px, {v['views']} views" for k, v in res.info["pairs"].items()]}
-    kept = _keep_previous(args.out)
+    kept = keep_previous(args.out)
     save_calibration(args.out, res.cameras, meta)
     for c in res.cameras:
         print(f"{c.name}: f = ({c.K[0, 0]:.1f}, {c.K[1, 1]:.1f}) px, rms {c.rms_px:.3f} px, "
@@ -230,13 +229,3 @@ def run(args: argparse.Namespace) -> int:
               "recognition — for a capture rig pass --world camera0-level (camera 0 level) or --world board:F "
               "(the board flat on the floor in frame F)")
     return 0
-
-
-def _keep_previous(out: str) -> Path | None:
-    """An existing calibration at ``out`` is copied to ``<out>.bak`` before it is replaced."""
-    p = Path(out)
-    if not p.is_file():
-        return None
-    bak = p.with_name(p.name + ".bak")
-    shutil.copy2(p, bak)
-    return bak

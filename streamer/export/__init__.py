@@ -17,6 +17,7 @@ Every file is written atomically (:mod:`streamer.io.atomic`).
 from __future__ import annotations
 
 import logging
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import numpy as np
 
 from streamer.errors import ConfigError, SchemaError
 from streamer.export.session import Session, load_session
-from streamer.io.atomic import atomic_write, ensure_dir
+from streamer.io.atomic import atomic_write, ensure_dir, keep_previous
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +91,17 @@ def timeline_of(s: Session, title: str = "") -> bytes:
         behaviours=[(i.start_s, i.end_s, i.label) for i in s.level("behaviour_unit")])
 
 
+_EAF_DATE = re.compile(rb' DATE="[^"]*"')
+
+
+def _edited(path: Path, data: bytes | str) -> bool:
+    """Whether an existing ``path`` holds other than ``data`` (an ELAN file's DATE aside)."""
+    if not path.is_file():
+        return False
+    new = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+    return _EAF_DATE.sub(b"", path.read_bytes(), 1) != _EAF_DATE.sub(b"", new, 1)
+
+
 def export_session(s: Session, outdir: str | Path, formats: list[str] | None = None, stem: str | None = None,
                    bvh_units: str = "m", trc_units: str = "m", bvh_rigid: bool = False) -> ExportResult:
     """Write ``formats`` (default: all the session supports) of ``s`` into ``outdir``."""
@@ -136,6 +148,8 @@ def export_session(s: Session, outdir: str | Path, formats: list[str] | None = N
             data = annotations_eaf(s)
         else:
             data = timeline_of(s, title=Path(s.source).name)
+        if _edited(path, data) and (kept := keep_previous(path)):   # e.g. an .eaf corrected in ELAN since
+            res.notes.append(f"{path.name} replaced: the file it replaces is kept as {kept.name}")
         res.files.append(atomic_write(path, data))
     return res
 

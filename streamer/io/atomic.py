@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -102,6 +103,19 @@ def atomic_write(path: str | Path, data: bytes | str) -> Path:
         raise
     _place(tmp, p)
     return p
+
+
+def keep_previous(path: str | Path, data: bytes | str | None = None) -> Path | None:
+    """Copy an existing file at ``path`` to ``<path>.bak`` before it is replaced (one generation:
+    an older ``.bak`` goes) → the copy, or None when there is no file or it already holds ``data``."""
+    p = Path(path)
+    if not p.is_file():
+        return None
+    if data is not None and p.read_bytes() == (data.encode("utf-8") if isinstance(data, str) else bytes(data)):
+        return None
+    bak = p.with_name(p.name + ".bak")
+    shutil.copy2(p, bak)
+    return bak
 
 
 @contextlib.contextmanager

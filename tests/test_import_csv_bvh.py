@@ -270,3 +270,20 @@ def test_cli_reads_labels_and_subjects_from_a_folder_layout_and_never_overwrites
                       (["--pattern", pat, "--label", "drink"], "--label 'drink' and a (?P<label>"),):
         one_error_line(capsys, ["import-clips", "kinect-csv", src, tmp_path / "x", *bad], part)
     one_error_line(capsys, ["import-clips", "msr", src, tmp_path / "x", "--pattern", pat], "--pattern with msr")
+
+
+def test_two_performers_of_as_many_rows_keep_the_first_in_the_file(tmp_path, caplog):
+    """Two skeletons tracked in every frame (the usual case) tie on rows: the first one in the
+    file is kept, whatever the process's string hashing (before, a set's order chose: one run
+    imported one performer, the next run the other)."""
+    rows = _write_csv(tmp_path / "w.csv", np.arange(3) * 33.333).read_text().splitlines()
+    for k, (a, b) in enumerate([(f"7205759403792{k}", f"1{k}") for k in range(10)]):
+        long = ["time_ms,skeleton,joint,x,y,z"]
+        for r in rows[1:]:
+            c = r.split(",")
+            long += [",".join([c[0], i, n, *c[1 + 3 * j: 4 + 3 * j]]) for i in (a, b) for j, n in enumerate(KINECT_V1)]
+        (tmp_path / f"two{k}.csv").write_text("\n".join(long))
+        caplog.clear()
+        with caplog.at_level("WARNING"):
+            load_kinect_csv(tmp_path / f"two{k}.csv")
+        assert f"keeping '{a}'" in caplog.text

@@ -84,7 +84,7 @@ def _joint_names(cells: list[str]) -> dict[str, str]:
 def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
     """A file of one row per joint and frame (columns joint, x, y, z and a time or frame column)
     → one row per frame with ``<Joint>_X`` columns; any other layout is returned as it is. With a
-    body / skeleton id column, the performer of the most rows is kept (logged)."""
+    body / skeleton id column, the performer of the most rows is kept (the first of a tie; logged)."""
     head = [_key(h) for h in rows[0]]
     jc = next((head.index(k) for k in _JOINT_COLUMNS if k in head), None)
     if jc is None or not all(a in head for a in "xyz"):
@@ -100,10 +100,11 @@ def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
     bc = next((head.index(k) for k in _BODY_COLUMNS if k in head), None)
     if bc is not None:
         ids = [r[bc].strip() if bc < len(r) else "" for r in body]
-        keep = max(set(ids), key=ids.count) if ids else ""
-        if len(set(ids)) > 1:
-            log.warning("%s: %d performers (column %r); keeping %r, the one of the most rows", path,
-                        len(set(ids)), rows[0][bc], keep)
+        seen = list(dict.fromkeys(ids))           # in file order: a tie keeps the first performer
+        keep = max(seen, key=ids.count) if ids else ""
+        if len(seen) > 1:
+            log.warning("%s: %d performers (column %r); keeping %r, the one of the most rows (the first "
+                        "of a tie)", path, len(seen), rows[0][bc], keep)
         body = [r for r, i in zip(body, ids) if i == keep]
     names = _joint_names([r[jc].strip() for r in body])
     frames: dict[str, dict[str, list[str]]] = {}

@@ -287,3 +287,25 @@ def test_two_performers_of_as_many_rows_keep_the_first_in_the_file(tmp_path, cap
         with caplog.at_level("WARNING"):
             load_kinect_csv(tmp_path / f"two{k}.csv")
         assert f"keeping '{a}'" in caplog.text
+
+
+def test_one_row_per_frame_and_performer_keeps_one_performer(tmp_path, caplog):
+    """A wide file with a skeleton id column and a row per tracked skeleton per frame (two
+    people in view) imports the performer of the most rows; before, the repeated times were one
+    'time column must increase' line that named neither the cause nor a fix."""
+    lab = ["", "wave", "wave", "wave", "", "", "clap", "clap"]
+    one = _write_csv(tmp_path / "one.csv", np.arange(8) * 1000 / 30, label=lab)
+    rows = one.read_text().splitlines()
+    two = [rows[0].replace("time_ms,", "time_ms,SkeletonId,")]
+    for k, r in enumerate(rows[1:]):
+        t, rest = r.split(",", 1)
+        moved = [f"{float(v) + 1.0:.4f}" if i % 3 == 0 else v for i, v in enumerate(rest.split(",")[:60])]
+        other = ",".join([t, "9", *moved, ""])
+        two += [other, f"{t},3,{rest}"] if k < 7 else [f"{t},3,{rest}"]     # the passer-by leaves early
+    (tmp_path / "two.csv").write_text("\n".join(two))
+    with caplog.at_level("WARNING"):
+        c = load_kinect_csv(tmp_path / "two.csv")
+    assert "2 performers (column 'SkeletonId'); keeping '3'" in caplog.text
+    a = load_kinect_csv(one)
+    assert c.segment_labels == a.segment_labels and c.segments.tolist() == a.segments.tolist()
+    np.testing.assert_allclose(c.joints, a.joints, atol=1e-6, equal_nan=True)

@@ -12,8 +12,9 @@ milliseconds, microseconds or nanoseconds are told apart by the median frame ste
 ``12:03:04.125`` and ISO date-times are read as such). Other columns are ignored, except an
 optional ``label`` / ``action`` column: frame-wise action names (empty = none), whose runs
 become the clip's ``segments``. A file of one row per joint and frame (columns ``joint``, ``x``,
-``y``, ``z`` and a time or ``frame`` column; with a body / skeleton id column, the performer of
-the most rows; joints named, or numbered as the SDK's JointType) is read the same way. Empty
+``y``, ``z`` and a time or ``frame`` column; joints named, or numbered as the SDK's JointType)
+is read the same way. With a body / skeleton id column (either layout), the performer of the
+most rows is kept (:mod:`streamer.io.kinect_rows`). Empty
 cells and all-zero joints (Kinect's "not tracked") are missing.
 
 Joints map as for MSR/UTKinect (:data:`streamer.io.importers._KINECT_MAP`: wrists → ``*_hand``,
@@ -25,8 +26,6 @@ up to ``max_gap_s`` (longer gaps → NaN).
 """
 from __future__ import annotations
 
-import csv
-import logging
 import re
 from datetime import datetime
 from pathlib import Path
@@ -36,112 +35,33 @@ import numpy as np
 from streamer.errors import SchemaError
 from streamer.io.clips import Clip
 from streamer.io.importers import _KINECT_MAP, _KINECT_TO_WORLD, _finish, _select, level_pitch, uniform_grid
+from streamer.io.kinect_rows import KINECT_V1, LABEL_COLUMNS, TIME, key, one_performer, split_rows, widen
 
-log = logging.getLogger(__name__)
-
-KINECT_V1 = ("HipCenter", "Spine", "ShoulderCenter", "Head", "ShoulderLeft", "ElbowLeft", "WristLeft",
-             "HandLeft", "ShoulderRight", "ElbowRight", "WristRight", "HandRight", "HipLeft", "KneeLeft",
-             "AnkleLeft", "FootLeft", "HipRight", "KneeRight", "AnkleRight", "FootRight")
-_ALIASES = {"spinebase": "hipcenter", "spinemid": "spine", "spineshoulder": "shouldercenter",
-            "hipcentre": "hipcenter", "shouldercentre": "shouldercenter"}
 _COORD = re.compile(r"^(?P<joint>.*?[a-z])[\s_.:-]*(?P<axis>[xyz])$", re.I)
-_TIME = re.compile(r"^(time|timestamp|t)[\s_.(\[-]*(?P<unit>s|sec|ms|us|µs|ns)?[)\]]?$", re.I)
 _UNIT = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
-_LABEL_COLUMNS = ("label", "action")
-#: one row per joint and frame: the joint's name column, the frame column (when there is no time) and
-#: the performer's id column (_key spellings)
-_JOINT_COLUMNS = ("joint", "jointtype", "jointname", "name")
-_FRAME_COLUMNS = ("frame", "frameno", "framenumber", "frameindex", "frameid")
-_BODY_COLUMNS = ("body", "bodyid", "bodyindex", "skeleton", "skeletonid", "trackingid", "person", "personid")
 #: metres per file unit → the range of the median HipCenter–ShoulderCenter distance (file units) that
 #: tells it: a small child's trunk (~0.2 m) to a tall adult's (~0.6 m), with room for a jittery
 #: tracker (the units are 10 × apart)
 _SCALES = ((1.0, (0.12, 1.2)), (0.01, (12.0, 120.0)), (0.001, (120.0, 1200.0)))
 
 
-def _key(name: str) -> str:
-    k = re.sub(r"[^a-z0-9]", "", name.lower())
-    return _ALIASES.get(k, k)
-
-
-#: Kinect SDK v2 JointType numbers → names (0–19 as v1's, but 2 is the neck and 20 the v1 shoulder centre)
-_V2_NUMBERS = {2: "Neck", 20: "SpineShoulder", 21: "HandTipLeft", 22: "ThumbLeft", 23: "HandTipRight", 24: "ThumbRight"}
-
-
-def _joint_names(cells: list[str]) -> dict[str, str]:
-    """Joint numbers (a JointType enum column) → names: the SDK v1 order, or v2's when a number
-    above 19 occurs. Names map to themselves."""
-    nums = {int(c) for c in cells if c.isdigit()}
-    v2 = bool(nums) and max(nums) > 19
-
-    def name(k: int) -> str:
-        if v2 and k in _V2_NUMBERS:
-            return _V2_NUMBERS[k]
-        return KINECT_V1[k] if k < len(KINECT_V1) else f"joint{k}"
-    return {str(k): name(k) for k in nums}
-
-
-def _widen(rows: list[list[str]], path: str) -> list[list[str]]:
-    """A file of one row per joint and frame (columns joint, x, y, z and a time or frame column)
-    → one row per frame with ``<Joint>_X`` columns; any other layout is returned as it is. With a
-    body / skeleton id column, the performer of the most rows is kept (the first of a tie; logged)."""
-    head = [_key(h) for h in rows[0]]
-    jc = next((head.index(k) for k in _JOINT_COLUMNS if k in head), None)
-    if jc is None or not all(a in head for a in "xyz"):
-        return rows
-    tc = next((c for c, h in enumerate(rows[0]) if _TIME.match(h.strip())), None)
-    fc = tc if tc is not None else next((head.index(k) for k in _FRAME_COLUMNS if k in head), None)
-    if fc is None:
-        raise SchemaError(f"Kinect CSV {path}: one row per joint, but no time or frame column",
-                          "add a time column (time_s) or a frame column (and pass --fps)")
-    lc = next((head.index(k) for k in _LABEL_COLUMNS if k in head), None)
-    xyz = [head.index(a) for a in "xyz"]
-    body = [r for r in rows[1:] if len(r) > max(jc, fc, *xyz) and r[jc].strip()]
-    bc = next((head.index(k) for k in _BODY_COLUMNS if k in head), None)
-    if bc is not None:
-        ids = [r[bc].strip() if bc < len(r) else "" for r in body]
-        seen = list(dict.fromkeys(ids))           # in file order: a tie keeps the first performer
-        keep = max(seen, key=ids.count) if ids else ""
-        if len(seen) > 1:
-            log.warning("%s: %d performers (column %r); keeping %r, the one of the most rows (the first "
-                        "of a tie)", path, len(seen), rows[0][bc], keep)
-        body = [r for r, i in zip(body, ids) if i == keep]
-    names = _joint_names([r[jc].strip() for r in body])
-    frames: dict[str, dict[str, list[str]]] = {}
-    labels: dict[str, str] = {}
-    for r in body:
-        f = frames.setdefault(r[fc].strip(), {})
-        j = names.get(r[jc].strip(), r[jc].strip())
-        if j in f:
-            raise SchemaError(f"Kinect CSV {path}: joint {j!r} twice at {rows[0][fc]} {r[fc].strip()!r}",
-                              "keep one performer's rows (or add a body / skeleton id column)")
-        f[j] = [r[c] for c in xyz]
-        if lc is not None and lc < len(r) and r[lc].strip():
-            labels.setdefault(r[fc].strip(), r[lc].strip())
-    joints = list(dict.fromkeys(j for f in frames.values() for j in f))
-    out = [[rows[0][fc]] + [f"{j}_{a}" for j in joints for a in "XYZ"] + (["label"] if lc is not None else [])]
-    for t, f in frames.items():
-        out.append([t] + [v for j in joints for v in f.get(j, ["", "", ""])] + ([labels.get(t, "")] if lc is not None else []))
-    return out
-
-
 def _columns(header: list[str], path: str) -> tuple[dict[tuple[int, int], int], int | None, float | None, int | None]:
     """(joint index, axis) → column, time column, its unit (s per unit; None = guess), label column."""
-    want = {_key(n): i for i, n in enumerate(KINECT_V1)}
+    want = {key(n): i for i, n in enumerate(KINECT_V1)}
     coords: dict[tuple[int, int], int] = {}
     t_col = t_unit = lab_col = None
     for c, raw in enumerate(header):
         name = raw.strip()
-        m = _TIME.match(name)
+        m = TIME.match(name)
         if m and t_col is None:
             t_col, t_unit = c, _UNIT.get((m.group("unit") or "").lower())
             continue
-        if name.lower() in _LABEL_COLUMNS and lab_col is None:
+        if name.lower() in LABEL_COLUMNS and lab_col is None:
             lab_col = c
             continue
         m = _COORD.match(name)
-        if m and _key(m.group("joint")) in want:
-            coords[(want[_key(m.group("joint"))], "xyz".index(m.group("axis").lower()))] = c
+        if m and key(m.group("joint")) in want:
+            coords[(want[key(m.group("joint"))], "xyz".index(m.group("axis").lower()))] = c
     need = sorted({KINECT_V1[i] for i in _KINECT_MAP.values()})
     missing = [n for n in need if any((KINECT_V1.index(n), a) not in coords for a in range(3))]
     if missing:
@@ -216,12 +136,10 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
         text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as e:
         raise SchemaError(f"Kinect CSV {path}: cannot read ({e})") from None
-    first = text.split("\n", 1)[0]
-    sep = max(",;\t", key=first.count)          # the header's most frequent of , ; tab
-    rows = list(csv.reader(text.splitlines(), delimiter=sep))
+    rows, _ = split_rows(text)
     if len(rows) < 2:
         raise SchemaError(f"Kinect CSV {path}: needs a header row and at least one frame")
-    rows = _widen(rows, path)
+    rows = widen(one_performer(rows, path), path)
     coords, t_col, t_unit, lab_col = _columns(rows[0], path)
     body = [r for r in rows[1:] if any(x.strip() for x in r)]
     width = max(coords.values()) + 1
@@ -253,7 +171,8 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
         else:
             t_src = _seconds(np.array([num(r, t_col) for r in body]), t_unit, path)
         if not np.all(np.isfinite(t_src)) or np.any(np.diff(t_src) <= 0):
-            raise SchemaError(f"Kinect CSV {path}: the time column must increase from row to row")
+            raise SchemaError(f"Kinect CSV {path}: the time column must increase from row to row",
+                              "sort the rows by time; rows of several performers need a body / skeleton id column")
     if fps is None:
         fps = float(max(1, round(1.0 / np.median(np.diff(t_src))))) if len(t_src) > 1 else 30.0
     res, near = uniform_grid(t_src, xyz.reshape(len(body), -1), fps, max_gap_s)

@@ -309,3 +309,23 @@ def test_one_row_per_frame_and_performer_keeps_one_performer(tmp_path, caplog):
     a = load_kinect_csv(one)
     assert c.segment_labels == a.segment_labels and c.segments.tolist() == a.segments.tolist()
     np.testing.assert_allclose(c.joints, a.joints, atol=1e-6, equal_nan=True)
+
+
+def test_frame_numbers_with_dropped_frames_keep_their_timing(tmp_path):
+    """A frame column of the sensor's frame numbers (no time column) is timed by them at --fps:
+    frames the sensor dropped are gaps, as with a time column. Before, the rows were taken as
+    consecutive frames: a recording with every other frame dropped imported twice as fast."""
+    k = np.array([100, 102, 104, 105, 106, 108, 110, 112])           # 30 Hz frame numbers, some dropped
+    timed = load_kinect_csv(_write_csv(tmp_path / "timed.csv", (k - k[0]) * 1000 / 30), fps=30.0)
+    rows = (tmp_path / "timed.csv").read_text().splitlines()
+    for name, lines in (("wide", ["FrameNumber," + rows[0].split(",", 1)[1]] +
+                         [f"{f},{r.split(',', 1)[1]}" for f, r in zip(k, rows[1:])]),
+                        ("long", ["frame;joint;x;y;z"] + [f"{f};{n};" + ";".join(r.split(",")[1 + 3 * j: 4 + 3 * j])
+                                                           for f, r in zip(k, rows[1:]) for j, n in enumerate(KINECT_V1)])):
+        (tmp_path / f"{name}.csv").write_text("\n".join(lines))
+        c = load_kinect_csv(tmp_path / f"{name}.csv", fps=30.0)
+        assert c.n_frames == timed.n_frames == 13
+        np.testing.assert_allclose(c.joints, timed.joints, atol=1e-6, equal_nan=True)
+    with pytest.raises(SchemaError, match="no time column, frame numbers") as e:
+        load_kinect_csv(tmp_path / "wide.csv")
+    assert "--fps" in e.value.remedy

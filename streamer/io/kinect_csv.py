@@ -13,9 +13,10 @@ milliseconds, microseconds or nanoseconds are told apart by the median frame ste
 optional ``label`` / ``action`` column: frame-wise action names (empty = none), whose runs
 become the clip's ``segments``. A file of one row per joint and frame (columns ``joint``, ``x``,
 ``y``, ``z`` and a time or ``frame`` column; joints named, or numbered as the SDK's JointType)
-is read the same way. With a body / skeleton id column (either layout), the performer of the
-most rows is kept (:mod:`streamer.io.kinect_rows`). Empty
-cells and all-zero joints (Kinect's "not tracked") are missing.
+is read the same way. Without a time column, a ``frame`` column (either layout) holds the
+sensor's frame numbers at ``fps``: a number skipped is a dropped frame. With a body / skeleton
+id column (either layout), the performer of the most rows is kept (:mod:`streamer.io.kinect_rows`).
+Empty cells and all-zero joints (Kinect's "not tracked") are missing.
 
 Joints map as for MSR/UTKinect (:data:`streamer.io.importers._KINECT_MAP`: wrists → ``*_hand``,
 ankles → ``*_foot``; Kinect's Left/Right are the performer's own); Kinect's y-up camera frame
@@ -35,7 +36,7 @@ import numpy as np
 from streamer.errors import SchemaError
 from streamer.io.clips import Clip
 from streamer.io.importers import _KINECT_MAP, _KINECT_TO_WORLD, _finish, _select, level_pitch, uniform_grid
-from streamer.io.kinect_rows import KINECT_V1, LABEL_COLUMNS, TIME, key, one_performer, split_rows, widen
+from streamer.io.kinect_rows import FRAME_COLUMNS, KINECT_V1, LABEL_COLUMNS, TIME, key, one_performer, split_rows, widen
 
 _COORD = re.compile(r"^(?P<joint>.*?[a-z])[\s_.:-]*(?P<axis>[xyz])$", re.I)
 _UNIT = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
@@ -45,13 +46,18 @@ _UNIT = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
 _SCALES = ((1.0, (0.12, 1.2)), (0.01, (12.0, 120.0)), (0.001, (120.0, 1200.0)))
 
 
-def _columns(header: list[str], path: str) -> tuple[dict[tuple[int, int], int], int | None, float | None, int | None]:
-    """(joint index, axis) → column, time column, its unit (s per unit; None = guess), label column."""
+def _columns(header: list[str], path: str) -> tuple[dict[tuple[int, int], int], int | None, float | None, int | None,
+                                                    int | None]:
+    """(joint index, axis) → column, time column, its unit (s per unit; None = guess), label column,
+    frame number column (the sensor's frame numbers, at ``fps``)."""
     want = {key(n): i for i, n in enumerate(KINECT_V1)}
     coords: dict[tuple[int, int], int] = {}
-    t_col = t_unit = lab_col = None
+    t_col = t_unit = lab_col = f_col = None
     for c, raw in enumerate(header):
         name = raw.strip()
+        if key(name) in FRAME_COLUMNS and f_col is None:
+            f_col = c
+            continue
         m = TIME.match(name)
         if m and t_col is None:
             t_col, t_unit = c, _UNIT.get((m.group("unit") or "").lower())
@@ -67,7 +73,7 @@ def _columns(header: list[str], path: str) -> tuple[dict[tuple[int, int], int], 
     if missing:
         raise SchemaError(f"Kinect CSV {path}: no X/Y/Z columns for {', '.join(missing)}",
                           "name them like HipCenter_X, HipCenter Y, … (Kinect v1 joint names)")
-    return coords, t_col, t_unit, lab_col
+    return coords, t_col, t_unit, lab_col, f_col
 
 
 _CLOCK = re.compile(r"^(?:(?P<h>\d+):)?(?P<m>\d{1,2}):(?P<s>\d{1,2}(?:[.,]\d+)?)$")
@@ -140,7 +146,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     if len(rows) < 2:
         raise SchemaError(f"Kinect CSV {path}: needs a header row and at least one frame")
     rows = widen(one_performer(rows, path), path)
-    coords, t_col, t_unit, lab_col = _columns(rows[0], path)
+    coords, t_col, t_unit, lab_col, f_col = _columns(rows[0], path)
     body = [r for r in rows[1:] if any(x.strip() for x in r)]
     width = max(coords.values()) + 1
 
@@ -161,8 +167,14 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     xyz *= unit
     if t_col is None:
         if fps is None:
-            raise SchemaError(f"Kinect CSV {path}: no time column", "add a time column (time_s) or pass --fps")
-        t_src = np.arange(len(body)) / float(fps)
+            raise SchemaError(f"Kinect CSV {path}: no time column" + (f", frame numbers ({rows[0][f_col]!r})"
+                              if f_col is not None else ""), "add a time column (time_s) or pass --fps (the "
+                              "sensor's frame rate)")
+        frame = np.arange(len(body)) if f_col is None else np.array([num(r, f_col) for r in body])
+        t_src = (frame - frame[0]) / float(fps)           # a frame number skipped is a frame the sensor dropped
+        if not np.all(np.isfinite(t_src)) or np.any(np.diff(t_src) <= 0):
+            raise SchemaError(f"Kinect CSV {path}: the frame column {rows[0][f_col]!r} must increase from row to row",
+                              "sort the rows by frame; rows of several performers need a body / skeleton id column")
     else:
         clock = [_clock(r[t_col]) if t_col < len(r) else None for r in body]
         if all(c is not None for c in clock):              # 12:03:04.125 or 2014-03-01 12:03:04.125

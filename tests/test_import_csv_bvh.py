@@ -329,3 +329,34 @@ def test_frame_numbers_with_dropped_frames_keep_their_timing(tmp_path):
     with pytest.raises(SchemaError, match="no time column, frame numbers") as e:
         load_kinect_csv(tmp_path / "wide.csv")
     assert "--fps" in e.value.remedy
+
+
+def test_files_without_a_header_in_the_sdk_order(tmp_path):
+    """No header row: a time column, then the 20 joints in the SDK v1 order, x y z (61 cells) or
+    x y z and a state / w (81, MSRC-12's layout), separated by , ; tab or spaces, import as the
+    same file with its header (the known pose: our l_hand raised, at +x). Before, the first row
+    was taken as the header ('no X/Y/Z columns for AnkleLeft, …')."""
+    ref = load_kinect_csv(_write_csv(tmp_path / "head.csv", np.arange(6) * 33.333), label="p")
+    rows = [r.split(",") for r in (tmp_path / "head.csv").read_text().splitlines()[1:]]
+    w = [[r[0]] + [v for j in range(20) for v in r[1 + 3 * j: 4 + 3 * j] + ["2"]] for r in rows]
+    for name, body, sep in (("comma", rows, ","), ("tab", rows, "\t"), ("w", w, " "), ("w_semi", w, ";")):
+        p = tmp_path / f"{name}.csv"
+        p.write_text("\r\n".join(sep.join(r) + ("," if name == "comma" else "") for r in body))
+        c = load_kinect_csv(p, label="p")
+        np.testing.assert_allclose(c.joints, ref.joints, atol=1e-6, equal_nan=True)
+        assert np.argmax(c.joints[0, :, 2]) == J["l_hand"] and c.joints[0, J["l_hand"], 0] > 0
+    (tmp_path / "odd.csv").write_text("\n".join(",".join(r[:50]) for r in rows))
+    with pytest.raises(SchemaError, match="no header row, and 50 numbers in the first row") as e:
+        load_kinect_csv(tmp_path / "odd.csv")
+    assert "add a header row" in e.value.remedy
+
+
+def test_utkinect_recording_without_a_header_equals_the_utkinect_importer(shared_data, tmp_path):
+    src = shared_data / "utkinect-action3d" / "joints" / "joints_s03_e02.txt"
+    raw = np.loadtxt(src)
+    raw = raw[np.append(np.diff(raw[:, 0]) > 0, True)]
+    lines = [" ".join([f"{(r[0] - raw[0, 0]) / 30.0:.6f}"] + [f"{v:.6f}" for v in r[1:]]) for r in raw]
+    (tmp_path / "s03.txt").write_text("\n".join(lines))
+    a, b = load_utkinect(src), load_kinect_csv(tmp_path / "s03.txt", fps=15.0)
+    assert a.n_frames == b.n_frames
+    np.testing.assert_allclose(b.joints, a.joints, atol=2e-5, equal_nan=True)

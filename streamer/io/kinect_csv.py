@@ -1,6 +1,7 @@
 """Kinect skeletons exported as CSV → :class:`~streamer.io.clips.Clip` in our 16-joint skeleton.
 
-Layout: a header row, then one row per frame; one column per joint coordinate named
+Layout: a header row (or none: a time column, then the 20 joints in the SDK v1 order, x y z or
+x y z and a state each — :func:`streamer.io.kinect_rows.add_header`), then one row per frame; one column per joint coordinate named
 ``<Joint>_X`` / ``<Joint> X`` / ``<Joint>.x`` (any case; Kinect SDK v1 joint names —
 ``HipCenter Spine ShoulderCenter Head ShoulderLeft ElbowLeft WristLeft HandLeft ShoulderRight
 ElbowRight WristRight HandRight HipLeft KneeLeft AnkleLeft FootLeft HipRight KneeRight AnkleRight
@@ -36,7 +37,7 @@ import numpy as np
 from streamer.errors import SchemaError
 from streamer.io.clips import Clip
 from streamer.io.importers import _KINECT_MAP, _KINECT_TO_WORLD, _finish, _select, level_pitch, uniform_grid
-from streamer.io.kinect_rows import FRAME_COLUMNS, KINECT_V1, LABEL_COLUMNS, TIME, key, one_performer, split_rows, widen
+from streamer.io.kinect_rows import FRAME_COLUMNS, KINECT_V1, LABEL_COLUMNS, TIME, add_header, key, one_performer, split_rows, widen
 
 _COORD = re.compile(r"^(?P<joint>.*?[a-z])[\s_.:-]*(?P<axis>[xyz])$", re.I)
 _UNIT = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "us": 1e-6, "µs": 1e-6, "ns": 1e-9}
@@ -103,7 +104,8 @@ def _seconds(t: np.ndarray, unit: float | None, path: str) -> np.ndarray:
                 break
         else:
             raise SchemaError(f"Kinect CSV {path}: cannot tell the time unit from a median step of {step:g}",
-                              "name the column time_s, time_ms, time_us or time_ns")
+                              "name the time column (a header row) time_s, time_ms, time_us or time_ns, or frame for frame "
+                              "numbers (and pass --fps)")
     return (t - t[0]) * unit
 
 
@@ -143,6 +145,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     except (OSError, UnicodeDecodeError) as e:
         raise SchemaError(f"Kinect CSV {path}: cannot read ({e})") from None
     rows, _ = split_rows(text)
+    rows = add_header(rows, path) if rows else rows
     if len(rows) < 2:
         raise SchemaError(f"Kinect CSV {path}: needs a header row and at least one frame")
     rows = widen(one_performer(rows, path), path)

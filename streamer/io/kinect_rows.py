@@ -1,5 +1,6 @@
 """Kinect CSV layouts → one header row and one row per frame with ``<Joint>_X`` columns, for
-:func:`streamer.io.kinect_csv.load_kinect_csv`: the file split into cells, one performer kept
+:func:`streamer.io.kinect_csv.load_kinect_csv`: the file split into cells, the header of a file
+without one (time + 20 joints in the SDK v1 order: :func:`add_header`), one performer kept
 when a body / skeleton id column names several, and a file of one row per joint and frame
 widened (joints named, or numbered as the SDK's JointType)."""
 from __future__ import annotations
@@ -24,6 +25,8 @@ LABEL_COLUMNS = ("label", "action")
 _JOINT_COLUMNS = ("joint", "jointtype", "jointname", "name")
 FRAME_COLUMNS = ("frame", "frameno", "framenumber", "frameindex", "frameid")
 _BODY_COLUMNS = ("body", "bodyid", "bodyindex", "skeleton", "skeletonid", "trackingid", "person", "personid")
+#: a file without a header row: cells a row → each joint's columns after the time
+_HEADERLESS = {61: "XYZ", 81: "XYZW"}
 #: Kinect SDK v2 JointType numbers → names (0–19 as v1's, but 2 is the neck and 20 the v1 shoulder centre)
 _V2_NUMBERS = {2: "Neck", 20: "SpineShoulder", 21: "HandTipLeft", 22: "ThumbLeft", 23: "HandTipRight", 24: "ThumbRight"}
 
@@ -35,10 +38,40 @@ def key(name: str) -> str:
 
 
 def split_rows(text: str) -> tuple[list[list[str]], str]:
-    """The file's rows of cells and its separator: the first line's most frequent of , ; tab."""
+    """The file's rows of cells and its separator: the first line's most frequent of , ; tab, or
+    runs of spaces when it has none of them (``" "``)."""
     first = text.split("\n", 1)[0]
     sep = max(",;\t", key=first.count)
+    if not first.count(sep):
+        return [ln.split() for ln in text.splitlines()], " "
     return list(csv.reader(text.splitlines(), delimiter=sep)), sep
+
+
+def _number(cell: str) -> bool:
+    try:
+        float(cell.replace(",", "."))
+    except ValueError:
+        return False
+    return True
+
+
+def add_header(rows: list[list[str]], path: str) -> list[list[str]]:
+    """A file without a header row (its first row all numbers): a time column, then the 20 joints
+    in the SDK v1 order (:data:`KINECT_V1`), each x y z (61 cells a row) or x y z and a fourth
+    value — a tracking state or w, ignored — (81, MSRC-12's layout) → those rows under the header
+    such a file would have. Any other file is returned as it is."""
+    first = list(rows[0])
+    while first and not first[-1].strip():          # a separator closing each line
+        first.pop()
+    if not first or not all(_number(c.strip()) for c in first):
+        return rows
+    axes = _HEADERLESS.get(len(first))
+    if axes is None:
+        raise SchemaError(f"Kinect CSV {path}: no header row, and {len(first)} numbers in the first row (a file "
+                          "without one holds a time and 20 joints in the SDK v1 order: 61 = 1 + 20 × x y z, or "
+                          "81 = 1 + 20 × x y z and a state)",
+                          "add a header row naming the columns (time_s, HipCenter_X, HipCenter_Y, …)")
+    return [["time"] + [f"{j}_{a}" for j in KINECT_V1 for a in axes]] + rows
 
 
 def one_performer(rows: list[list[str]], path: str) -> list[list[str]]:

@@ -360,3 +360,14 @@ def test_utkinect_recording_without_a_header_equals_the_utkinect_importer(shared
     a, b = load_utkinect(src), load_kinect_csv(tmp_path / "s03.txt", fps=15.0)
     assert a.n_frames == b.n_frames
     np.testing.assert_allclose(b.joints, a.joints, atol=2e-5, equal_nan=True)
+
+
+def test_decimal_commas_in_semicolon_and_tab_files(tmp_path):
+    """A spreadsheet in a comma-decimal locale writes ``;``-separated cells like ``0,2700``: they
+    read as the same numbers (before: "'0,2700' … is not a number")."""
+    t = np.arange(6) * 33.333
+    ref = load_kinect_csv(_write_csv(tmp_path / "dot.csv", t, sep=";"), label="p")
+    for sep in (";", "\t"):
+        p = _write_csv(tmp_path / "comma.csv", t, sep=sep)
+        p.write_text(p.read_text().replace(".", ","))
+        np.testing.assert_allclose(load_kinect_csv(p, label="p").joints, ref.joints, atol=1e-6, equal_nan=True)

@@ -144,7 +144,8 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
         text = Path(path).read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as e:
         raise SchemaError(f"Kinect CSV {path}: cannot read ({e})") from None
-    rows, _ = split_rows(text)
+    rows, sep = split_rows(text)
+    comma = sep != ","                                  # a decimal comma: 0,807 in a ; / tab / space file
     rows = add_header(rows, path) if rows else rows
     if len(rows) < 2:
         raise SchemaError(f"Kinect CSV {path}: needs a header row and at least one frame")
@@ -155,7 +156,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
 
     def num(r: list[str], c: int) -> float:
         try:
-            return float(r[c]) if c < len(r) and r[c].strip() else np.nan
+            return float(r[c].replace(",", ".") if comma else r[c]) if c < len(r) and r[c].strip() else np.nan
         except ValueError:
             raise SchemaError(f"Kinect CSV {path}: {r[c]!r} in column {rows[0][c]!r} is not a number") from None
 

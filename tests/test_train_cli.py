@@ -151,3 +151,16 @@ def test_evaluate_partial_labels_leaves_out_labels_in_unlabelled_time(clips, tmp
     assert strict["insertions"] == part["insertions"] + part["outside"]
     assert strict["accuracy"] == part["accuracy"] and part["f1_50"] >= strict["f1_50"]
     assert "not scored" in out_p and "not scored" not in out_s
+
+
+def test_clips_of_different_rates_say_which_rate_the_model_takes(clips, tmp_path, capsys, caplog):
+    """Clips at 30 and 60 fps (an import that took each file's own median rate): the model's rate
+    is the first clip's, now said in a warning and in the summary line (before, nowhere)."""
+    out = tmp_path / "m.npz"
+    with caplog.at_level("WARNING"):
+        assert main(["train", "--clips", str(clips / "train"), str(clips / "test" / "k60.npz"), "--out", str(out),
+                     "--clusters", "4,4,3,3", "--states", "3", "--iters", "5", "--restarts", "1",
+                     "--feature-set", "descriptor"]) == 0
+    fps = load_model(out).fps
+    assert f"frame rates differ (30, 60 fps): every clip is resampled to the first one's, {fps:g} fps" in caplog.text
+    assert f"clips at {fps:g} fps" in capsys.readouterr().err

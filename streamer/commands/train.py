@@ -115,6 +115,10 @@ def run(args: argparse.Namespace) -> int:
     if sel.not_selected:
         print(f"training on {len(clips)} clips of the split ({sel.not_selected} others left out)", file=sys.stderr)
     fps = float(args.fps or clips[0].fps)
+    rates = sorted({float(c.fps) for c in clips})
+    if args.fps is None and len(rates) > 1:
+        log.warning("the clips' frame rates differ (%s fps): every clip is resampled to the first one's, %g fps "
+                    "(--fps to choose the model's rate)", ", ".join(f"{r:g}" for r in rates), fps)
     if frames:
         return _run_frames(args, clips, fps, states, t0)
     if args.either_hand or args.proportions:
@@ -141,7 +145,7 @@ def run(args: argparse.Namespace) -> int:
     model.train_params["n_clips"] = len(clips)
     save_model(args.out, model)
     print(f"wrote {args.out}: {len(model.classes)} classes {', '.join(model.classes)}; {n_units} units from "
-          f"{len(clips)} clips; primitives {model.primitives.n_labels().tolist()}; {time.time() - t0:.1f} s",
+          f"{len(clips)} clips at {fps:g} fps; primitives {model.primitives.n_labels().tolist()}; {time.time() - t0:.1f} s",
           file=sys.stderr)
     return 0
 
@@ -173,7 +177,7 @@ def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:
     model.train_params["n_clips"] = len(clips)
     save_model(args.out, model)
     print(f"wrote {args.out}: {len(model.classes)} classes {', '.join(model.classes)}; {len(clips)} clips; "
-          f"frames model, {states} states, {model.means.shape[2]} LDA dims, background "
+          f"frames model at {fps:g} fps, {states} states, {model.means.shape[2]} LDA dims, background "
           f"{'yes' if model.has_background else 'no (no unlabelled frames)'}"
           f"{'; either hand' if model.either_hand else ''}"
           f"{'; training proportions' if model.features.bones else ''}; {time.time() - t0:.1f} s",

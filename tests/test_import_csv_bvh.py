@@ -371,3 +371,16 @@ def test_decimal_commas_in_semicolon_and_tab_files(tmp_path):
         p = _write_csv(tmp_path / "comma.csv", t, sep=sep)
         p.write_text(p.read_text().replace(".", ","))
         np.testing.assert_allclose(load_kinect_csv(p, label="p").joints, ref.joints, atol=1e-6, equal_nan=True)
+
+
+def test_utf16_text_with_its_byte_order_mark(tmp_path):
+    """Excel's "Unicode text" (UTF-16 with a BOM, tab separated, CRLF) reads as the UTF-8 file;
+    before: "cannot read ('utf-8' codec can't decode byte 0xff …)"."""
+    p = _write_csv(tmp_path / "u8.csv", np.arange(6) * 33.333, sep="\t")
+    ref = load_kinect_csv(p, label="p")
+    (tmp_path / "u16.csv").write_bytes(p.read_text().replace("\n", "\r\n").encode("utf-16"))
+    np.testing.assert_allclose(load_kinect_csv(tmp_path / "u16.csv", label="p").joints, ref.joints, atol=1e-6)
+    (tmp_path / "latin.csv").write_bytes(b"time,\xe9\n0,1\n")
+    with pytest.raises(SchemaError, match="cannot read") as e:
+        load_kinect_csv(tmp_path / "latin.csv")
+    assert "UTF-8" in e.value.remedy

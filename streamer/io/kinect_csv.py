@@ -141,9 +141,11 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     centimetres or millimetres by the trunk length)."""
     path = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
+        raw = Path(path).read_bytes()
+        text = raw.decode("utf-16" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else "utf-8-sig")  # Excel's "Unicode text"
     except (OSError, UnicodeDecodeError) as e:
-        raise SchemaError(f"Kinect CSV {path}: cannot read ({e})") from None
+        raise SchemaError(f"Kinect CSV {path}: cannot read ({e})", "save it as UTF-8 (or UTF-16 with its byte "
+                          "order mark) text") from None
     rows, sep = split_rows(text)
     comma = sep != ","                                  # a decimal comma: 0,807 in a ; / tab / space file
     rows = add_header(rows, path) if rows else rows

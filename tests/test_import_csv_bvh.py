@@ -384,3 +384,23 @@ def test_utf16_text_with_its_byte_order_mark(tmp_path):
     with pytest.raises(SchemaError, match="cannot read") as e:
         load_kinect_csv(tmp_path / "latin.csv")
     assert "UTF-8" in e.value.remedy
+
+
+def test_sensor_pitch_is_levelled_when_the_performer_is_tracked_late(tmp_path):
+    """A recording that starts before the performer is tracked (all-zero joints for 1.5 s, then
+    the known pose seen by a sensor pitched 10°): the pitch is measured on the first second that
+    shows the performer. Before, the first second of the file had no body, the angle was 0 and
+    the performer stayed tilted by 10° without a word."""
+    a = np.radians(10.0)
+    rot = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+    lines = ["time_s," + ",".join(f"{n}_{x}" for n in KINECT_V1 for x in "XYZ")]
+    for k in range(75):
+        pts = [_to_kinect(rot @ np.array(WORLD[n]) if k >= 45 else (0, -2.5, 0.8)) for n in KINECT_V1]
+        lines.append(",".join([f"{k / 30:.4f}"] + [f"{v:.4f}" for p in pts for v in p]))
+    (tmp_path / "late.csv").write_text("\n".join(lines))
+    c = load_kinect_csv(tmp_path / "late.csv")
+    assert abs(c.extra["tilt_deg"]) == pytest.approx(10.0, abs=0.1)
+    j = c.joints[-1].astype(float)
+    feet = 0.5 * (j[J["l_foot"]] + j[J["r_foot"]])
+    assert j[J["neck"], 1] - feet[1] == pytest.approx(0.0, abs=0.005)      # upright again
+    assert np.isnan(c.joints[:40]).all()

@@ -60,14 +60,19 @@ def _select(src: np.ndarray, mapping: dict[str, int]) -> np.ndarray:
     return out
 
 
-def level_pitch(j: np.ndarray, fps: float, seconds: float = 1.0, max_deg: float = 20.0) -> tuple[np.ndarray, float]:
+def level_pitch(j: np.ndarray, fps: float, seconds: float = 1.0, max_deg: float = 20.0,
+                first_seen: bool = False) -> tuple[np.ndarray, float]:
     """Undo a sensor's pitch: rotate about world x so that the mean neck − mid-ankle direction of
-    the first ``seconds`` (the performer stands still at the start) is vertical.
+    the first ``seconds`` (the performer stands still at the start) is vertical; with
+    ``first_seen``, the first ``seconds`` from the first frame that shows it (a recording that
+    starts before the performer is tracked).
 
     Returns the rotated joints and the applied angle (degrees; 0 if unmeasurable or > max_deg)."""
     n = max(1, int(round(seconds * fps)))
-    v = j[:n, JOINT_INDEX["neck"]] - 0.5 * (j[:n, JOINT_INDEX["l_foot"]] + j[:n, JOINT_INDEX["r_foot"]])
-    v = v[np.isfinite(v).all(axis=1)]
+    v = j[:, JOINT_INDEX["neck"]] - 0.5 * (j[:, JOINT_INDEX["l_foot"]] + j[:, JOINT_INDEX["r_foot"]])
+    seen = np.isfinite(v).all(axis=1)
+    k0 = int(np.argmax(seen)) if first_seen else 0
+    v = v[k0:k0 + n][seen[k0:k0 + n]]
     if not len(v):
         return j, 0.0
     m = v.mean(axis=0)

@@ -22,7 +22,8 @@ Empty cells and all-zero joints (Kinect's "not tracked") are missing.
 Joints map as for MSR/UTKinect (:data:`streamer.io.importers._KINECT_MAP`: wrists → ``*_hand``,
 ankles → ``*_foot``; Kinect's Left/Right are the performer's own); Kinect's y-up camera frame
 (x to the sensor's left, y up, z out of the sensor) becomes our z-up world (−x, z, y), the
-sensor's pitch is undone and the floor put under the ankles like the other Kinect importers.
+sensor's pitch is undone (measured on the first second that shows the performer) and the floor
+put under the ankles like the other Kinect importers.
 Rows are resampled onto a uniform ``fps`` grid (default: the median rate, rounded) across gaps
 up to ``max_gap_s`` (longer gaps → NaN).
 """
@@ -197,7 +198,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     j = _select(res.reshape(-1, len(KINECT_V1), 3) @ _KINECT_TO_WORLD.T, _KINECT_MAP)
     tilt = 0.0
     if level:
-        j, tilt = level_pitch(j, fps)
+        j, tilt = level_pitch(j, fps, first_seen=True)
     clip = Clip(joints=_finish(j, "kinect").astype(np.float32), fps=float(fps), subject=subject, path=path,
                 extra={"dataset": "kinect-csv", "tilt_deg": tilt, "scale": unit})
     names = [body[k][lab_col].strip() if lab_col is not None and lab_col < len(body[k]) else "" for k in near]

@@ -137,3 +137,19 @@ def test_a_folder_of_raw_data_set_files_names_import_clips(tmp_path, capsys):
     from streamer.io.clipstream import clip_files
     with pytest.raises(ConfigError, match="import-clips <format> "):
         clip_files(["real_world_coordinates"], tmp_path)
+
+
+def test_odd_even_over_subjects_without_numbers_is_one_line(clips, tmp_path, capsys):
+    """--subjects odd over clips with no subject (a CSV set imported without --pattern) or only
+    letters (HDM05's bd, bk): one line saying why nothing matched and how to give subjects;
+    before: 'no usable clips among 2 files, 2 not in the split'."""
+    for subject, shown in (("", "clips lack subject; import them with --subject, or --pattern"), ("bd", "bd")):
+        d = tmp_path / (subject or "none")
+        d.mkdir()
+        for a in ("kick", "squat"):
+            save_clip(d / f"{a}.npz", Clip(joints=np.load(clips / f"{a}_s01.npz")["joints"], fps=30.0, label=a,
+                                           subject=subject))
+        rc, _, err = _run(["train", "--clips", str(d), "--out", str(tmp_path / "m.npz"), "--subjects", "odd", *FAST],
+                          capsys)
+        assert rc == 2 and "subject 'odd' matches no clip (odd / even go by a number in the subject)" in err, err
+        assert shown in err and err.count("\n") == 1, err

@@ -42,6 +42,8 @@ from streamer.io.clips import Clip, clip_problem, load_clip
 log = logging.getLogger(__name__)
 
 PARTS = ("train", "test")
+NO_SUBJECT = ("(none: clips lack subject; import them with --subject, or --pattern '(?P<subject>…)' reading it "
+              "from their paths)")
 
 
 def _number(subject: str) -> int | None:
@@ -150,9 +152,11 @@ def _check_names(split: Split, clips: list[Clip]) -> None:
     """A subject or class that the split names but no clip has is a typo or the wrong data set."""
     present = sorted({c.subject for c in clips})
     for t in (split.subjects or ()) + split.exclude_subjects:
-        if t.lower() not in ("odd", "even") and not any(subject_matches(t, s) for s in present):
-            raise ConfigError(f"{split.source}: subject {t!r} matches no clip",
-                              f"subjects in these clips: {', '.join(present) or '(none: clips lack subject)'}")
+        if not any(subject_matches(t, s) for s in present) and (t.lower() not in ("odd", "even")
+                                                                or not any(_number(s) is not None for s in present)):
+            raise ConfigError(f"{split.source}: subject {t!r} matches no clip" + (
+                              " (odd / even go by a number in the subject)" if t.lower() in ("odd", "even") else ""),
+                              f"subjects in these clips: {', '.join(present) or NO_SUBJECT}")
     if split.classes is not None:
         labels = {c.label for c in clips if not c.is_continuous} | {x for c in clips if c.is_continuous
                                                                    for x in c.segment_labels}

@@ -404,3 +404,19 @@ def test_sensor_pitch_is_levelled_when_the_performer_is_tracked_late(tmp_path):
     feet = 0.5 * (j[J["l_foot"]] + j[J["r_foot"]])
     assert j[J["neck"], 1] - feet[1] == pytest.approx(0.0, abs=0.005)      # upright again
     assert np.isnan(c.joints[:40]).all()
+
+
+def test_cli_notes_when_every_clip_is_labelled_with_its_own_file_name(tmp_path, capsys):
+    """drink_1.csv, drink_2.csv, wave_1.csv imported without --pattern or --label are three
+    classes (the file stems), which `streamer train` would learn as such: one note says so and
+    how to read the action instead; with --pattern, no note."""
+    src = tmp_path / "set"
+    src.mkdir()
+    for take in ("drink_1", "drink_2", "wave_1"):
+        _write_csv(src / f"{take}.csv", np.arange(10) * 33.333)
+    assert main(["import-clips", "kinect-csv", str(src), str(tmp_path / "a")]) == 0
+    assert "note: each clip is labelled with its file name (3 clips, 3 labels): --pattern" in capsys.readouterr().out
+    assert main(["import-clips", "kinect-csv", str(src), str(tmp_path / "b"), "--pattern",
+                 r"(?P<label>[^/_]+)_\d+\.csv$"]) == 0
+    assert "labelled with its file name" not in capsys.readouterr().out
+    assert load_clip(tmp_path / "b" / "drink_2.npz").label == "drink"

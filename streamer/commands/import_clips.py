@@ -157,7 +157,8 @@ def run(args) -> int:
     out = Path(args.outdir)
     out.mkdir(parents=True, exist_ok=True)
     before = {q.name for q in out.glob("*.npz")}
-    whole, failed, written = 0, [], set()
+    whole, failed, written, stems = 0, [], set(), []
+    by_stem = args.format in ("bvh", "kinect-csv") and not args.label and (rx is None or "label" not in rx.groupindex)
     with Progress(f"importing {args.format}", len(files), "files") as bar:
         for f, stem in zip(files, names):
             clip = _load(args, f, rx, scale)
@@ -172,6 +173,7 @@ def run(args) -> int:
                 save_clip(out / (stem + ".npz"), clip)
                 written.add(stem + ".npz")
                 whole += args.units
+                stems += [clip.label] if by_stem and not clip.is_continuous else []
             bar.update()
     n = len(written)
     print(f"wrote {n} clips to {out}" + (f"; {len(failed)} failed:" if failed else ""))
@@ -179,6 +181,10 @@ def run(args) -> int:
         print(f"  {whole} single-action clips written whole (--units cuts continuous recordings only)")
     for line in failed:
         print(f"  {line}")
+    if len(stems) >= 3 and len(set(stems)) == len(stems):
+        print(f"  note: each clip is labelled with its file name ({len(stems)} clips, {len(stems)} labels): "
+              "--pattern '…(?P<label>…)…' reads the action from the paths (e.g. drink_2.csv → drink), --label "
+              "gives one to all")
     other = sorted(before - written)
     if other:
         print(f"  note: {out} also holds {len(other)} clips this import did not write ({', '.join(other[:3])}"

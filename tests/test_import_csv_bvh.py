@@ -159,7 +159,12 @@ def test_bad_csv_files_raise_one_clear_error(tmp_path):
     with pytest.raises(SchemaError, match=r"no X/Y/Z columns for .*AnkleLeft"):
         load_kinect_csv(tmp_path / "cols.csv")
     p = _write_csv(tmp_path / "t.csv", [0, 33, 33, 66])
-    with pytest.raises(SchemaError, match="time column must increase"):
+    with pytest.raises(SchemaError, match=r"column 'time_ms' must increase from row to row; data row 3 \(33.000,"
+                                          r".*\) repeats the time of the row before") as e:
+        load_kinect_csv(p)
+    assert "drop repeated frames" in e.value.remedy
+    p = _write_csv(tmp_path / "t.csv", [0, 33, 20, 66])
+    with pytest.raises(SchemaError, match=r"data row 3 \(20.000,.*\) goes back in time"):
         load_kinect_csv(p)
     p = _write_csv(tmp_path / "n.csv", [0, 33, 66])
     lines = p.read_text().splitlines()
@@ -292,7 +297,7 @@ def test_two_performers_of_as_many_rows_keep_the_first_in_the_file(tmp_path, cap
 def test_one_row_per_frame_and_performer_keeps_one_performer(tmp_path, caplog):
     """A wide file with a skeleton id column and a row per tracked skeleton per frame (two
     people in view) imports the performer of the most rows; before, the repeated times were one
-    'time column must increase' line that named neither the cause nor a fix."""
+    'the time column must increase' line that named neither the cause nor a fix."""
     lab = ["", "wave", "wave", "wave", "", "", "clap", "clap"]
     one = _write_csv(tmp_path / "one.csv", np.arange(8) * 1000 / 30, label=lab)
     rows = one.read_text().splitlines()

@@ -134,6 +134,19 @@ def _scale(xyz: np.ndarray, scale: float | str, path: str) -> float:
                       "pass --scale (metres per file unit: 1 for metres, 0.01 centimetres, 0.001 millimetres)")
 
 
+def _increasing(t: np.ndarray, column: str, body: list[list[str]], path: str) -> None:
+    """SchemaError naming the first row whose time is missing, repeated or earlier than the one before."""
+    bad = np.flatnonzero(~np.isfinite(t) | (np.diff(t, prepend=-np.inf) <= 0))
+    if len(bad):
+        k = int(bad[0])
+        what = ("has no time" if not np.isfinite(t[k]) else "repeats the time of the row before"
+                if t[k] == t[k - 1] else "goes back in time")
+        raise SchemaError(f"Kinect CSV {path}: column {column!r} must increase from row to row; data row {k + 1} "
+                          f"({','.join(body[k][:2])}…) {what}",
+                          "sort the rows by time and drop repeated frames; rows of several performers need a body / "
+                          "skeleton id column")
+
+
 def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "", subject: str = "",
                     max_gap_s: float = 0.3, level: bool = True, scale: float | str = "auto") -> Clip:
     """One Kinect skeleton CSV (module docstring). ``label``: the clip's action when the file
@@ -179,9 +192,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
                               "sensor's frame rate)")
         frame = np.arange(len(body)) if f_col is None else np.array([num(r, f_col) for r in body])
         t_src = (frame - frame[0]) / float(fps)           # a frame number skipped is a frame the sensor dropped
-        if not np.all(np.isfinite(t_src)) or np.any(np.diff(t_src) <= 0):
-            raise SchemaError(f"Kinect CSV {path}: the frame column {rows[0][f_col]!r} must increase from row to row",
-                              "sort the rows by frame; rows of several performers need a body / skeleton id column")
+        _increasing(t_src, "frame" if f_col is None else rows[0][f_col], body, path)
     else:
         clock = [_clock(r[t_col]) if t_col < len(r) else None for r in body]
         if all(c is not None for c in clock):              # 12:03:04.125 or 2014-03-01 12:03:04.125
@@ -189,9 +200,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
             t_src += 86400.0 * np.cumsum(np.diff(t_src, prepend=t_src[0]) < -43200.0)   # a time of day past midnight
         else:
             t_src = _seconds(np.array([num(r, t_col) for r in body]), t_unit, path)
-        if not np.all(np.isfinite(t_src)) or np.any(np.diff(t_src) <= 0):
-            raise SchemaError(f"Kinect CSV {path}: the time column must increase from row to row",
-                              "sort the rows by time; rows of several performers need a body / skeleton id column")
+        _increasing(t_src, rows[0][t_col], body, path)
     if fps is None:
         fps = float(max(1, round(1.0 / np.median(np.diff(t_src))))) if len(t_src) > 1 else 30.0
     res, near = uniform_grid(t_src, xyz.reshape(len(body), -1), fps, max_gap_s)

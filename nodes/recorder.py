@@ -16,7 +16,8 @@ file named by a path param of a node in the pipeline (calibration, models) as
 ``calibration = "device"``, the one the DepthAI camera node read from its device). The file is
 created when the first record arrives (a pipeline whose cameras never deliver leaves none
 behind). Every message is flushed to the OS at once, so a crash of any process loses nothing
-already recorded. An existing file is never overwritten: a restarted recorder writes
+already recorded; a full disk stops the recording with one error line, keeping what was written
+(records after it count ``error_not_recorded``). An existing file is never overwritten: a restarted recorder writes
 ``take1-1.mcap``, ``take1-2.mcap``, ...
 """
 from __future__ import annotations
@@ -59,19 +60,20 @@ class Recorder(Node):
 
     def open(self) -> None:
         self.log.setLevel(min(self.log.getEffectiveLevel(), logging.INFO))   # where it writes is always shown
+        self.writer, self.failed, self.n_written = None, False, 0
         want = Path(self.p["path"])
         self.want = want if want.is_absolute() else self.ctx.config_dir / want
         self.want.parent.mkdir(parents=True, exist_ok=True)
         if not os.access(self.want.parent, os.W_OK):
             raise ConfigError(f"recorder: cannot write to {str(self.want.parent)!r}", "fix its permissions or the path")
-        self.writer, text = None, self.ctx.pipeline_text
+        text = self.ctx.pipeline_text
         self.files = pipeline_attachments(referenced_files(text, self.ctx.config_dir), self.ctx.config_dir,
                                           log=self.log) if text else []     # read now: the first record is waiting
         self.devices = [device_calibration_path(self.ctx.run_dir, c)
                         for c in dict.fromkeys(device_calibration_cameras(text).values())]
 
     def _start(self) -> None:
-        self.path, self.n_written = free_path(self.want), 0
+        self.path = free_path(self.want)
         self.writer = RecordingWriter(self.path, flush_every=1)
         self.writer.metadata({"node": self.id, "host": socket.gethostname(), "pid": os.getpid(),
                               "started_ns": time.time_ns(), "topics": ",".join(self.p["topics"])})
@@ -84,20 +86,35 @@ class Recorder(Node):
         self.log.info("recording %d topics to %s", len(self.p["topics"]), self.path)
 
     def on_input(self, name, record):
-        if self.writer is None:
-            self._start()
-        self.writer.write(name, record)
-        self.n_written += 1
-        self.count("recorded")
+        if not self.failed:
+            try:
+                if self.writer is None:
+                    self._start()
+                self.writer.write(name, record)
+                self.n_written += 1
+                self.count("recorded")
+                return ()
+            except OSError as e:   # a full disk, a file size limit: the part written is kept
+                self.failed = True
+                self.log.error("cannot write %s after %d messages: %s — free space on its disk (or raise the file "
+                               "size limit), then restart the pipeline (a new file is written beside it); the "
+                               "messages before are kept, what arrives now is not recorded (error_not_recorded)",
+                               getattr(self, "path", self.want), self.n_written, e.strerror or e)
+                if self.writer is not None:
+                    self.writer.abandon()
+        self.count("error_not_recorded")
         return ()
 
     def close(self) -> None:
         w = getattr(self, "writer", None)
-        if w is None and hasattr(self, "want"):
+        if w is None and hasattr(self, "want") and not self.failed:
             self.log.info("nothing arrived; no recording written (%s)", self.want)
-        if w is not None:
+        if w is not None and not w.closed:
             try:
                 w.close()
-                self.log.info("wrote %s (%d messages)", self.path, self.n_written)
             except OSError as e:
-                self.log.warning("closing %s: %s", self.path, e)
+                w.abandon()
+                self.log.warning("closing %s: %s (it is read like a file cut by a crash)", self.path, e.strerror or e)
+        if w is not None:
+            self.log.info("wrote %s (%d messages%s)", self.path, self.n_written,
+                          f"; {self.stats['error_not_recorded']} later records not recorded" if self.failed else "")

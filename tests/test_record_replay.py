@@ -320,3 +320,45 @@ def test_recording_calibration_intact_truncated_and_bad(tmp_path):
         w.write("pose/joints", joints(0))
     with pytest.raises(ConfigError, match=r"no calibration\.toml"):
         recording_calibration(tmp_path / "bare.mcap")
+
+
+FULL_DISK = """
+import logging, resource, sys
+import numpy as np
+from nodes.recorder import Recorder
+from streamer.messages import Joints3D
+from streamer.runtime.node import NodeContext, run_inline
+logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(message)s")
+resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))     # the disk is full at 40 kB
+ctx = NodeContext(node_id="rec", config_dir=sys.argv[1], run_dir=sys.argv[1], pipeline_text="")
+rec = Recorder("rec", {"path": "take.mcap", "topics": ["pose/joints"]}, ctx)
+recs = [Joints3D(stamp_ns=10**9 + i, frame_index=i, joints=np.full((16, 3), i, np.float32), valid=np.ones(16, bool),
+                 flags=np.zeros(16, np.uint8), reproj_px=np.zeros(16, np.float32)) for i in range(300)]
+run_inline(rec, [("pose/joints", r) for r in recs])
+print(ctx.stats["recorded"], ctx.stats["error_not_recorded"])
+"""
+
+
+def test_a_recorder_refused_at_open_closes_quietly(tmp_path, monkeypatch):
+    import nodes.recorder
+    from streamer.errors import ConfigError
+    from streamer.runtime.node import NodeContext
+    rec = nodes.recorder.Recorder("rec", {"path": "take.mcap", "topics": ["pose/joints"]},
+                                  NodeContext(node_id="rec", config_dir=tmp_path, run_dir=tmp_path, pipeline_text=""))
+    monkeypatch.setattr(nodes.recorder.os, "access", lambda *a: False)     # a folder it may not write
+    with pytest.raises(ConfigError, match="cannot write"):
+        rec.open()
+    rec.close()                                   # the runner calls it after the failed open
+
+
+def test_recorder_on_a_full_disk_keeps_the_part_written_and_says_so_once(tmp_path):
+    r = subprocess.run([PY, "-c", FULL_DISK, str(tmp_path)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr[-2000:]
+    recorded, lost = map(int, r.stdout.split())
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("ERROR")]
+    assert "Traceback" not in r.stderr and len(errors) == 1, r.stderr[-2000:]
+    assert "File too large" in errors[0] and "free space" in errors[0]
+    assert 0 < recorded < 300 and recorded + lost == 300
+    msgs, reader = read_all(tmp_path / "take.mcap")
+    assert reader.truncated and [m.record.frame_index for m in msgs] == list(range(len(msgs)))
+    assert recorded - 1 <= len(msgs) <= recorded      # the message cut by the full disk may be lost

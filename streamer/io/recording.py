@@ -13,6 +13,7 @@ to the last complete message and reports the truncation (``reader.truncated``).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import struct
@@ -97,6 +98,13 @@ class RecordingWriter:
             self.closed = True
             self._w.finish()
             self._f.close()
+
+    def abandon(self) -> None:
+        """Close after a failed write (a full disk) without the summary: the file is then read
+        like one cut by a crash, up to its last complete message. Never raises."""
+        self.closed = True
+        with contextlib.suppress(OSError):
+            self._f.close()          # a last try at what is buffered; the file is closed either way
 
     def __enter__(self) -> RecordingWriter:
         return self

@@ -15,6 +15,7 @@ import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import numpy as np
 import pytest
@@ -370,6 +371,28 @@ def test_view_node_in_process_publishes_to_its_page(tmp_path):
     finally:
         node.close()
     assert node.stats["pages_opened"] == 1
+
+
+def test_a_restarted_view_with_port_0_serves_on_the_port_its_open_pages_reconnect_to(tmp_path):
+    first = View("view", {"port": 0}, NodeContext.for_tests("view", tmp_path))
+    first.open()
+    url = (tmp_path / "view.url").read_text().strip()
+    first.server.stop()                       # killed: its view.url is left behind, the port is free again
+    again = View("view", {"port": 0}, NodeContext.for_tests("view", tmp_path))
+    again.open()
+    try:
+        assert (tmp_path / "view.url").read_text().strip() == url
+        with connect(url.replace("http", "ws") + "ws", open_timeout=10) as ws:
+            _until(ws, "hello")
+    finally:
+        again.close()
+    with socket.create_server(("127.0.0.1", urlsplit(url).port)):    # taken meanwhile: any free port
+        (tmp_path / "view.url").write_text(url + "\n")
+        other = View("view", {"port": 0}, NodeContext.for_tests("view", tmp_path))
+        other.open()
+        port = other.server.sock.getsockname()[1]
+        other.close()
+        assert port != urlsplit(url).port
 
 
 # ---- over real processes ----------------------------------------------------------------------

@@ -12,6 +12,7 @@
 """
 from __future__ import annotations
 
+import contextlib
 import hmac
 import http
 import socket
@@ -65,6 +66,17 @@ def bind(host: str, port: int) -> socket.socket:
         raise ConfigError(f"view: cannot listen on {host}:{port} ({e.strerror or e})",
                           "another program (an earlier run?) holds the port: stop it, or set the view's "
                           "param 'port' (0 = any free port)") from None
+
+
+def rebind(host: str, port: int, url_file: Path) -> socket.socket:
+    """:func:`bind`; with ``port`` 0, first the port of the address a previous process of this
+    node left in ``url_file`` (it was killed: its open pages reconnect there), any free port if
+    that one is taken."""
+    if port == 0 and url_file.is_file():
+        with contextlib.suppress(ConfigError, OSError, ValueError):
+            if last := urlsplit(url_file.read_text().strip()).port:
+                return bind(host, last)
+    return bind(host, port)
 
 
 def load_token(path: str | Path) -> str:

@@ -4,6 +4,7 @@ the camera node."""
 from __future__ import annotations
 
 import itertools
+import logging
 
 import cv2
 import numpy as np
@@ -188,6 +189,23 @@ def test_recording_source_reads_per_camera_streams(tmp_path):
         np.testing.assert_array_equal(f.image, img)
     with pytest.raises(CaptureError, match="not found"):
         RecordingSource(tmp_path / "nope.mcap").open()
+
+
+def test_a_cut_recording_source_reports_the_cut_once_in_words(tmp_path, caplog):
+    p = tmp_path / "s.mcap"
+    imgs = _write_session(p)
+    data = p.read_bytes()
+    (tmp_path / "cut.mcap").write_bytes(data[:len(data) // 2])        # the recorder was killed
+    src = RecordingSource(tmp_path / "cut.mcap")
+    with caplog.at_level(logging.INFO):
+        src.open()
+        got = []
+        while (fr := src.read()) is not None:
+            got += fr
+    src.close()
+    assert 0 < len(got) < len(imgs)
+    lines = [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING]
+    assert len(lines) == 1 and "truncated" in lines[0] and "was killed" in lines[0], lines
 
 
 def test_video_and_image_sources(tmp_path):

@@ -61,7 +61,7 @@ class RecordingSource:
         ``topics`` and without per-camera streams, the multi-camera FrameSet topics are used."""
         names: list[str] = []
         multi: dict[str, list[str]] = {}
-        for k, m in enumerate(RecordingReader(self.path)):
+        for k, m in enumerate(RecordingReader(self.path, warn=False)):   # open() reads it again
             if k >= max_messages:
                 break
             fs = m.record

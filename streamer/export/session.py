@@ -146,11 +146,8 @@ class RecordCollector:
 def _from_mcap(path: str, joints_topic: str | None) -> _Raw:
     from streamer.io.recording import RecordingReader
     col = RecordCollector(path, joints_topic)
-    reader = RecordingReader(path)
-    for m in reader:
+    for m in RecordingReader(path):         # a cut file: one warning, the messages before the cut exported
         col.add(m.topic, m.record)
-    if reader.truncated:
-        log.warning("%s is truncated: exporting the %d messages before the damage", path, reader.count)
     return col.finish()
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from mcap.exceptions import McapError
+from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
@@ -128,11 +128,13 @@ class RecordingReader:
     After iteration, ``truncated`` is True if the file ended mid-record (a crash) and
     ``errors`` counts messages that did not decode (unknown type/version). Attachments and
     metadata seen so far are in ``attachments`` (name → bytes) and ``meta`` (dict). With
-    ``topics``, messages on other topics are skipped without decoding them.
+    ``topics``, messages on other topics are skipped without decoding them. A truncation is
+    logged as one warning unless ``warn`` is False (a first look at a file read again later).
     """
 
-    def __init__(self, path: str | Path, topics: set[str] | None = None):
+    def __init__(self, path: str | Path, topics: set[str] | None = None, warn: bool = True):
         self.path = Path(path)
+        self.warn = warn
         self.only = set(topics) if topics is not None else None
         if not self.path.is_file():
             raise CaptureError(f"recording {str(self.path)!r} not found", "check the path")
@@ -160,9 +162,12 @@ class RecordingReader:
                     break
                 except (McapError, EOFError, ValueError, IndexError, KeyError, OSError, struct.error) as e:
                     self.truncated = True
-                    self.truncation_detail = f"{type(e).__name__}: {e}"
-                    log.warning("recording %s is truncated after %d messages (%s)", self.path, self.count,
-                                self.truncation_detail)
+                    self.truncation_detail = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+                    cut = isinstance(e, (EOFError, EndOfFile, struct.error))   # the file ends mid-record
+                    if self.warn:
+                        log.warning("recording %s is truncated after %d messages: %s; the messages before the cut "
+                                    "are read", self.path, self.count, "it ends without its summary (the recorder "
+                                    "was killed, its disk was full, or it is still writing)" if cut else f"a damaged record ({e!r})")
                     break
                 if isinstance(r, Schema):
                     schemas[r.id] = r

@@ -364,3 +364,25 @@ def test_a_run_dir_that_cannot_lock_runs_without_locks(tmp_path, monkeypatch, ca
         rc = Launcher(plan, command=lambda n: [sys.executable, "-c", "pass"], out=Lines(), err=Lines(),
                       ready_timeout=0.1).run(handle_signals=False)
     assert rc == 0 and "cannot lock files (No locks available)" in caplog.text
+
+
+def test_ctrl_c_while_a_child_is_still_importing_stops_it_quietly(tmp_path):
+    cfg = tmp_path / "p.toml"
+    cfg.write_text(CHAIN.format(count=1, rate=0.0, tick_restart="never", tick_max=0))
+    plan = validate(load_pipeline(cfg), tmp_path / "run", kinds=KINDS)
+    slow_import = ("import runpy, time; time.sleep(1.5); "        # an import as slow as numba's on a busy machine
+                   "runpy.run_module('nodes', run_name='__main__', alter_sys=True)")
+
+    def cmd(n):
+        return [sys.executable, "-c", slow_import, str(cfg), n.id, "--run-dir", str(plan.run_dir)]
+
+    out = Lines()
+    launcher = Launcher(plan, [plan.node("rec")], command=cmd, runs_runner=True, out=out, err=out,
+                        ready_timeout=10, grace_s=8)
+    threading.Timer(0.5, launcher.request_stop, ("SIGINT",)).start()     # Ctrl-C during the import
+    t0 = time.monotonic()
+    assert launcher.run(handle_signals=False) == 0
+    text = "".join(out.buf)
+    assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+    assert launcher.children[0].exit_code == 130                 # the runner stopped it, on that SIGINT
+    assert time.monotonic() - t0 < 6, text                       # not after the grace period's SIGTERM

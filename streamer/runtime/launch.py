@@ -10,7 +10,8 @@
   when a node failed for good, or by itself once every node exited 0.
 
 Children run in their own process group (a terminal's Ctrl-C reaches only the launcher, which
-forwards it in order) and get SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``).
+forwards it in order), get SIGTERM if the launcher dies (``PR_SET_PDEATHSIG``) and start with
+SIGINT blocked until their runner handles it (a stop during their imports is not a traceback).
 """
 from __future__ import annotations
 
@@ -49,6 +50,13 @@ def _pdeathsig() -> None:  # runs in the child between fork and exec
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
+def _runner_child() -> None:
+    _pdeathsig()
+    # a stop while the child still imports (seconds, with numba) waits, pending, for the runner's
+    # handler (NodeRunner.run unblocks it) instead of a KeyboardInterrupt traceback mid-import
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+
 @dataclass
 class Child:
     node: PlannedNode
@@ -64,15 +72,17 @@ class Child:
 class Launcher:
     """Run ``nodes`` (default all) of ``plan``; :meth:`run` returns the exit code: 0 ok, 1 a node
     failed, 2 every failed node exited 2 (a configuration / user error, its line printed), 130 /
-    143 stopped by SIGINT / SIGTERM."""
+    143 stopped by SIGINT / SIGTERM. ``runs_runner``: ``command`` starts a node runner (it is
+    started with SIGINT blocked; the default command does)."""
 
     def __init__(self, plan: Plan, nodes: list[PlannedNode] | None = None, *,
-                 command: Callable[[PlannedNode], list[str]] | None = None,
+                 command: Callable[[PlannedNode], list[str]] | None = None, runs_runner: bool | None = None,
                  out: IO[str] | None = None, err: IO[str] | None = None,
                  ready_timeout: float = 120.0, grace_s: float = 5.0, term_s: float = 2.0):
         self.plan = plan
         self.children = [Child(n) for n in (plan.nodes if nodes is None else nodes)]
         self.command = command or self._runner_command
+        self._preexec = _runner_child if (command is None if runs_runner is None else runs_runner) else _pdeathsig
         self.out, self.err = out or sys.stdout, err or sys.stderr
         self.ready_timeout, self.grace_s, self.term_s = ready_timeout, grace_s, term_s
         self._lock = threading.Lock()
@@ -103,7 +113,7 @@ class Launcher:
     def _spawn(self, c: Child) -> None:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         c.proc = subprocess.Popen(self.command(c.node), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, env=env, process_group=0, preexec_fn=_pdeathsig)
+                                  stderr=subprocess.PIPE, env=env, process_group=0, preexec_fn=self._preexec)
         c.state, c.started_at, c.exit_code = "running", time.monotonic(), None
         c.threads = [threading.Thread(target=self._pump, args=(c, s, k), daemon=True)
                      for s, k in ((c.proc.stdout, self.out), (c.proc.stderr, self.err))]

@@ -124,6 +124,7 @@ class NodeRunner:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 handlers[sig] = signal.signal(sig, self._on_signal)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})   # the launcher starts us with it blocked
         ctx = zmq.Context()
         auth = None
         code = EXIT_CRASH

@@ -13,7 +13,8 @@ of the node it replaces and consumers keep their inputs::
     speed = 1.0              # 1 = real time by log_time, N = N×, 0 = as fast as possible
 
 As fast as possible loses nothing for ``all`` consumers (the runner applies backpressure). A
-truncated recording replays every complete message before the cut and reports the cut once.
+truncated recording replays every complete message before the cut and reports the cut once
+(once for the whole run when it loops).
 """
 from __future__ import annotations
 
@@ -57,7 +58,7 @@ class Replayer(Node):
         shift, loop = LoopShift(), 0
         while True:
             self._pacer.reset()
-            reader = RecordingReader(self.p["path"])  # logs one warning line if truncated
+            reader = RecordingReader(self.p["path"], warn=loop == 0)  # one warning line if truncated, not per loop
             n = 0
             for m in reader:
                 out = self._route.get(m.topic)

@@ -280,6 +280,22 @@ def test_replayer_loops(tmp_path):
     assert node.stats["loops"] == 2
 
 
+def test_a_looping_replay_of_a_cut_recording_reports_the_cut_once(tmp_path, caplog):
+    import itertools
+
+    from nodes.replayer import Replayer
+    src = tmp_path / "full.mcap"
+    ends = make_recording(src, n=4)
+    cut(src, tmp_path / "in.mcap", ends[-1] - 3)           # the recorder was killed mid-message
+    node = Replayer("pose", {"path": "in.mcap", "speed": 0.0, "loop": True, "topics": ["pose/joints"]},
+                    _ctx(tmp_path))
+    node.open()
+    with caplog.at_level(logging.INFO):
+        recs = list(itertools.islice(node.produce(), 12))   # three loops of the 4 joints
+    assert [r.frame_index for _, r in recs] == list(range(12)) and node.stats["truncated"] == 2
+    assert len([r for r in caplog.records if "truncated" in r.getMessage()]) == 1
+
+
 @pytest.mark.parametrize("name", ["record.toml", "replay.toml"])
 def test_example_configs_are_valid(tmp_path, name):
     text = (EXAMPLES / name).read_text()

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from streamer.capture.oak_calibration import device_calibration_cameras, device_calibration_path
 from streamer.errors import ConfigError
-from streamer.io.attachments import free_path, pipeline_attachments
+from streamer.io.attachments import create_new, pipeline_attachments
 from streamer.io.recording import RecordingWriter
 from streamer.runtime.node import Input, Node, Param
 from streamer.runtime.plan import referenced_files
@@ -73,8 +73,8 @@ class Recorder(Node):
                         for c in dict.fromkeys(device_calibration_cameras(text).values())]
 
     def _start(self) -> None:
-        self.path = free_path(self.want)
-        self.writer = RecordingWriter(self.path, flush_every=1)
+        self.writer = create_new(self.want, lambda p: RecordingWriter(p, flush_every=1, exclusive=True))
+        self.path = self.writer.path
         self.writer.metadata({"node": self.id, "host": socket.gethostname(), "pid": os.getpid(),
                               "started_ns": time.time_ns(), "topics": ",".join(self.p["topics"])})
         if self.ctx.pipeline_text:

@@ -262,6 +262,27 @@ def test_recorder_attaches_calibration_and_config(tmp_path):
     assert reader.meta["streamer"]["topics"] == "pose/joints"
 
 
+def test_two_recorders_starting_at_once_never_share_a_file(tmp_path, monkeypatch):
+    from nodes.recorder import Recorder
+    from streamer.runtime.node import NodeContext, run_inline
+
+    def recorder() -> Recorder:
+        return Recorder("rec", {"path": "take.mcap", "topics": ["pose/joints"]},
+                        NodeContext(node_id="rec", config_dir=tmp_path, run_dir=tmp_path, pipeline_text=""))
+    run_inline(recorder(), [("pose/joints", joints(i)) for i in range(3)])
+    first = (tmp_path / "take.mcap").read_bytes()
+    # the other session's recorder looked for a free name just before the first one created it
+    other = recorder()
+    other.open()
+    with monkeypatch.context() as m:
+        m.setattr(Path, "exists", lambda self: False)
+        for i in range(5):
+            other.on_input("pose/joints", joints(i))
+    other.close()
+    assert (tmp_path / "take.mcap").read_bytes() == first
+    assert len(read_all(tmp_path / "take-1.mcap")[0]) == 5
+
+
 def test_replayer_loops(tmp_path):
     import itertools
 

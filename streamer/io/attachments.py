@@ -11,23 +11,28 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TypeVar
 
 from streamer.io.replay import recording_attachment
 
 MAX_ATTACHMENT = 16 << 20
+T = TypeVar("T")
 TOML = "application/toml"
 
 
-def free_path(path: Path) -> Path:
-    """``path`` if it does not exist yet, else the first free ``<stem>-<k><suffix>``."""
-    k = 0
-    cand = path
-    while cand.exists():
-        k += 1
-        cand = path.with_name(f"{path.stem}-{k}{path.suffix}")
-    return cand
+def create_new(path: Path, create: Callable[[Path], T]) -> T:
+    """``create(path)``, or ``create`` of the first ``<stem>-<k><suffix>`` it does not raise
+    FileExistsError on: ``create`` makes the file exclusively (``open(p, "xb")``), so two
+    writers starting at the same moment never share one, and no file is written over."""
+    k, cand = 0, path
+    while True:
+        try:
+            return create(cand)
+        except FileExistsError:
+            k += 1
+            cand = path.with_name(f"{path.stem}-{k}{path.suffix}")
 
 
 def pipeline_attachments(referenced: Iterable[tuple[str, Path]], config_dir: Path,

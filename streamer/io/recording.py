@@ -42,13 +42,13 @@ class RecordingWriter:
 
     Parameters
     ----------
-    path : output file (overwritten).
+    path : output file (overwritten; with ``exclusive``, FileExistsError if it exists).
     flush_every : flush the OS file buffer after this many messages (1 = every message).
     """
 
-    def __init__(self, path: str | Path, flush_every: int = 1, profile: str = "streamer"):
+    def __init__(self, path: str | Path, flush_every: int = 1, profile: str = "streamer", exclusive: bool = False):
         self.path = Path(path)
-        self._f: IO[bytes] = open(self.path, "wb")
+        self._f: IO[bytes] = open(self.path, "xb" if exclusive else "wb")
         self._w = Writer(self._f, use_chunking=False, use_summary_offsets=True)
         self._w.start(profile=profile, library="streamer")
         self._schemas: dict[str, int] = {}

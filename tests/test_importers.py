@@ -373,3 +373,15 @@ def test_utkinect_as_isolated_units(shared_data, tmp_path, capsys):
     msr = next((shared_data / "msr-action3d").rglob("a01_s01_e01_skeleton3D.txt"))
     assert main(["import-clips", "msr", str(msr), str(tmp_path / "m"), "--units"]) == 0
     assert "1 single-action clips written whole" in capsys.readouterr().out
+
+
+def test_a_grid_point_on_a_sample_before_a_gap_keeps_it():
+    """A sample exactly on the output grid, followed by a gap over max_gap_s, came out missing
+    (the gap after it was taken for the gap around it): 2 frames of UTKinect s01_e01."""
+    from streamer.io.importers import uniform_grid
+    t = np.array([0.0, 0.1, 0.2, 1.0, 1.1])             # a 0.8 s gap after 0.2
+    v = np.arange(5.0)[:, None] * np.array([[1.0, 10.0]])
+    res, near = uniform_grid(t, v, 10.0, max_gap_s=0.3)
+    assert res.shape == (12, 2) and list(near[:3]) == [0, 1, 2]
+    assert np.allclose(res[[0, 1, 2, 10, 11]], v)                   # every sample on the grid, kept
+    assert np.isnan(res[3:10]).all()                                  # inside the gap: missing

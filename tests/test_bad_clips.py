@@ -87,7 +87,7 @@ def test_bad_split_arguments_are_one_line(clips, tmp_path, capsys, extra, messag
 def test_only_unusable_clips_is_an_error(clips, tmp_path, capsys):
     rc, _, err = _run(["train", "--clips", str(clips / "nan.npz"), str(clips / "one.npz"), "--out",
                        str(tmp_path / "m.npz")], capsys)
-    assert rc == 2 and "error: no usable clips among 2 files (1 no joint data (all NaN); 1 1 frame" in err
+    assert rc == 2 and "error: no usable clips among 2 files (no joint data (all NaN): 1; 1 frame with joints (need >= 2): 1)" in err
 
 
 def test_split_file_parts_folds_and_unknown_class(clips, tmp_path, capsys):
@@ -103,7 +103,7 @@ def test_split_file_parts_folds_and_unknown_class(clips, tmp_path, capsys):
     assert rc == 2 and "class 'jump' matches no clip label — labels in these clips: kick, squat" in err
     f.write_text("[train]\nsubject = 1\n")
     rc, _, err = _run(["train", "--clips", str(clips), "--out", str(tmp_path / "m.npz"), "--split", str(f)], capsys)
-    assert rc == 2 and "error: split file" in err
+    assert rc == 2 and "[train] has unknown keys ['subject']" in err, err     # was "no [train] subjects"
 
 
 def test_subject_tokens():

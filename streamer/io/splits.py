@@ -119,6 +119,9 @@ def load_split(path: str | Path, part: str, fold: int | None = None) -> Split:
         tab = raw.get(p, {})
         if not isinstance(tab, dict) or not isinstance(tab.get("subjects", []), list):
             raise ConfigError(f"split file {path}: [{p}] needs subjects = [...]", "see streamer/io/splits.py")
+        if other := sorted(set(tab) - {"subjects"}):
+            raise ConfigError(f"split file {path}: [{p}] has unknown keys {other}",
+                              f"[{p}] takes subjects = [...] only (e.g. subjects = [1, 3, 5])")
         subs[p] = parse_subjects(tab.get("subjects")) if tab.get("subjects") else None
     common = {"classes": tuple(raw["classes"]) if raw.get("classes") else None,
               "exclude_clips": tuple(raw.get("exclude_clips", ())), "source": f"split file {path}"}
@@ -190,7 +193,7 @@ def select_clips(paths: list[str], split: Split | None = None) -> Selection:
         more = f" and {len(names) - 3} more" if len(names) > 3 else ""
         log.warning("skipped %d of %d clips: %s: %s%s", len(names), len(paths), why, ", ".join(names[:3]), more)
     if not sel.clips:
-        reasons = "; ".join(f"{len(v)} {k}" for k, v in sel.skipped.items())
+        reasons = "; ".join(f"{k}: {len(v)}" for k, v in sel.skipped.items())      # "1 frame with joints …: 2"
         raise SchemaError(f"no usable clips among {len(paths)} files" + (f" ({reasons})" if reasons else "")
                           + (f", {sel.not_selected} not in the split" if sel.not_selected else ""),
                           "check the clip paths and the subject split")

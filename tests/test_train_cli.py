@@ -164,3 +164,22 @@ def test_clips_of_different_rates_say_which_rate_the_model_takes(clips, tmp_path
     fps = load_model(out).fps
     assert f"frame rates differ (30, 60 fps): every clip is resampled to the first one's, {fps:g} fps" in caplog.text
     assert f"clips at {fps:g} fps" in capsys.readouterr().err
+
+
+def test_class_names_that_differ_only_in_case_are_warned_of(clips, tmp_path, caplog):
+    """`Kick` and `kick` (two exporters, one data set) trained as two classes without a word."""
+    from streamer.io.clips import load_clip
+    d = tmp_path / "c"
+    d.mkdir()
+    for k, f in enumerate(sorted((clips / "train").glob("*.npz"))):
+        c = load_clip(f)
+        c.label = "Kick " if c.label == "kick" and k % 2 else c.label
+        save_clip(d / f.name, c)
+    with caplog.at_level("WARNING"):
+        assert main(["train", "--clips", str(d), "--out", str(tmp_path / "m.npz"), "--clusters", "4,4,3,3",
+                     "--states", "3", "--iters", "2", "--restarts", "1", "--feature-set", "descriptor"]) == 0
+    assert "class names differ only in case or spaces ('Kick ', 'kick')" in caplog.text
+    caplog.clear()
+    assert main(["train", "--clips", str(clips / "train"), "--out", str(tmp_path / "m2.npz"), "--clusters", "4,4,3,3",
+                 "--states", "3", "--iters", "2", "--restarts", "1", "--feature-set", "descriptor"]) == 0
+    assert "differ only in case" not in caplog.text

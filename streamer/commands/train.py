@@ -119,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
     if args.fps is None and len(rates) > 1:
         log.warning("the clips' frame rates differ (%s fps): every clip is resampled to the first one's, %g fps "
                     "(--fps to choose the model's rate)", ", ".join(f"{r:g}" for r in rates), fps)
+    _warn_case_twins(clips)
     if frames:
         return _run_frames(args, clips, fps, states, t0)
     if args.either_hand or args.proportions:
@@ -154,6 +155,21 @@ def _decoder_args(args) -> dict:
     """The decoder settings given on the command line (the rest keep their defaults)."""
     return {**({} if args.lag is None else {"lag": args.lag}), "repeats_one_unit": bool(args.repeats_one_unit),
             "merge_gap": int(args.merge_gap)}
+
+
+def _warn_case_twins(clips) -> None:
+    """Warn when class names differ only in case or spaces (``Walk``, ``walk ``): they train as
+    separate classes, each with part of the units."""
+    names = {c.label for c in clips if not c.is_continuous} | {x for c in clips if c.is_continuous
+                                                             for x in c.segment_labels}
+    groups: dict[str, list[str]] = {}
+    for n in sorted(names):
+        groups.setdefault(n.strip().casefold(), []).append(n)
+    twins = [", ".join(map(repr, g)) for g in groups.values() if len(g) > 1]
+    if twins:
+        log.warning("class names differ only in case or spaces (%s): they train as separate classes — "
+                    "rename them in the clips' source (import-clips --label / --pattern) to one name",
+                    "; ".join(twins))
 
 
 def _run_frames(args, clips, fps: float, states: int, t0: float) -> int:

@@ -160,3 +160,16 @@ def test_pngs_for_a_utkinect_recording(shared_data, tmp_path, capsys):
     check_png(tmp_path / "x" / "joints_s01_e01.timeline.png", min_w=1000, min_h=100)
     err = capsys.readouterr().err
     assert "10 truth units" in err and "BVH: joints reproduced within" in err
+
+
+def test_names_the_font_cannot_draw_are_one_warning_line(caplog):
+    """A CJK class name printed matplotlib's UserWarning once per glyph, with a source line each."""
+    import warnings
+
+    from streamer.report.timeline import timeline_png
+    with warnings.catch_warnings(record=True) as caught, caplog.at_level("WARNING"):
+        warnings.simplefilter("always")
+        assert timeline_png(truth=[(0, 1, "走路")], labels=[(0, 1, "走路")], duration=2)[:4] == b"\x89PNG"
+    assert not [w for w in caught if "Glyph" in str(w.message)]
+    said = [r.getMessage() for r in caplog.records]
+    assert len(said) == 1 and "no glyph for 走 路" in said[0], said

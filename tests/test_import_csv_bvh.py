@@ -378,6 +378,19 @@ def test_decimal_commas_in_semicolon_and_tab_files(tmp_path):
         np.testing.assert_allclose(load_kinect_csv(p, label="p").joints, ref.joints, atol=1e-6, equal_nan=True)
 
 
+def test_decimal_commas_in_files_without_a_header(tmp_path):
+    """A headerless ``;`` / tab / space separated file with decimal commas (``0,807;-0,063;…``, a
+    comma-decimal locale's spreadsheet): its first row holds more commas than separators, so the
+    comma was taken for the separator and the file refused ('no X/Y/Z columns for AnkleLeft, …')."""
+    t = np.arange(6) * 33.333
+    ref = load_kinect_csv(_write_csv(tmp_path / "dot.csv", t), label="p")
+    rows = (tmp_path / "dot.csv").read_text().splitlines()[1:]
+    for name, sep in (("semi", ";"), ("tab", "\t"), ("space", " ")):
+        p = tmp_path / f"{name}.csv"
+        p.write_text("\n".join(r.replace(",", sep).replace(".", ",") for r in rows))
+        np.testing.assert_allclose(load_kinect_csv(p, label="p").joints, ref.joints, atol=1e-6, equal_nan=True)
+
+
 def test_utf16_text_with_its_byte_order_mark(tmp_path):
     """Excel's "Unicode text" (UTF-16 with a BOM, tab separated, CRLF) reads as the UTF-8 file;
     before: "cannot read ('utf-8' codec can't decode byte 0xff …)"."""

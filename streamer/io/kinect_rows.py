@@ -38,12 +38,17 @@ def key(name: str) -> str:
 
 
 def split_rows(text: str) -> tuple[list[list[str]], str]:
-    """The file's rows of cells and its separator: the first line's most frequent of , ; tab, or
-    runs of spaces when it has none of them (``" "``)."""
+    """The file's rows of cells and its separator: the first line's most frequent of , ; tab — ;
+    or tab also when it has up to twice as many commas (a row of decimal commas, ``0,807;-0,063``)
+    — or runs of spaces (``" "``) when it has none of them or holds space separated numbers with
+    decimal commas."""
     first = text.split("\n", 1)[0]
-    sep = max(",;\t", key=first.count)
-    if not first.count(sep):
-        return [ln.split() for ln in text.splitlines()], " "
+    sep = max(";\t", key=first.count)
+    if not first.count(sep) or 2 * first.count(sep) < first.count(","):
+        sep = ","
+        words = first.split()
+        if not first.count(",") or (len(words) > 1 and all(_number(w) for w in words)):
+            return [ln.split() for ln in text.splitlines()], " "
     return list(csv.reader(text.splitlines(), delimiter=sep)), sep
 
 

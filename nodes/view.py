@@ -75,12 +75,12 @@ class View(Node):
         token = load_token(self.p["token_file"]) if self.p["token_file"] else None
         tls = tls_context(self.p["tls_cert_file"], self.p["tls_key_file"]) if self.p["tls_cert_file"] else None
         self.state = ViewState(frames_hz=self.p["frames_hz"], nodes=self.p["nodes"])
-        url_file = Path(self.ctx.run_dir) / f"{self.id}.url"      # port 0: a restart keeps the port it had
-        self.server = ViewServer(rebind(self.p["host"], self.p["port"], url_file), token=token, tls=tls,
+        run = Path(self.ctx.run_dir)                  # port 0: a restart keeps its port (<id>.port)
+        self.server = ViewServer(rebind(self.p["host"], self.p["port"], run / f"{self.id}.port"), token=token, tls=tls,
                                  window=self.p["window"], max_pages=self.p["max_pages"])
         url = self.server.start()
         self.server.publish_state(self.state.state(time.time_ns()))
-        atomic_write(url_file, url + "\n")   # never seen empty by a poller
+        atomic_write(run / f"{self.id}.url", url + "\n")   # never seen empty by a poller
         sys.stdout.write(f"view: open {url} in a browser\n")
         sys.stdout.flush()
 

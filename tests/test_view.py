@@ -395,6 +395,23 @@ def test_a_restarted_view_with_port_0_serves_on_the_port_its_open_pages_reconnec
         assert port != urlsplit(url).port
 
 
+def test_a_view_restarted_after_a_python_crash_keeps_its_port_0_port(tmp_path):
+    """A node that raises is closed by its runner (NodeRunner.run's finally) before the launcher
+    restarts it, and close() removes <id>.url: the restarted port-0 view bound a new port and its
+    open pages reconnected for ever (only a kill -9 left the address behind)."""
+    first = View("view", {"port": 0}, NodeContext.for_tests("view", tmp_path))
+    first.open()
+    port = first.server.sock.getsockname()[1]
+    first.close()                                 # what the runner does after the node crashed
+    assert not (tmp_path / "view.url").exists()   # still: no stale address for a poller
+    again = View("view", {"port": 0}, NodeContext.for_tests("view", tmp_path))
+    again.open()
+    try:
+        assert again.server.sock.getsockname()[1] == port
+    finally:
+        again.close()
+
+
 # ---- over real processes ----------------------------------------------------------------------
 @pytest.mark.slow
 def test_a_replayed_session_reaches_a_page_with_every_final_label(tmp_path):

@@ -68,15 +68,20 @@ def bind(host: str, port: int) -> socket.socket:
                           "param 'port' (0 = any free port)") from None
 
 
-def rebind(host: str, port: int, url_file: Path) -> socket.socket:
-    """:func:`bind`; with ``port`` 0, first the port of the address a previous process of this
-    node left in ``url_file`` (it was killed: its open pages reconnect there), any free port if
-    that one is taken."""
-    if port == 0 and url_file.is_file():
-        with contextlib.suppress(ConfigError, OSError, ValueError):
-            if last := urlsplit(url_file.read_text().strip()).port:
-                return bind(host, last)
-    return bind(host, port)
+def rebind(host: str, port: int, memo: Path) -> socket.socket:
+    """:func:`bind`; with ``port`` 0, first the port a previous process of this node bound, noted
+    in ``memo`` (it crashed or was killed: its open pages reconnect there), any free port if that
+    one is taken; the port bound is noted there. The node's ``<id>.url`` cannot serve: the runner
+    closes a node that raised, and close() removes it."""
+    if port != 0:
+        return bind(host, port)
+    sock = None
+    with contextlib.suppress(ConfigError, OSError, ValueError):
+        sock = bind(host, int(memo.read_text()))
+    sock = sock or bind(host, 0)
+    with contextlib.suppress(OSError):
+        memo.write_text(f"{sock.getsockname()[1]}\n")
+    return sock
 
 
 def load_token(path: str | Path) -> str:

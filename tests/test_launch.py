@@ -378,11 +378,11 @@ def test_ctrl_c_while_a_child_is_still_importing_stops_it_quietly(tmp_path):
 
     out = Lines()
     launcher = Launcher(plan, [plan.node("rec")], command=cmd, runs_runner=True, out=out, err=out,
-                        ready_timeout=10, grace_s=8)
+                        ready_timeout=10, grace_s=60)   # a SIGTERM only if the SIGINT was lost
     threading.Timer(0.5, launcher.request_stop, ("SIGINT",)).start()     # Ctrl-C during the import
-    t0 = time.monotonic()
     assert launcher.run(handle_signals=False) == 0
     text = "".join(out.buf)
     assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
-    assert launcher.children[0].exit_code == 130                 # the runner stopped it, on that SIGINT
-    assert time.monotonic() - t0 < 6, text                       # not after the grace period's SIGTERM
+    # the runner stopped it, on that SIGINT: the grace period's SIGTERM would be 143 (no wall-clock
+    # bound: on two busy cores the child's start alone can take longer than any bound chosen here)
+    assert launcher.children[0].exit_code == 130

@@ -382,6 +382,20 @@ def test_label_output_merges_with_the_recording(recording, tmp_path):
     assert any("no joints" in n for n in res.notes)
 
 
+def test_elan_keeps_a_unit_inside_another_at_its_own_time(motion, tmp_path):
+    """UTKinect s03_e01 labels a throw (frames 1442-1471) inside a push (1107-1641): the throw was
+    written as a 1 ms annotation at the push's end (109.4 s, not 96.1 s), the other cases' rule
+    (start where the previous one ends) moving it out of its own span. It goes to a second tier."""
+    from pympi.Elan import Eaf
+    exact, _, _ = motion
+    save_clip(tmp_path / "c.npz", Clip(joints=exact[:90].astype(np.float32), fps=FPS, segment_labels=(
+        "push", "throw", "pull"), segments=np.array([(0, 61), (20, 30), (60, 90)])))
+    export_session(load_session([str(tmp_path / "c.npz")]), tmp_path / "o", ["eaf"])
+    eaf = Eaf(str(tmp_path / "o" / "c.eaf"))
+    assert sorted(eaf.get_annotation_data_for_tier("truth units")) == [(0, 2033, "push"), (2033, 3000, "pull")]
+    assert sorted(eaf.get_annotation_data_for_tier("truth units (2)")) == [(667, 1000, "throw")]
+
+
 def test_labels_of_two_recognisers_are_not_mixed_in_one_tier(recording, tmp_path, capsys):
     path, _, units = recording
     rec = [json.dumps({"topic": topic, "type": "ActionLabel", "unit_index": 0, "start_frame": 100 + a,

@@ -11,7 +11,8 @@ for primitives one tier per limb (``primitives left_arm``, … — a tier's anno
 overlap, and the four limbs' primitives do), plus a symbolic-association child tier
 ``action units posterior`` holding the label's posterior. An annotation that starts before the
 previous one of its tier ends (labels sharing a boundary frame, as UTKinect's do) starts at
-that end in the ELAN file.
+that end in the ELAN file; one overlapping it by more (a unit inside another) is put on a
+second tier, ``truth units (2)``.
 """
 from __future__ import annotations
 
@@ -64,10 +65,23 @@ def _tiers(s: Session) -> list[tuple[str, list[Interval]]]:
         rows = s.level(lv)
         if lv == "primitive":
             for limb in dict.fromkeys(i.tier for i in rows):
-                out.append((f"primitives {limb}", [i for i in rows if i.tier == limb]))
+                out += _lanes(f"primitives {limb}", [i for i in rows if i.tier == limb])
         else:
-            out.append((_TIER.get(lv, lv), rows))
+            out += _lanes(_TIER.get(lv, lv), rows)
     return out
+
+
+def _lanes(name: str, rows: list[Interval]) -> list[tuple[str, list[Interval]]]:
+    """``rows`` (by start) as ELAN tiers, whose annotations may not overlap: one sharing at most a
+    boundary frame with the last of a tier joins it (and starts at that one's end), one
+    overlapping more (a unit inside another) goes to the next tier, ``<name> (2)``, …"""
+    lanes: list[list[Interval]] = []
+    for i in rows:
+        lane = next((ln for ln in lanes if ln[-1].end_frame <= i.start_frame + 1), None)
+        if lane is None:
+            lanes.append(lane := [])
+        lane.append(i)
+    return [(name if k == 0 else f"{name} ({k + 1})", ln) for k, ln in enumerate(lanes)]
 
 
 def annotations_eaf(s: Session, media: str | None = None) -> str:

@@ -100,8 +100,8 @@ class Recorder(Node):
                                "size limit), then restart the pipeline (a new file is written beside it); the "
                                "messages before are kept, what arrives now is not recorded (error_not_recorded)",
                                getattr(self, "path", self.want), self.n_written, e.strerror or e)
-                if self.writer is not None:
-                    self.writer.abandon()
+                if self.writer is not None and self.writer.abandon(remove=not self.n_written):
+                    self.writer = None              # it held no message: removed, not left behind empty
         self.count("error_not_recorded")
         return ()
 

@@ -366,7 +366,7 @@ from nodes.recorder import Recorder
 from streamer.messages import Joints3D
 from streamer.runtime.node import NodeContext, run_inline
 logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(levelname)s %(message)s")
-resource.setrlimit(resource.RLIMIT_FSIZE, (40_000, 40_000))     # the disk is full at 40 kB
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[2]),) * 2)     # the disk is full at argv[2] bytes
 ctx = NodeContext(node_id="rec", config_dir=sys.argv[1], run_dir=sys.argv[1], pipeline_text="")
 rec = Recorder("rec", {"path": "take.mcap", "topics": ["pose/joints"]}, ctx)
 recs = [Joints3D(stamp_ns=10**9 + i, frame_index=i, joints=np.full((16, 3), i, np.float32), valid=np.ones(16, bool),
@@ -389,7 +389,7 @@ def test_a_recorder_refused_at_open_closes_quietly(tmp_path, monkeypatch):
 
 
 def test_recorder_on_a_full_disk_keeps_the_part_written_and_says_so_once(tmp_path):
-    r = subprocess.run([PY, "-c", FULL_DISK, str(tmp_path)], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([PY, "-c", FULL_DISK, str(tmp_path), "40000"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr[-2000:]
     recorded, lost = map(int, r.stdout.split())
     errors = [ln for ln in r.stderr.splitlines() if ln.startswith("ERROR")]
@@ -399,3 +399,15 @@ def test_recorder_on_a_full_disk_keeps_the_part_written_and_says_so_once(tmp_pat
     msgs, reader = read_all(tmp_path / "take.mcap")
     assert reader.truncated and [m.record.frame_index for m in msgs] == list(range(len(msgs)))
     assert recorded - 1 <= len(msgs) <= recorded      # the message cut by the full disk may be lost
+
+
+def test_a_recorder_on_a_disk_full_from_the_start_leaves_no_empty_file(tmp_path):
+    """The disk already full when the first record arrives: the take held no message, yet an
+    empty take.mcap (or one of a cut header) was left behind and the last line said 'wrote
+    take.mcap (0 messages…)'; a later run then wrote take-1.mcap beside that empty file."""
+    r = subprocess.run([PY, "-c", FULL_DISK, str(tmp_path), "100"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["0", "300"]
+    errors = [ln for ln in r.stderr.splitlines() if ln.startswith("ERROR")]
+    assert len(errors) == 1 and "free space" in errors[0] and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert not list(tmp_path.glob("*.mcap")) and "wrote" not in r.stderr, r.stderr[-2000:]

@@ -99,12 +99,18 @@ class RecordingWriter:
             self._w.finish()
             self._f.close()
 
-    def abandon(self) -> None:
+    def abandon(self, remove: bool = False) -> bool:
         """Close after a failed write (a full disk) without the summary: the file is then read
-        like one cut by a crash, up to its last complete message. Never raises."""
+        like one cut by a crash, up to its last complete message; with ``remove`` (it holds
+        none) it is deleted → whether it was. Never raises."""
         self.closed = True
         with contextlib.suppress(OSError):
             self._f.close()          # a last try at what is buffered; the file is closed either way
+        with contextlib.suppress(OSError):
+            if remove:
+                self.path.unlink(missing_ok=True)
+                return True
+        return False
 
     def __enter__(self) -> RecordingWriter:
         return self

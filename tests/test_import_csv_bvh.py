@@ -166,6 +166,12 @@ def test_bad_csv_files_raise_one_clear_error(tmp_path):
     p = _write_csv(tmp_path / "t.csv", [0, 33, 20, 66])
     with pytest.raises(SchemaError, match=r"data row 3 \(20.000,.*\) goes back in time"):
         load_kinect_csv(p)
+    # one row per joint: the 3rd frame is the file's data row 41, so it is named as a frame
+    rows = [r.split(",") for r in p.read_text().splitlines()[1:]]
+    (tmp_path / "long.csv").write_text("\n".join(["time_ms,joint,x,y,z"] + [",".join([r[0], n, *r[1 + 3 * j: 4 + 3 * j]])
+                                                                         for r in rows for j, n in enumerate(KINECT_V1)]))
+    with pytest.raises(SchemaError, match=r"must increase from row to row; frame 3 \(20.000,.*\) goes back in time"):
+        load_kinect_csv(tmp_path / "long.csv")
     p = _write_csv(tmp_path / "n.csv", [0, 33, 66])
     lines = p.read_text().splitlines()
     cells = lines[2].split(",")

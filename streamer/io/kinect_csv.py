@@ -134,14 +134,15 @@ def _scale(xyz: np.ndarray, scale: float | str, path: str) -> float:
                       "pass --scale (metres per file unit: 1 for metres, 0.01 centimetres, 0.001 millimetres)")
 
 
-def _increasing(t: np.ndarray, column: str, body: list[list[str]], path: str) -> None:
-    """SchemaError naming the first row whose time is missing, repeated or earlier than the one before."""
+def _increasing(t: np.ndarray, column: str, body: list[list[str]], path: str, row: str = "data row") -> None:
+    """SchemaError naming the first row (``row``: "frame" for a file of one row per joint) whose
+    time is missing, repeated or earlier than the one before."""
     bad = np.flatnonzero(~np.isfinite(t) | (np.diff(t, prepend=-np.inf) <= 0))
     if len(bad):
         k = int(bad[0])
         what = ("has no time" if not np.isfinite(t[k]) else "repeats the time of the row before"
                 if t[k] == t[k - 1] else "goes back in time")
-        raise SchemaError(f"Kinect CSV {path}: column {column!r} must increase from row to row; data row {k + 1} "
+        raise SchemaError(f"Kinect CSV {path}: column {column!r} must increase from row to row; {row} {k + 1} "
                           f"({','.join(body[k][:2])}…) {what}",
                           "sort the rows by time and drop repeated frames; rows of several performers need a body / "
                           "skeleton id column")
@@ -165,7 +166,8 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
     rows = add_header(rows, path) if rows else rows
     if len(rows) < 2:
         raise SchemaError(f"Kinect CSV {path}: needs a header row and at least one frame")
-    rows = widen(one_performer(rows, path), path)
+    rows = widen(kept := one_performer(rows, path), path)
+    row = "data row" if rows is kept else "frame"          # widened: a row per joint became one per frame
     coords, t_col, t_unit, lab_col, f_col = _columns(rows[0], path)
     body = [r for r in rows[1:] if any(x.strip() for x in r)]
     width = max(coords.values()) + 1
@@ -192,7 +194,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
                               "sensor's frame rate)")
         frame = np.arange(len(body)) if f_col is None else np.array([num(r, f_col) for r in body])
         t_src = (frame - frame[0]) / float(fps)           # a frame number skipped is a frame the sensor dropped
-        _increasing(t_src, "frame" if f_col is None else rows[0][f_col], body, path)
+        _increasing(t_src, "frame" if f_col is None else rows[0][f_col], body, path, row)
     else:
         clock = [_clock(r[t_col]) if t_col < len(r) else None for r in body]
         if all(c is not None for c in clock):              # 12:03:04.125 or 2014-03-01 12:03:04.125
@@ -200,7 +202,7 @@ def load_kinect_csv(path: str | Path, fps: float | None = None, label: str = "",
             t_src += 86400.0 * np.cumsum(np.diff(t_src, prepend=t_src[0]) < -43200.0)   # a time of day past midnight
         else:
             t_src = _seconds(np.array([num(r, t_col) for r in body]), t_unit, path)
-        _increasing(t_src, rows[0][t_col], body, path)
+        _increasing(t_src, rows[0][t_col], body, path, row)
     if fps is None:
         fps = float(max(1, round(1.0 / np.median(np.diff(t_src))))) if len(t_src) > 1 else 30.0
     res, near = uniform_grid(t_src, xyz.reshape(len(body), -1), fps, max_gap_s)

@@ -25,7 +25,7 @@ from streamer.capture.oak_calibration import DEVICE, device_calibration_cameras,
 from streamer.config import calibration_remedy, recording_remedy
 from streamer.errors import ConfigError
 from streamer.geometry.camera import load_calibration
-from streamer.io.replay import recording_calibration
+from streamer.io.replay import recording_attachment, recording_calibration
 from streamer.messages import FrameSet, Joints3D
 from streamer.pose.estimator import PoseEstimator, warm_up
 from streamer.pose.ik import IKParams
@@ -85,8 +85,8 @@ class Pose(Node):
         else:
             self._setup(load_calibration(p["calibration"]) if p["calibration"] else
                         recording_calibration(p["calibration_from_recording"]))
-            if p["calibration"]:
-                warn_if_not_z_up(p["calibration"], self.log)
+            cal = p["calibration"] or p["calibration_from_recording"]        # a recording's: its attachment
+            warn_if_not_z_up(cal, self.log, None if p["calibration"] else recording_attachment(cal, "calibration.toml"))
         warm_up()
 
     def _setup(self, cams) -> None:

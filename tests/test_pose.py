@@ -155,6 +155,20 @@ def test_a_calibration_not_z_up_warns_at_open_and_at_plan(tmp_path, caplog, worl
     assert all("--world camera0-level" in m for m in said)
 
 
+@pytest.mark.parametrize("world,warns", [("camera0", True), ("camera0-level", False)])
+def test_a_recorded_calibration_not_z_up_warns_too(tmp_path, caplog, world, warns):
+    """calibration_from_recording (replay-session.toml; `streamer label` of an OAK recording) read
+    the recorded calibration without looking at its world: a y-down rig went unsaid there."""
+    cams, _, _ = scene(1)
+    with RecordingWriter(tmp_path / "s.mcap") as w:
+        w.attach("calibration.toml", dumps_calibration(cams, {"world": world}).encode(), "application/toml")
+    node = Pose("pose", {"calibration_from_recording": "s.mcap"}, NodeContext.for_tests("pose", tmp_path))
+    with caplog.at_level("WARNING"):
+        node.open()
+    said = [r.getMessage() for r in caplog.records if "not z up" in r.getMessage()]
+    assert len(said) == warns and all("s.mcap" in m for m in said), said
+
+
 def test_unknown_marker_id_is_counted_and_ignored(tmp_path):
     cams, X, rng = scene(2)
     ids = list(range(16))

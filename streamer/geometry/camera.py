@@ -149,11 +149,12 @@ def load_calibration(path: str | Path) -> list[Camera]:
     return cameras_from_dict(raw, str(path))
 
 
-def calibration_world(path: str | Path) -> str | None:
-    """The world frame a ``streamer calibrate`` file records in its ``[metadata]`` (``camera0``,
-    ``camera0-level``, ``board:F``, …), or None when it records none or cannot be read."""
+def calibration_world(path: str | Path, data: bytes | None = None) -> str | None:
+    """The world frame a ``streamer calibrate`` file (or its ``data``, e.g. a recording's
+    attachment) records in its ``[metadata]`` (``camera0``, ``camera0-level``, ``board:F``, …), or
+    None when it records none or cannot be read."""
     try:
-        meta = tomllib.loads(Path(path).read_text()).get("metadata", {})
+        meta = tomllib.loads(Path(path).read_text() if data is None else data.decode()).get("metadata", {})
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return None
     world = meta.get("world") if isinstance(meta, dict) else None

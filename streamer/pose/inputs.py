@@ -70,10 +70,11 @@ def frameset_views(fs: FrameSet, index: dict[str, int], sizes: Sequence[tuple[in
     return images
 
 
-def warn_if_not_z_up(path: str, log: logging.Logger = log) -> bool:
-    """Warn (and return True) when calibration ``path`` was made with ``--world camera0``:
-    its world is camera 0's optical frame (y down), and the recogniser takes z as up."""
-    if calibration_world(path) != "camera0":
+def warn_if_not_z_up(path: str, log: logging.Logger = log, data: bytes | None = None) -> bool:
+    """Warn (and return True) when calibration ``path`` (or ``data``, the calibration a recording
+    ``path`` holds) was made with ``--world camera0``: its world is camera 0's optical frame (y
+    down), and the recogniser takes z as up."""
+    if calibration_world(path, data) != "camera0":
         return False
     log.warning("calibration %s: its world is camera 0's optical frame (y down, not z up): joints are "
                 "triangulated right, but the recogniser's up is wrong and its labels will be too — "

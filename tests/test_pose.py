@@ -147,11 +147,14 @@ def test_a_calibration_not_z_up_warns_at_open_and_at_plan(tmp_path, caplog, worl
     cams, _, _ = scene(1)
     save_calibration(tmp_path / "calib.toml", cams, {"world": world} if world else None)
     node = Pose("pose", {"calibration": "calib.toml"}, NodeContext.for_tests("pose", tmp_path))
+    save_calibration(tmp_path / "other.toml", cams, {"world": world} if world else None)
     with caplog.at_level("WARNING"):
         node.open()
-        check_calibration_views(str(tmp_path / "calib.toml"), [c.name for c in cams], None, "camera")
+        check_calibration_views(str(tmp_path / "calib.toml"), [c.name for c in cams], None, "camera")  # said once
+        check_calibration_views(str(tmp_path / "other.toml"), [c.name for c in cams], None, "camera")
     said = [r.getMessage() for r in caplog.records if "not z up" in r.getMessage()]
-    assert len(said) == (2 if warns else 0), said
+    assert len(said) == (2 if warns else 0), said                   # once per file (label: plan + node)
+    assert not warns or ("calib.toml" in said[0] and "other.toml" in said[1])
     assert all("--world camera0-level" in m for m in said)
 
 

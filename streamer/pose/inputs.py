@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from collections import Counter
 from collections.abc import Sequence
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -70,12 +71,19 @@ def frameset_views(fs: FrameSet, index: dict[str, int], sizes: Sequence[tuple[in
     return images
 
 
+_WARNED_Y_DOWN: set[str] = set()
+
+
 def warn_if_not_z_up(path: str, log: logging.Logger = log, data: bytes | None = None) -> bool:
     """Warn (and return True) when calibration ``path`` (or ``data``, the calibration a recording
     ``path`` holds) was made with ``--world camera0``: its world is camera 0's optical frame (y
-    down), and the recogniser takes z as up."""
+    down), and the recogniser takes z as up. Once per file and process (``streamer label``
+    plans, then opens the pose node, in one)."""
     if calibration_world(path, data) != "camera0":
         return False
+    if (key := str(Path(path).resolve())) in _WARNED_Y_DOWN:
+        return True
+    _WARNED_Y_DOWN.add(key)
     log.warning("calibration %s: its world is camera 0's optical frame (y down, not z up): joints are "
                 "triangulated right, but the recogniser's up is wrong and its labels will be too — "
                 "re-run `streamer calibrate` with --world camera0-level (camera 0 level) or --world board:F "

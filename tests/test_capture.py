@@ -319,6 +319,17 @@ def test_v4l2_format_negotiation_stamps_and_unplug():
     assert lax.read()[0].image.shape == (240, 320, 3)      # the mode it fell back to
 
 
+def test_v4l2_rate_the_camera_does_not_deliver_is_said(caplog):
+    # the double keeps 30 fps whatever is asked (as a webcam whose mode has no 60 fps)
+    fast = V4L2Source([0], size=(640, 480), fps=60.0, strict_format=True, opener=lambda d: FakeCapture())
+    with pytest.raises(CaptureError, match=r"delivers 30 fps instead of 60 — pick a mode"):
+        fast.open()
+    V4L2Source([0], size=(640, 480), fps=30.0, strict_format=True, opener=lambda d: FakeCapture()).open()
+    caplog.set_level(logging.WARNING)
+    V4L2Source([0], size=(640, 480), fps=60.0, opener=lambda d: FakeCapture()).open()
+    assert "30 fps instead of 60" in caplog.text
+
+
 # ---- DepthAI (host-side, no device) --------------------------------------------------------
 def test_depthai_without_device_is_capture_error():
     from streamer.capture.depthai import DepthAISource, available_devices

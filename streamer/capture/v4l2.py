@@ -115,11 +115,14 @@ class V4L2Source:
             cap.set(cv2.CAP_PROP_FPS, self.fps)
         got_size = (int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)))
         got_fourcc = _fourcc_str(cap.get(cv2.CAP_PROP_FOURCC))
+        got_fps = cap.get(cv2.CAP_PROP_FPS)
         problems = []
         if self.size and got_size != tuple(self.size):
             problems.append(f"size {got_size[0]}×{got_size[1]} instead of {self.size[0]}×{self.size[1]}")
         if self.fourcc and got_fourcc != self.fourcc:
             problems.append(f"format {got_fourcc!r} instead of {self.fourcc!r}")
+        if self.fps and got_fps and got_fps > 0 and abs(got_fps - self.fps) > 0.02 * self.fps:   # 0: not reported
+            problems.append(f"{got_fps:g} fps instead of {self.fps:g}")
         if problems:
             msg = f"camera {name!r} ({where}) delivers {', '.join(problems)}"
             if self.strict:

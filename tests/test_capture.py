@@ -20,6 +20,7 @@ from streamer.capture import (
     VideoSource,
     frameset_images,
     make_frameset,
+    make_source,
 )
 from streamer.capture.base import Frame
 from streamer.errors import CaptureError, ConfigError
@@ -367,6 +368,12 @@ def test_depthai_replay_through_sync_node(tmp_path):
             assert f.image.shape[:2] == (96, 160) and abs(float(f.image.mean()) - (20 * k + 5 * c)) < 3
     with pytest.raises(CaptureError, match="not found"):
         DepthAISource(replay={"left": str(tmp_path / "nope.avi")}).open()
+    (tmp_path / "notes.avi").write_text("not a video")
+    with pytest.raises(CaptureError, match=r"replay video .*notes\.avi.* for camera 'left' does not decode"):
+        DepthAISource(replay={"left": str(tmp_path / "notes.avi"), "right": paths["right"]}).open()
+    for cams in (["left"], ["left", "right", "third"]):       # not one name per video
+        with pytest.raises(CaptureError, match=r"2 replay videos for \d camera names"):
+            make_source("depthai", paths=list(paths.values()), cameras=cams)
 
 
 # ---- the camera node -----------------------------------------------------------------------

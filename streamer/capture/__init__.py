@@ -98,6 +98,8 @@ def make_source(kind: str, *, path: str | None = None, paths: Sequence[str] = ()
         kw = dict(depthai_kw)
         if size:
             kw["size"] = tuple(size)
+        if paths and cams and len(cams) != len(paths):
+            raise CaptureError(f"{len(paths)} replay videos for {len(cams)} camera names", "give one name per video")
         if paths:
             kw["replay"] = dict(zip(cams or [f"cam_{i}" for i in range(len(paths))], paths))
         return DepthAISource(cameras=cams or ("left", "right"), fps=fps or 30.0, **kw)

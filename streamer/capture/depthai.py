@@ -77,6 +77,22 @@ def read_device_calibration(device_id: str | None = None) -> tuple[str, Any]:
                            "replug it; another process may be using it") from None
 
 
+def check_replay_video(name: str, path: str) -> None:
+    """CaptureError unless ``path`` is a video OpenCV decodes a frame of (ReplayVideo, fed a file
+    it cannot open, only logs a warning from its thread and the replay ends with no set)."""
+    if not os.path.isfile(path):
+        raise CaptureError(f"replay video {path!r} for camera {name!r} not found", "check the path")
+    import cv2
+    cap = cv2.VideoCapture(path)
+    try:
+        ok = cap.isOpened() and cap.read()[0]
+    finally:
+        cap.release()
+    if not ok:
+        raise CaptureError(f"replay video {path!r} for camera {name!r} does not decode",
+                           "use a format OpenCV decodes (MJPG, FFV1, mp4v)")
+
+
 class DepthAISource:
     """A hardware-synced DepthAI camera set (or its host-side replay).
 
@@ -146,8 +162,7 @@ class DepthAISource:
                                    "replug it; another process may be using it") from None
         else:
             for name, path in self.replay.items():
-                if not os.path.isfile(path):
-                    raise CaptureError(f"replay video {path!r} for camera {name!r} not found", "check the path")
+                check_replay_video(name, path)
             p = dai.Pipeline(False)
         sync = p.create(dai.node.Sync)
         sync.setSyncThreshold(datetime.timedelta(milliseconds=self.sync_ms))

@@ -29,7 +29,7 @@ from streamer.io.replay import recording_attachment, recording_calibration
 from streamer.messages import FrameSet, Joints3D
 from streamer.pose.estimator import PoseEstimator, warm_up
 from streamer.pose.ik import IKParams
-from streamer.pose.inputs import check_calibration_views, frameset_views, warn_if_not_z_up
+from streamer.pose.inputs import check_calibration_views, check_device_upstream, frameset_views, warn_if_not_z_up
 from streamer.pose.markers import ArucoJointDetector, aruco_dictionary, marker_lookup
 from streamer.runtime.node import POLICIES, Input, Node, Param
 from streamer.skeleton import DEFAULT_MARKER_IDS, N_JOINTS
@@ -68,6 +68,8 @@ class Pose(Node):
     @classmethod
     def check_upstream(cls, params, upstream) -> None:
         prod, pcls, pparams = upstream.get("frames", ("", None, {}))
+        if params["calibration"] == DEVICE and pcls is not None:
+            check_device_upstream(prod, pcls.kind, pparams)
         views = getattr(pcls, "declared_views", None)
         if views is not None and params["calibration"] not in (None, DEVICE) and any(views(pparams)):
             check_calibration_views(params["calibration"], *views(pparams), prod)

@@ -293,3 +293,21 @@ def test_a_node_given_a_bad_setting_exits_2_with_one_line(tmp_path, case):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
+
+
+def test_device_calibration_needs_a_depthai_camera_upstream(tmp_path):
+    """calibration = "device" fed by webcams passed `streamer plan`; at run pose logged once that
+    the file was not written and labelled nothing. Now plan refuses it in one line."""
+    from pathlib import Path
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    for m in ("model-default.npz", "model-descriptor.npz"):
+        (tmp_path / m).symlink_to(configs / m)
+    oak = (configs / "live-oak.toml").read_text()
+    (tmp_path / "oak.toml").write_text(oak)
+    validate(load_pipeline(tmp_path / "oak.toml"), tmp_path / "run", kinds=KINDS)          # the OAK: fine
+    text = (configs / "live-webcams.toml").read_text().replace('"calibration.toml"', '"device"')
+    (tmp_path / "webcams.toml").write_text(text)
+    with pytest.raises(ConfigError, match=r"'pose'\.params") as ei:
+        validate(load_pipeline(tmp_path / "webcams.toml"), tmp_path / "run", kinds=KINDS)
+    msg = str(ei.value)
+    assert "needs a depthai camera node" in msg and "node 'camera' is source = 'v4l2'" in msg and "\n" not in msg

@@ -91,6 +91,17 @@ def warn_if_not_z_up(path: str, log: logging.Logger = log, data: bytes | None = 
     return True
 
 
+def check_device_upstream(producer: str, kind: str, params: dict) -> None:
+    """ConfigError unless a pose node's ``calibration = "device"`` is fed by a DepthAI camera node
+    (only that node writes the device calibration; any other would leave pose uncalibrated)."""
+    if kind == "camera" and params.get("source") == "depthai":
+        return
+    what = f"source = {params.get('source')!r}" if kind == "camera" else f"a {kind!r} node"
+    raise ConfigError(f'calibration = "device" needs a depthai camera node on input frames, but node {producer!r} '
+                      f"is {what}", "calibrate with a board (docs/session-guide.md, 3a) and set calibration = "
+                      '"calibration.toml"; for a recording of an OAK, calibration_from_recording = "TAKE.mcap"')
+
+
 def check_calibration_views(path: str, names: Sequence[str], size: Sequence[int] | None, producer: str) -> None:
     """ConfigError when calibration ``path`` cannot be read, lacks one of the camera ``names``
     the ``producer`` node declares, or calibrated one at another size than its ``size`` (w, h):

@@ -432,3 +432,17 @@ def test_assembler_hardware_synced_passes_sets_through():
     assert sw.update([Frame("left", 100, img), Frame("right", 160, img)])[0].stamps_ns.tolist() == [100, 160]
     assert sw.update([Frame("left", 300, img), Frame("right", 500, img)]) == []
     assert sw.stats()["sync_matched"] == 1
+
+
+def test_a_missing_camera_says_what_a_container_needs(monkeypatch):
+    """`streamer run` on a host (or in a container) without the cameras: the error names the
+    passthrough the container lacks, as `streamer devices` does (it said only 'check udev rules')."""
+    from streamer.capture import depthai, v4l2
+    monkeypatch.setattr(v4l2, "available_devices", lambda: [])
+    with pytest.raises(CaptureError, match=r"/dev/video0 does not exist — .*in a container pass --device /dev/video0"):
+        v4l2.check_present("cam_0", 0)
+    monkeypatch.setattr(depthai, "available_devices", lambda: [])
+    with pytest.raises(CaptureError) as ei:
+        depthai.find_device()
+    assert all(p in str(ei.value) for p in ("no DepthAI device found", "80-movidius.rules", "-v /dev/bus/usb",
+                                            "--device-cgroup-rule='c 189:* rmw'"))

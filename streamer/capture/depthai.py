@@ -48,8 +48,12 @@ def available_devices() -> list[Any]:
     return list(import_depthai().Device.getAllAvailableDevices())
 
 
-NO_DEVICE_REMEDY = ("plug in the OAK camera (USB3 cable), check udev rules "
-                    "(/etc/udev/rules.d/80-movidius.rules) and that no other program holds it")
+NO_DEVICE_REMEDY = ("plug the OAK into a USB3 port, install the udev rule (echo 'SUBSYSTEM==\"usb\", "
+                    "ATTRS{idVendor}==\"03e7\", MODE=\"0666\"' | sudo tee /etc/udev/rules.d/80-movidius.rules, "
+                    "then replug it); in a container pass -v /dev/bus/usb:/dev/bus/usb "
+                    "--device-cgroup-rule='c 189:* rmw'; no other program may hold it")
+OPEN_REMEDY = ("replug it; another process may be using it; 'insufficient permissions' means the udev rule "
+               "(streamer devices prints it) or, in a container, the USB passthrough is missing")
 
 
 def find_device(device_id: str | None = None) -> Any:
@@ -74,7 +78,7 @@ def read_device_calibration(device_id: str | None = None) -> tuple[str, Any]:
             return info.getDeviceId(), dev.readCalibration()
     except RuntimeError as e:
         raise CaptureError(f"DepthAI device {info.getDeviceId()} does not open or has no calibration: {e}",
-                           "replug it; another process may be using it") from None
+                           OPEN_REMEDY) from None
 
 
 def check_replay_video(name: str, path: str) -> None:
@@ -159,7 +163,7 @@ class DepthAISource:
                 p = dai.Pipeline(self._device)
             except RuntimeError as e:
                 raise CaptureError(f"DepthAI device {info.getDeviceId()} does not open: {e}",
-                                   "replug it; another process may be using it") from None
+                                   OPEN_REMEDY) from None
         else:
             for name, path in self.replay.items():
                 check_replay_video(name, path)

@@ -36,12 +36,17 @@ def available_devices() -> list[str]:
     return sorted(glob.glob("/dev/video*"))
 
 
+NO_DEVICE_REMEDY = ("no V4L2 cameras: plug a webcam in (`ls /dev/video*` must list it); in a container pass "
+                    "--device /dev/video0; without permission add yourself to the 'video' group")
+
+
 def check_present(name: str, dev: int | str) -> None:
     """CaptureError when camera ``name``'s device (``/dev/videoN`` or a path) does not exist."""
     where = f"/dev/video{dev}" if isinstance(dev, int) else str(dev)
     if not Path(where).exists():
+        have = available_devices()
         raise CaptureError(f"camera {name!r}: device {where} does not exist",
-                           f"plug the camera in or pick one of {available_devices() or 'no /dev/video* devices on this host'}")
+                           f"plug the camera in or pick one of {', '.join(have)}" if have else NO_DEVICE_REMEDY)
 
 
 def _fourcc_str(v: float) -> str:

@@ -11,15 +11,12 @@ import argparse
 import json
 from dataclasses import asdict
 
+from streamer.capture.depthai import NO_DEVICE_REMEDY as DEPTHAI_HINT
 from streamer.capture.discovery import DepthAIDevice, V4L2Device, list_depthai, list_v4l2
+from streamer.capture.v4l2 import NO_DEVICE_REMEDY as V4L2_HINT
 
 HELP = "list the V4L2 webcams and DepthAI (OAK) cameras attached, with their formats, sizes and rates"
 
-V4L2_HINT = ("no V4L2 cameras: plug a webcam in (`ls /dev/video*` must list it); in a container pass "
-             "--device /dev/video0; without permission add yourself to the 'video' group")
-DEPTHAI_HINT = ("no DepthAI devices: plug the OAK into a USB3 port, install the udev rule "
-                "(echo 'SUBSYSTEM==\"usb\", ATTRS{idVendor}==\"03e7\", MODE=\"0666\"' | "
-                "sudo tee /etc/udev/rules.d/80-movidius.rules), in a container pass -v /dev/bus/usb:/dev/bus/usb")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,7 +56,7 @@ def format_depthai(devs: list[DepthAIDevice]) -> list[str]:
     lines += [f"  {d.device_id}  {d.name}  state {d.state}" + (f", {d.protocol}" if d.protocol else "")
               + (f", {d.platform}" if d.platform else "") for d in devs]
     if not devs:
-        lines.append(f"  hint: {DEPTHAI_HINT}")
+        lines.append(f"  hint: no DepthAI devices: {DEPTHAI_HINT}")
     return lines
 
 

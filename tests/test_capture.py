@@ -446,3 +446,24 @@ def test_a_missing_camera_says_what_a_container_needs(monkeypatch):
         depthai.find_device()
     assert all(p in str(ei.value) for p in ("no DepthAI device found", "80-movidius.rules", "-v /dev/bus/usb",
                                             "--device-cgroup-rule='c 189:* rmw'"))
+
+
+def test_depthai_pipeline_that_does_not_start_is_a_capture_error(tmp_path, monkeypatch):
+    """depthai raises RuntimeError from build/start (a socket the device lacks, a mode it cannot
+    deliver): open() let it escape, so ReconnectingSource did not retry and the node died with a
+    traceback. Injected here into a real host-side replay pipeline's start()."""
+    dai = pytest.importorskip("depthai")
+    from streamer.capture.depthai import DepthAISource
+    p = str(tmp_path / "v.avi")
+    w = cv2.VideoWriter(p, cv2.VideoWriter_fourcc(*"MJPG"), 30, (32, 16), False)
+    w.write(np.zeros((16, 32), np.uint8))
+    w.release()
+
+    def refuse(self):
+        raise RuntimeError("Camera CAM_D is not available")
+    monkeypatch.setattr(dai.Pipeline, "start", refuse)
+    src = DepthAISource(replay={"left": p, "right": p})
+    with pytest.raises(CaptureError, match=r"DepthAI pipeline does not start on replay: Camera CAM_D .* — check "
+                                           r"that sockets \['CAM_B', 'CAM_C'\] exist"):
+        src.open()
+    assert src._p is None and src._q is None

@@ -162,12 +162,29 @@ class DepthAISource:
                 self.device_name = info.getDeviceId()
                 p = dai.Pipeline(self._device)
             except RuntimeError as e:
+                self.close()
                 raise CaptureError(f"DepthAI device {info.getDeviceId()} does not open: {e}",
                                    OPEN_REMEDY) from None
         else:
             for name, path in self.replay.items():
                 check_replay_video(name, path)
             p = dai.Pipeline(False)
+        try:
+            self._build(dai, p)
+            p.start()
+        except (RuntimeError, CaptureError) as e:
+            self._p = p
+            self.close()                 # the device is released: a reopen must find it free
+            if isinstance(e, CaptureError):
+                raise
+            w, h = self.size
+            raise CaptureError(f"the DepthAI pipeline does not start on {self.device_name}: {e}",
+                               f"check that sockets {list(self.sockets)} exist on the device and that it "
+                               f"delivers {w}x{h} at {self.fps:g} fps (OAK-D mono: 1280x800, 640x400)") from None
+        self._p = p
+        self._last_set = time.monotonic()
+
+    def _build(self, dai: Any, p: Any) -> None:
         sync = p.create(dai.node.Sync)
         sync.setSyncThreshold(datetime.timedelta(milliseconds=self.sync_ms))
         if self._live:
@@ -188,9 +205,6 @@ class DepthAISource:
                 r.setFps(self.fps)
                 r.out.link(sync.inputs[name])
         self._q = sync.out.createOutputQueue(maxSize=self.queue_size, blocking=False)
-        p.start()
-        self._p = p
-        self._last_set = time.monotonic()
 
     def read(self, timeout_s: float = 0.1) -> list[Frame] | None:
         if self._p is None:

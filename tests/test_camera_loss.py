@@ -65,6 +65,45 @@ def test_a_camera_that_stops_is_reopened_with_backoff(caplog):
     src.close()
 
 
+class _OpensButNeverDelivers:
+    """A webcam that opens but whose every grab fails (VIDIOC_STREAMON: no USB bandwidth left)."""
+
+    def __init__(self, dev):
+        self.props = {cv2.CAP_PROP_FRAME_WIDTH: 640.0, cv2.CAP_PROP_FRAME_HEIGHT: 480.0,
+                      cv2.CAP_PROP_FOURCC: float(cv2.VideoWriter_fourcc(*"MJPG")), cv2.CAP_PROP_FPS: 30.0}
+
+    def isOpened(self):
+        return True
+
+    def set(self, prop, value):
+        return True
+
+    def get(self, prop):
+        return self.props.get(prop, 0.0)
+
+    def grab(self):
+        return False
+
+    def release(self):
+        pass
+
+
+def test_a_camera_that_opens_but_delivers_nothing_backs_off_quietly(caplog):
+    """It was 'back' at every open and 'lost' at the next grab: 75 pairs of log lines in 37 s,
+    reopen_ok 75, and the backoff never left 0.5 s."""
+    clock, stats = FakeClock(), Counter()
+    src = ReconnectingSource(V4L2Source([0], ["l"], opener=_OpensButNeverDelivers), stats, (0.5, 8.0),
+                             clock=clock, sleep=clock.sleep)
+    src.open()
+    with caplog.at_level(logging.INFO, logger="streamer.capture.wrappers"):
+        for _ in range(600):
+            assert src.read(0.1) == []
+    assert stats["camera_lost"] == 1 and stats["reopen_ok"] == 0 and 8 <= stats["reopen_failed"] <= 12
+    assert not any("camera back" in r.getMessage() for r in caplog.records)
+    assert len(caplog.records) <= 3 and src.lost
+    src.close()
+
+
 def test_wall_clock_stamps():
     class One:
         cameras = ("a",)

@@ -6,6 +6,8 @@ Each wrapper is itself a :class:`~streamer.capture.base.FrameSource` (``cameras`
 - :class:`ReconnectingSource` — a camera that stops delivering (unplugged, frozen, driver error:
   its ``read`` raises CaptureError) is reported in one log line, closed and reopened with
   exponential backoff while ``read`` returns ``[]``; frames already delivered stay delivered.
+  A reopen succeeds when frames flow again, not when ``open`` returns: a camera that opens but
+  delivers nothing (no USB bandwidth left, a frozen device) is a failed attempt, backing off.
   Counted in ``stats``: ``camera_lost``, ``reopen_ok``, ``reopen_failed``, ``camera_down_ms``.
 - :class:`WallClockSource` — device stamps (CLOCK_MONOTONIC: V4L2 buffers, DepthAI's host
   steady clock) moved onto the wall clock (ns since the epoch, what ``sent_ns`` and consumers
@@ -56,6 +58,7 @@ class ReconnectingSource:
         self.clock, self.sleep = clock, sleep
         self.lost_at: float | None = None
         self._delay, self._next, self._attempts, self._noted = self.first, 0.0, 0, 0.0
+        self._trial = False              # reopened, no frame yet
 
     @property
     def lost(self) -> bool:
@@ -66,12 +69,23 @@ class ReconnectingSource:
         self.cameras = self.src.cameras
 
     def read(self, timeout_s: float = 0.1) -> list[Frame] | None:
-        if self.lost_at is None:
+        if self.lost_at is None or self._trial:
             try:
-                return self.src.read(timeout_s)
+                frames = self.src.read(timeout_s)
             except CaptureError as e:
-                self._lose(e)
+                if self._trial:          # reopened, but it still delivers nothing: a failed attempt
+                    self._close_quietly()
+                    self._failed(self.clock(), e)
+                else:
+                    self._lose(e)
                 return []
+            if self._trial and frames:   # back only once frames flow again
+                gap = self.clock() - self.lost_at
+                self.stats["reopen_ok"] += 1
+                self.stats["camera_down_ms"] += int(gap * 1000)
+                self.log.warning("camera back after %.1f s (reopened at attempt %d)", gap, self._attempts)
+                self.lost_at, self._trial = None, False
+            return frames
         now = self.clock()
         if now < self._next:
             self.sleep(min(timeout_s, self._next - now))
@@ -80,20 +94,20 @@ class ReconnectingSource:
         try:
             self.src.open()
         except CaptureError as e:
-            self.stats["reopen_failed"] += 1
-            self._delay = min(2 * self._delay, self.longest)
-            self._next = self.clock() + self._delay
-            if now - self._noted >= 30.0:
-                self._noted = now
-                self.log.warning("camera still lost after %.0f s (%d reopen attempts, retrying every ≤ %g s): %s",
-                                 now - self.lost_at, self._attempts, self.longest, e.problem)
+            self._failed(now, e)
             return []
-        gap = self.clock() - self.lost_at
-        self.stats["reopen_ok"] += 1
-        self.stats["camera_down_ms"] += int(gap * 1000)
-        self.log.warning("camera back after %.1f s (reopened at attempt %d)", gap, self._attempts)
-        self.lost_at = None
+        self._trial = True
         return []
+
+    def _failed(self, now: float, e: CaptureError) -> None:
+        self._trial = False
+        self.stats["reopen_failed"] += 1
+        self._delay = min(2 * self._delay, self.longest)
+        self._next = self.clock() + self._delay
+        if now - self._noted >= 30.0:
+            self._noted = now
+            self.log.warning("camera still lost after %.0f s (%d reopen attempts, retrying every ≤ %g s): %s",
+                             now - self.lost_at, self._attempts, self.longest, e.problem)
 
     def _lose(self, e: CaptureError) -> None:
         self.stats["camera_lost"] += 1

@@ -157,3 +157,24 @@ def test_streamer_devices_command_exits_0():
     r = subprocess.run([sys.executable, "-m", "streamer.cli", "devices", "--json", "--no-depthai"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and isinstance(json.loads(r.stdout)["v4l2"], list)
+
+
+def test_a_metadata_node_in_devices_is_refused_in_one_line(rig, monkeypatch):
+    """devices = [0, 1] on one webcam: /dev/video1 is its metadata node. It passed `streamer run`'s
+    check (the file exists) and the node then failed with 'does not open with V4L2 — check that it
+    exists and is not in use'. Same for a node without permission."""
+    from streamer.capture.v4l2 import check_present
+    from streamer.errors import CaptureError
+    sysfs, dev, drv = rig
+    dev.mkdir()
+    for k in (0, 1, 3):
+        (dev / f"video{k}").touch()
+    real = dv.list_v4l2
+    monkeypatch.setattr(dv, "list_v4l2", lambda: real(sysfs, dev, ioctl=drv.ioctl, opener=drv.open, closer=drv.close))
+    check_present("cam_0", str(dev / "video0"))
+    with pytest.raises(CaptureError, match=r"video1 is not a camera node \(no video capture: a webcam has a second "
+                                           r"node for metadata\) — use one that `streamer devices` lists with "
+                                           r"formats: .*video0, .*video2, .*video10$"):
+        check_present("cam_1", str(dev / "video1"))
+    with pytest.raises(CaptureError, match=r"video3 is not a camera node \(permission denied \(add yourself"):
+        check_present("cam_1", str(dev / "video3"))

@@ -47,6 +47,15 @@ def check_present(name: str, dev: int | str) -> None:
         have = available_devices()
         raise CaptureError(f"camera {name!r}: device {where} does not exist",
                            f"plug the camera in or pick one of {', '.join(have)}" if have else NO_DEVICE_REMEDY)
+    from streamer.capture.discovery import list_v4l2
+    nodes = list_v4l2()
+    node = next((d for d in nodes if Path(d.path).resolve() == Path(where).resolve()), None)
+    if node is not None and (node.error or not node.capture):
+        cams = [d.path for d in nodes if d.capture and not d.error]
+        raise CaptureError(f"camera {name!r}: {where} is not a camera node "
+                           f"({node.error or 'no video capture: a webcam has a second node for metadata'})",
+                           f"use one that `streamer devices` lists with formats: {', '.join(cams)}" if cams
+                           else NO_DEVICE_REMEDY)
 
 
 def _fourcc_str(v: float) -> str:

@@ -21,9 +21,9 @@ is published for pose nodes with ``calibration = "device"`` (``calibration_json`
 device's EEPROM, e.g. for a replay). Live cameras are stamped on the wall clock; a camera that
 stops delivering is reported in one line and reopened with backoff (≤ ``reopen_max_s``), the
 node stays up. Each FrameSet's ``stamp_ns`` is the first camera's capture time.
-Stats: ``sync_matched``, ``sync_dropped_<cam>`` (unpaired frames), ``framesets``,
-``late_framesets`` (left more than ``late_ms`` after capture: a live driver queue overflows),
-``lag_ms_max``, ``camera_lost``, ``reopen_ok``, ``reopen_failed``, ``camera_down_ms``, ``loops``.
+Stats: ``sync_matched``, ``sync_dropped_<cam>`` (unpaired), ``framesets``, ``late_framesets`` (left more
+than ``late_ms`` after capture: a live driver queue overflows), ``lag_ms_max``, ``camera_lost``, ``reopen_ok``,
+``reopen_failed``, ``camera_down_ms``, ``loops``, ``device_dropped_sets`` (depthai: sensor seq gaps, sets lost).
 """
 from __future__ import annotations
 

@@ -467,3 +467,29 @@ def test_depthai_pipeline_that_does_not_start_is_a_capture_error(tmp_path, monke
                                            r"that sockets \['CAM_B', 'CAM_C'\] exist"):
         src.open()
     assert src._p is None and src._q is None
+
+
+def test_depthai_sets_the_node_did_not_read_in_time_are_counted(tmp_path):
+    """A camera node slower than its DepthAI source: sets were lost in depthai's queues without a
+    count (a 20-frame replay read at 10 sets/s delivered 7, nothing said). A replay now waits for
+    its reader (blocking queues), and what is still lost is counted from the sensor seq gaps."""
+    import time
+    for name in ("a", "b"):
+        w = cv2.VideoWriter(str(tmp_path / f"{name}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30, (32, 16), False)
+        for k in range(20):
+            w.write(np.full((16, 32), 10 * k, np.uint8))
+        w.release()
+    node = CameraNode("camera", {"source": "depthai", "paths": ["a.avi", "b.avi"], "cameras": ["a", "b"],
+                                 "fps": 40.0, "slop_ms": 30.0, "encoding": "gray8"},
+                      NodeContext.for_tests(config_dir=tmp_path))
+    node.open()
+    try:
+        sets = 0
+        for item in node.produce():
+            if item is not None:
+                sets += 1
+                time.sleep(0.05)                  # the node is busy (pose, encoding, a loaded host)
+        node.flush()
+    finally:
+        node.close()
+    assert sets + node.stats["device_dropped_sets"] == 20 and sets >= 8

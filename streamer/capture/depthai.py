@@ -81,20 +81,23 @@ def read_device_calibration(device_id: str | None = None) -> tuple[str, Any]:
                            OPEN_REMEDY) from None
 
 
-def check_replay_video(name: str, path: str) -> None:
+def check_replay_video(name: str, path: str) -> int:
     """CaptureError unless ``path`` is a video OpenCV decodes a frame of (ReplayVideo, fed a file
-    it cannot open, only logs a warning from its thread and the replay ends with no set)."""
+    it cannot open, only logs a warning from its thread and the replay ends with no set); its
+    frame count (0 if the container does not say)."""
     if not os.path.isfile(path):
         raise CaptureError(f"replay video {path!r} for camera {name!r} not found", "check the path")
     import cv2
     cap = cv2.VideoCapture(path)
     try:
         ok = cap.isOpened() and cap.read()[0]
+        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
     finally:
         cap.release()
     if not ok:
         raise CaptureError(f"replay video {path!r} for camera {name!r} does not decode",
                            "use a format OpenCV decodes (MJPG, FFV1, mp4v)")
+    return max(frames, 0)
 
 
 class DepthAISource:
@@ -137,6 +140,9 @@ class DepthAISource:
         self.device_name = "replay"
         self.calibration_json = calibration_json
         self.frame_intrinsics: dict[str, tuple[Any, tuple[int, int]]] | None = None
+        self.dropped_sets = 0                # sets the device (or replay) made that never reached read()
+        self._seq: int | None = None
+        self._replay_frames = 0
 
     def calibration(self) -> Any:
         """The ``dai.CalibrationHandler`` of the opened device (or ``calibration_json``); None for
@@ -166,8 +172,7 @@ class DepthAISource:
                 raise CaptureError(f"DepthAI device {info.getDeviceId()} does not open: {e}",
                                    OPEN_REMEDY) from None
         else:
-            for name, path in self.replay.items():
-                check_replay_video(name, path)
+            self._replay_frames = min(check_replay_video(name, path) for name, path in self.replay.items())
             p = dai.Pipeline(False)
         try:
             self._build(dai, p)
@@ -182,7 +187,7 @@ class DepthAISource:
                                f"check that sockets {list(self.sockets)} exist on the device and that it "
                                f"delivers {w}x{h} at {self.fps:g} fps (OAK-D mono: 1280x800, 640x400)") from None
         self._p = p
-        self._last_set = time.monotonic()
+        self._last_set, self._seq = time.monotonic(), None
 
     def _build(self, dai: Any, p: Any) -> None:
         sync = p.create(dai.node.Sync)
@@ -204,7 +209,9 @@ class DepthAISource:
                 r.setLoop(False)
                 r.setFps(self.fps)
                 r.out.link(sync.inputs[name])
-        self._q = sync.out.createOutputQueue(maxSize=self.queue_size, blocking=False)
+                sync.inputs[name].setBlocking(True)
+        # a replay waits for its reader (a file has no reason to lose sets); a device never waits
+        self._q = sync.out.createOutputQueue(maxSize=self.queue_size, blocking=not self._live)
 
     def read(self, timeout_s: float = 0.1) -> list[Frame] | None:
         if self._p is None:
@@ -222,6 +229,7 @@ class DepthAISource:
                     f = msg[name]
                     if isinstance(f, dai.ImgFrame):
                         out.append(Frame(name, td_ns(f.getTimestamp()), f.getCvFrame(), int(f.getSequenceNum())))
+                self._count_gap(out[0].seq if out else None)
                 if self.frame_intrinsics is None:
                     self.frame_intrinsics = self._intrinsics(msg)
                 self._last_set = time.monotonic()
@@ -248,10 +256,22 @@ class DepthAISource:
                 out[name] = (K, size)
         return out
 
+    def _count_gap(self, seq: int | None) -> None:
+        """Sensor sequence numbers skipped between two sets: sets dropped by a full host queue."""
+        if seq is not None and self._seq is not None and seq > self._seq + 1:
+            if not self.dropped_sets:
+                log.warning("DepthAI sets dropped before the camera node read them (the host did not keep up; "
+                            "counted in device_dropped_sets)")
+            self.dropped_sets += seq - self._seq - 1
+        self._seq = seq if seq is not None else self._seq
+
     def _ended(self) -> None:
         if self._live:
             raise CaptureError("the DepthAI device stopped (unplugged or crashed)",
                                "check the cable and power; restart the node")
+        if self._replay_frames and self._seq is not None:        # sets still queued when the replay stopped
+            self.dropped_sets += max(0, self._replay_frames - 1 - self._seq)
+        self._replay_frames = 0
         return None
 
     def close(self) -> None:

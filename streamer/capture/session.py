@@ -128,6 +128,8 @@ class CameraSession:
         if self.asm is not None:
             for k, v in self.asm.stats().items():
                 self.stats[k] = v
+        if getattr(self.device, "dropped_sets", 0):
+            self.stats["device_dropped_sets"] = self.device.dropped_sets
         loops = getattr(self._innermost_loop(), "loops", 0)
         if loops:
             self.stats["loops"] = loops

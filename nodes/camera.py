@@ -31,9 +31,8 @@ from pathlib import Path
 
 from streamer.capture import SOURCES
 from streamer.capture.oak_calibration import device_calibration_cameras, device_calibration_path
-from streamer.capture.session import LIVE, CameraSession, preflight
+from streamer.capture.session import LIVE, CameraSession, check_params, preflight
 from streamer.config import recording_remedy
-from streamer.errors import ConfigError
 from streamer.messages import FrameSet
 from streamer.runtime.node import Node, Param
 
@@ -73,10 +72,7 @@ class CameraNode(Node):
 
     @classmethod
     def check_params(cls, params) -> None:
-        if len(params["size"]) == 1:
-            raise ConfigError("param 'size' must be [width, height]", "or [] for the camera's default")
-        if params["loop"] and params["source"] not in FILES:
-            raise ConfigError(f"param 'loop' needs a file source, not {params['source']!r}", "remove loop = true")
+        check_params(params, FILES)
 
     @classmethod
     def preflight(cls, params) -> None:        # `streamer run`: a camera not plugged in is said at once

@@ -311,3 +311,22 @@ def test_device_calibration_needs_a_depthai_camera_upstream(tmp_path):
         validate(load_pipeline(tmp_path / "webcams.toml"), tmp_path / "run", kinds=KINDS)
     msg = str(ei.value)
     assert "needs a depthai camera node" in msg and "node 'camera' is source = 'v4l2'" in msg and "\n" not in msg
+
+
+def test_plan_checks_the_depthai_sockets(tmp_path):
+    """configs/live-oak.toml with a socket typo or a third camera name passed `streamer plan`; the
+    error came only after the device had opened (or, for the count, not before a device was found)."""
+    from pathlib import Path
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    for m in ("model-default.npz", "model-descriptor.npz"):
+        (tmp_path / m).symlink_to(configs / m)
+    oak = (configs / "live-oak.toml").read_text()
+    cases = [(oak.replace('"CAM_B", "CAM_C"]', '"CAM_B", "CAMC"]'), "'CAMC' is not a DepthAI board socket"),
+             (oak.replace('"cam_0", "cam_1"]', '"cam_0", "cam_1", "cam_2"]'),
+              "3 cameras for 2 sockets — give one camera name per socket"),
+             (oak.replace('device_id = ""', 'paths = ["l.avi"]'), "2 cameras for 1 videos in paths")]
+    for text, part in cases:
+        (tmp_path / "oak.toml").write_text(text)
+        with pytest.raises(ConfigError, match=r"'camera'\.params") as ei:
+            validate(load_pipeline(tmp_path / "oak.toml"), tmp_path / "run", kinds=KINDS)
+        assert part in str(ei.value), str(ei.value)

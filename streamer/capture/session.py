@@ -146,6 +146,27 @@ class CameraSession:
             self.src = None
 
 
+SOCKETS = tuple(f"CAM_{c}" for c in "ABCDEFGHIJ") + ("RGB", "LEFT", "RIGHT", "CENTER")   # dai.CameraBoardSocket
+
+
+def check_params(params: dict[str, Any], files: Sequence[str]) -> None:
+    """The camera node's cross-parameter checks (`streamer plan`): ConfigError naming the fix."""
+    if len(params["size"]) == 1:
+        raise ConfigError("param 'size' must be [width, height]", "or [] for the camera's default")
+    if params["loop"] and params["source"] not in files:
+        raise ConfigError(f"param 'loop' needs a file source, not {params['source']!r}", "remove loop = true")
+    if params["source"] != "depthai":
+        return
+    bad = [s for s in params["sockets"] if s not in SOCKETS]
+    if bad:
+        raise ConfigError(f"param 'sockets': {bad[0]!r} is not a DepthAI board socket",
+                          "use CAM_A (colour), CAM_B, CAM_C (the mono pair), … CAM_J")
+    cams, n = params["cameras"], len(params["paths"]) or len(params["sockets"])
+    if cams and len(cams) != n:
+        what, one = ("videos in paths", "video") if params["paths"] else ("sockets", "socket")
+        raise ConfigError(f"{len(cams)} cameras for {n} {what}", f"give one camera name per {one}")
+
+
 def preflight(source: str, devices: list, cameras: list, device_id: str | None, paths: list) -> None:
     """Before a run starts any process: the live devices a camera source needs are present
     (CaptureError naming the missing one). A V4L2 device that exists but does not open, or an

@@ -330,3 +330,15 @@ def test_plan_checks_the_depthai_sockets(tmp_path):
         with pytest.raises(ConfigError, match=r"'camera'\.params") as ei:
             validate(load_pipeline(tmp_path / "oak.toml"), tmp_path / "run", kinds=KINDS)
         assert part in str(ei.value), str(ei.value)
+
+
+def test_plan_checks_the_webcam_devices(tmp_path):
+    """No devices, or not one camera name per device, passed `streamer plan` and failed in the node."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "configs" / "record-webcams.toml").read_text()
+    for cfg, part in ((text.replace("devices = [0, 2]", "devices = []"), "source 'v4l2' needs param 'devices'"),
+                      (text.replace("devices = [0, 2]", "devices = [0]"), "2 cameras for 1 devices")):
+        (tmp_path / "rec.toml").write_text(cfg)
+        with pytest.raises(ConfigError, match=r"'camera'\.params") as ei:
+            validate(load_pipeline(tmp_path / "rec.toml"), tmp_path / "run", kinds=KINDS)
+        assert part in str(ei.value), str(ei.value)

@@ -155,6 +155,13 @@ def check_params(params: dict[str, Any], files: Sequence[str]) -> None:
         raise ConfigError("param 'size' must be [width, height]", "or [] for the camera's default")
     if params["loop"] and params["source"] not in files:
         raise ConfigError(f"param 'loop' needs a file source, not {params['source']!r}", "remove loop = true")
+    if params["source"] == "v4l2":
+        devs, cams = params["devices"], params["cameras"]
+        if not devs:
+            raise ConfigError("source 'v4l2' needs param 'devices'", "devices = [0, 2] or [\"/dev/video0\", "
+                              "\"/dev/video2\"] (`streamer devices` lists them)")
+        if cams and len(cams) != len(devs):
+            raise ConfigError(f"{len(cams)} cameras for {len(devs)} devices", "give one camera name per device")
     if params["source"] != "depthai":
         return
     bad = [s for s in params["sockets"] if s not in SOCKETS]

@@ -153,3 +153,18 @@ def test_odd_even_over_subjects_without_numbers_is_one_line(clips, tmp_path, cap
                           capsys)
         assert rc == 2 and "subject 'odd' matches no clip (odd / even go by a number in the subject)" in err, err
         assert shown in err and err.count("\n") == 1, err
+
+
+@pytest.mark.parametrize("clip, key", [
+    (Clip(joints=np.zeros((10, 3, 16)), fps=30.0, label="kick"), "'joints'"),          # transposed
+    (Clip(joints=np.zeros((10, 16, 3)), fps=0.0, label="kick"), "fps"),
+    (Clip(joints=np.zeros((10, 16, 3)), fps=30.0), "'label'"),
+    (Clip(joints=np.zeros((10, 16, 3)), fps=30.0, segments=np.array([[0, 5], [5, 10]]), segment_labels=("a",)),
+     "'segments'"),
+])
+def test_save_clip_refuses_what_load_clip_would(tmp_path, clip, key):
+    """save_clip wrote these, and load_clip refused the file later: now refused when saved, nothing written."""
+    from streamer.errors import SchemaError
+    with pytest.raises(SchemaError, match=key):
+        save_clip(tmp_path / "c.npz", clip)
+    assert not list(tmp_path.iterdir())

@@ -143,6 +143,16 @@ def _load(args, f: Path, rx: re.Pattern | None, scale: float | str):
         return f"{f.name}: {e}"
 
 
+def _save(save_clip, path: Path, clip, src: Path, failed: list[str]) -> bool:
+    """Write one imported clip; one that is no clip (save_clip's SchemaError) is a failed file."""
+    try:
+        save_clip(path, clip)
+    except SchemaError as e:
+        failed.append(f"{src.name}: {e}")
+        return False
+    return True
+
+
 def run(args) -> int:
     from streamer.io.clips import cut_units, save_clip
 
@@ -167,10 +177,9 @@ def run(args) -> int:
             elif args.units and clip.is_continuous:
                 for u in cut_units(clip, args.context):
                     name = f"{stem}_u{u.extra['unit']:02d}_{u.label}.npz"
-                    save_clip(out / name, u)
-                    written.add(name)
-            else:
-                save_clip(out / (stem + ".npz"), clip)
+                    if _save(save_clip, out / name, u, f, failed):
+                        written.add(name)
+            elif _save(save_clip, out / (stem + ".npz"), clip, f, failed):
                 written.add(stem + ".npz")
                 whole += args.units
                 stems += [clip.label] if by_stem and not clip.is_continuous else []

@@ -46,7 +46,10 @@ class Clip:
 
 
 def save_clip(path: str | Path, clip: Clip) -> None:
-    """Write ``clip`` as a ``.npz`` clip file (layout: DESIGN §5; joints float32 (T, 16, 3) m)."""
+    """Write ``clip`` as a ``.npz`` clip file (layout: DESIGN §5; joints float32 (T, 16, 3) m).
+
+    A clip :func:`load_clip` would refuse (joints not (T, 16, 3), fps outside [1, 1000], no
+    label, segments and labels that disagree) raises SchemaError and writes nothing."""
     d: dict = {"joints": np.asarray(clip.joints, np.float32), "joint_names": np.array(JOINT_NAMES),
                "fps": np.float64(clip.fps), "subject": np.array(clip.subject)}
     if clip.segments is not None:
@@ -56,6 +59,7 @@ def save_clip(path: str | Path, clip: Clip) -> None:
         d["label"] = np.array(clip.label or "")
     if clip.primitive_bounds is not None:
         d["primitive_bounds"] = np.asarray(clip.primitive_bounds, np.int64).reshape(-1, 2)
+    _clip(d, str(path))   # what load_clip would refuse is not written (SchemaError naming the key)
     with atomic_path(path) as tmp, open(tmp, "wb") as f:   # open(): savez would append ".npz" to a name
         np.savez_compressed(f, **d)
 
@@ -118,49 +122,58 @@ def load_clip(path: str | Path) -> Clip:
         f.close()
         raise
     with f, z:
-        keys = set(z.files)
-        for k in ("joints", "fps"):
-            if k not in keys:
-                raise SchemaError(f"clip {path}: missing key {k!r}", "see streamer/io/clips.py for the layout")
-        joints = _member(z, "joints", path)
-        if joints.ndim != 3 or joints.shape[1:] != (N_JOINTS, 3) or joints.dtype.kind != "f":
-            raise SchemaError(f"clip {path}: 'joints' must be float (T, {N_JOINTS}, 3), got "
-                              f"{joints.dtype} {joints.shape}", "convert with an importer in streamer/io")
-        if "joint_names" in keys:
-            names = _member(z, "joint_names", path)
-            if names.dtype.kind not in "US" or tuple(str(x) for x in names.ravel()) != JOINT_NAMES:
-                raise SchemaError(f"clip {path}: 'joint_names' differ from the streamer skeleton order",
-                                  f"reorder joints to {', '.join(JOINT_NAMES)}")
-        fps_a = _member(z, "fps", path)
-        if fps_a.shape != () or fps_a.dtype.kind not in "iuf":
-            raise SchemaError(f"clip {path}: 'fps' must be one number, got {fps_a.dtype} {fps_a.shape}",
-                              "store fps as a float scalar, e.g. np.float64(30.0)")
-        fps = float(fps_a)
-        if not np.isfinite(fps) or not 1.0 <= fps <= 1000.0:
-            raise SchemaError(f"clip {path}: fps = {fps} must be in [1, 1000]", "store the clip's frame rate (Hz)")
-        clip = Clip(joints=joints.astype(np.float32), fps=fps, path=path,
-                    subject=_text(_member(z, "subject", path), "subject", path) if "subject" in keys else "")
-        if "segments" in keys:
-            seg = _member(z, "segments", path)
-            labels = _member(z, "segment_labels", path) if "segment_labels" in keys else np.array([], str)
-            if labels.dtype.kind not in "US" or labels.ndim != 1:
-                raise SchemaError(f"clip {path}: 'segment_labels' must be (K,) strings")
-            labels = tuple(str(x) for x in labels)
-            if seg.ndim != 2 or seg.shape[1] != 2 or seg.dtype.kind not in "iu" or len(labels) != len(seg):
-                raise SchemaError(f"clip {path}: 'segments' must be int (K, 2) with K 'segment_labels', got "
-                                  f"{seg.dtype} {seg.shape} and {len(labels)} labels")
-            if np.any(seg[:, 0] >= seg[:, 1]) or seg.min(initial=0) < 0 or seg.max(initial=0) > len(joints):
-                raise SchemaError(f"clip {path}: 'segments' rows must be 0 <= start < end <= {len(joints)}")
-            clip.segments, clip.segment_labels = seg.astype(np.int64), labels
-        elif "label" in keys and _text(_member(z, "label", path), "label", path):
-            clip.label = str(z["label"])
-        else:
-            raise SchemaError(f"clip {path}: neither 'label' nor 'segments'", "add the action label(s)")
-        if "primitive_bounds" in keys:
-            pb = _member(z, "primitive_bounds", path)
-            if pb.dtype.kind not in "iu":
-                raise SchemaError(f"clip {path}: 'primitive_bounds' must be integers")
-            clip.primitive_bounds = pb.astype(np.int64)
+        arrays = {k: _member(z, k, path) for k in z.files if k in _KEYS}
+    return _clip(arrays, path)
+
+
+#: the arrays of a clip file (others are left unread)
+_KEYS = ("joints", "joint_names", "fps", "subject", "segments", "segment_labels", "label", "primitive_bounds")
+
+
+def _clip(a: dict[str, np.ndarray], path: str) -> Clip:
+    """The clip of the arrays of a clip file, validated (SchemaError names the key and the fix)."""
+    for k in ("joints", "fps"):
+        if k not in a:
+            raise SchemaError(f"clip {path}: missing key {k!r}", "see streamer/io/clips.py for the layout")
+    joints = a["joints"]
+    if joints.ndim != 3 or joints.shape[1:] != (N_JOINTS, 3) or joints.dtype.kind != "f":
+        raise SchemaError(f"clip {path}: 'joints' must be float (T, {N_JOINTS}, 3), got "
+                          f"{joints.dtype} {joints.shape}", "convert with an importer in streamer/io")
+    if "joint_names" in a:
+        names = a["joint_names"]
+        if names.dtype.kind not in "US" or tuple(str(x) for x in names.ravel()) != JOINT_NAMES:
+            raise SchemaError(f"clip {path}: 'joint_names' differ from the streamer skeleton order",
+                              f"reorder joints to {', '.join(JOINT_NAMES)}")
+    fps_a = a["fps"]
+    if fps_a.shape != () or fps_a.dtype.kind not in "iuf":
+        raise SchemaError(f"clip {path}: 'fps' must be one number, got {fps_a.dtype} {fps_a.shape}",
+                          "store fps as a float scalar, e.g. np.float64(30.0)")
+    fps = float(fps_a)
+    if not np.isfinite(fps) or not 1.0 <= fps <= 1000.0:
+        raise SchemaError(f"clip {path}: fps = {fps} must be in [1, 1000]", "store the clip's frame rate (Hz)")
+    clip = Clip(joints=joints.astype(np.float32), fps=fps, path=path,
+                subject=_text(a["subject"], "subject", path) if "subject" in a else "")
+    if "segments" in a:
+        seg = a["segments"]
+        labels = a.get("segment_labels", np.array([], str))
+        if labels.dtype.kind not in "US" or labels.ndim != 1:
+            raise SchemaError(f"clip {path}: 'segment_labels' must be (K,) strings")
+        labels = tuple(str(x) for x in labels)
+        if seg.ndim != 2 or seg.shape[1] != 2 or seg.dtype.kind not in "iu" or len(labels) != len(seg):
+            raise SchemaError(f"clip {path}: 'segments' must be int (K, 2) with K 'segment_labels', got "
+                              f"{seg.dtype} {seg.shape} and {len(labels)} labels")
+        if np.any(seg[:, 0] >= seg[:, 1]) or seg.min(initial=0) < 0 or seg.max(initial=0) > len(joints):
+            raise SchemaError(f"clip {path}: 'segments' rows must be 0 <= start < end <= {len(joints)}")
+        clip.segments, clip.segment_labels = seg.astype(np.int64), labels
+    elif "label" in a and _text(a["label"], "label", path):
+        clip.label = str(a["label"])
+    else:
+        raise SchemaError(f"clip {path}: neither 'label' nor 'segments'", "add the action label(s)")
+    if "primitive_bounds" in a:
+        pb = a["primitive_bounds"]
+        if pb.dtype.kind not in "iu":
+            raise SchemaError(f"clip {path}: 'primitive_bounds' must be integers")
+        clip.primitive_bounds = pb.astype(np.int64)
     return clip
 
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from streamer.errors import ModelError
+from streamer.errors import ModelError, SchemaError
 from streamer.recognise.frames.baumwelch import fit_class, pooled_variance
 from streamer.recognise.frames.discriminative import mmi
 from streamer.recognise.frames.features import N_FEATURES, FrameFeatures, clip_features
@@ -287,7 +288,7 @@ def test_bad_frames_do_not_break_the_stream(tiny_model):
     for t, j in enumerate(clips[0].joints, start=20):
         rec.update(j, t)
     rec.flush()
-    with pytest.raises(ValueError):
+    with pytest.raises(SchemaError, match="joints must be"):
         rec.update(np.zeros((15, 3)), 999)
 
 
@@ -510,3 +511,19 @@ def test_recognise_node_trims_still_ends_unless_told_not_to(isolated_model, tmp_
     assert got[None] == ref and len(got[False]) == len(ref)
     assert [x[2] for x in got[False]] == [x[2] for x in ref]
     assert sum(a[0] < b[0] for a, b in zip(got[False], ref)) >= 2, (got[False], ref)
+
+
+@pytest.mark.parametrize("joints, frame, stamp, what", [
+    (np.zeros((3, 16)), 0, 0, "shape"),            # transposed: was reshaped into nonsense silently
+    (np.zeros((15, 3)), 0, 0, "shape"),
+    ("abc", 0, 0, "not numbers"),
+    (np.zeros((16, 3)), 1.5, 0, "frame"),
+    (np.zeros((16, 3)), 0, float("nan"), "stamp_ns"),
+])
+def test_update_refuses_a_wrong_frame_with_a_typed_error(joints, frame, stamp, what):
+    from streamer.recognise.frames.recognizer import FramesRecognizer
+    from streamer.recognise.model import load_model
+    rec = FramesRecognizer(load_model(Path(__file__).parents[1] / "configs" / "model-default.npz"))
+    with pytest.raises(SchemaError, match=what):
+        rec.update(joints, frame, stamp)
+    assert rec.last_frame is None

@@ -35,6 +35,7 @@ from collections import Counter
 
 import numpy as np
 
+from streamer.errors import SchemaError
 from streamer.messages import ActionLabel
 from streamer.recognise.frames.decoder import FramesDecoder
 from streamer.recognise.frames.endpoints import StillEnds, action_span
@@ -46,7 +47,7 @@ from streamer.recognise.frames.model import FramesModel
 from streamer.recognise.grammar import predecessors, viterbi_step_sparse
 from streamer.recognise.labels import settled
 from streamer.recognise.params import DecoderParams
-from streamer.skeleton import mirrored
+from streamer.skeleton import N_JOINTS, mirrored
 
 #: a frame more than this many seconds after the last one starts a new stream
 MAX_JUMP_S = 10.0
@@ -102,6 +103,27 @@ def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool, span: tup
     return ll
 
 
+def _joints(joints) -> np.ndarray:
+    """One frame's joints as (16, 3) float64, or SchemaError (a transposed (3, 16) array used to
+    be reshaped into nonsense without a word)."""
+    try:
+        j = np.asarray(joints, np.float64)
+    except (TypeError, ValueError):
+        j = None
+    if j is None or j.shape != (N_JOINTS, 3):
+        got = "not numbers" if j is None else f"shape {j.shape}"
+        raise SchemaError(f"FramesRecognizer.update: joints must be ({N_JOINTS}, 3) metres, got {got}",
+                          "pass one frame, joints[t] of a (T, 16, 3) clip, in JOINT_NAMES order (NaN = missing)")
+    return j
+
+
+def _integer(v, what: str) -> int:
+    if isinstance(v, bool) or not isinstance(v, int | np.integer):
+        raise SchemaError(f"FramesRecognizer.update: {what} must be an integer, got {v!r}",
+                          "pass the frame's index in the stream and its capture time in ns")
+    return int(v)
+
+
 class FramesRecognizer:
     """``update(joints, frame, stamp_ns) -> [ActionLabel]``, ``flush()``, ``reset()``.
 
@@ -141,8 +163,8 @@ class FramesRecognizer:
 
     def update(self, joints: np.ndarray, frame: int, stamp_ns: int = 0) -> list[ActionLabel]:
         out: list[ActionLabel] = []
-        frame = int(frame)
-        j = np.asarray(joints, np.float64).reshape(16, 3)
+        j = _joints(joints)
+        frame, stamp_ns = _integer(frame, "frame"), _integer(stamp_ns, "stamp_ns")
         if self.last_frame is not None:
             step = frame - self.last_frame
             if step <= 0 or step > self.max_jump:

@@ -411,3 +411,26 @@ def test_a_recorder_on_a_disk_full_from_the_start_leaves_no_empty_file(tmp_path)
     errors = [ln for ln in r.stderr.splitlines() if ln.startswith("ERROR")]
     assert len(errors) == 1 and "free space" in errors[0] and "Traceback" not in r.stderr, r.stderr[-2000:]
     assert not list(tmp_path.glob("*.mcap")) and "wrote" not in r.stderr, r.stderr[-2000:]
+
+
+@pytest.mark.parametrize("topic, record, what", [
+    ("pose/joints", "joints15", "shape"),
+    ("pose/joints", "joints64", "dtype"),
+    ("pose/joints", {"stamp_ns": 1}, "not a record"),
+    (5, "joints", "not a topic"),
+    ("pose/joints", "heartbeat", "topic of Joints3D"),
+])
+def test_writer_refuses_a_record_the_reader_would_drop(tmp_path, topic, record, what):
+    """They were written and silently dropped when read (reader.errors); the good ones stay readable."""
+    import dataclasses
+
+    from streamer.errors import SchemaError
+    made = {"joints": joints(1), "joints15": dataclasses.replace(joints(1), joints=np.zeros((15, 3), np.float32)),
+            "joints64": dataclasses.replace(joints(1), joints=np.zeros((16, 3))),
+            "heartbeat": Heartbeat(stamp_ns=1, node="pose", state="running", pid=1, stats={})}
+    with RecordingWriter(tmp_path / "r.mcap") as w:
+        w.write("pose/joints", joints(0))
+        with pytest.raises(SchemaError, match=what):
+            w.write(topic, made.get(record, record) if isinstance(record, str) else record)
+    msgs, reader = read_all(tmp_path / "r.mcap")
+    assert [m.record.frame_index for m in msgs] == [0] and reader.errors == 0

@@ -29,12 +29,31 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from streamer.codec import DecodeError, decode_body, encode_body
-from streamer.errors import CaptureError
+from streamer.errors import CaptureError, SchemaError
 from streamer.messages import RECORD_TYPES, Record
 
 log = logging.getLogger(__name__)
 SCHEMA_ENCODING = "streamer-record"
 MESSAGE_ENCODING = "msgpack"
+
+
+def _checked_body(topic: Any, record: Any) -> bytes:
+    """``record``'s msgpack body, read back as the reader will (SchemaError naming the field)."""
+    if not isinstance(topic, str) or not topic:
+        raise SchemaError(f"recording topic {topic!r} is not a topic", 'name it "<node id>/<output>", e.g. "pose/joints"')
+    if not isinstance(record, Record):
+        raise SchemaError(f"recording {topic!r}: {type(record).__name__} is not a record",
+                          "write records of streamer.messages (Joints3D, ActionLabel, ...)")
+    remedy = "build the record with the dtypes and shapes of its fields (streamer/messages.py)"
+    try:
+        body = encode_body(record)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise SchemaError(f"recording {topic!r}: {record.TYPE} cannot be encoded ({e})", remedy) from None
+    try:
+        decode_body(record.TYPE, record.VERSION, body)
+    except DecodeError as e:
+        raise SchemaError(f"recording {topic!r}: {record.TYPE} would not be read back ({e.problem})", remedy) from None
+    return body
 
 
 class RecordingWriter:
@@ -53,6 +72,7 @@ class RecordingWriter:
         self._w.start(profile=profile, library="streamer")
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
+        self._types: dict[str, type[Record]] = {}
         self._seq: dict[str, int] = {}
         self._n = 0
         self._flush_every = max(1, int(flush_every))
@@ -60,7 +80,11 @@ class RecordingWriter:
 
     def _channel(self, topic: str, cls: type[Record]) -> int:
         cid = self._channels.get(topic)
+        if cid is not None and self._types[topic] is not cls:
+            raise SchemaError(f"recording {topic!r}: a {cls.TYPE} on a topic of {self._types[topic].TYPE} records",
+                              "write each record type on its own topic")
         if cid is None:
+            self._types[topic] = cls
             sid = self._schemas.get(cls.TYPE)
             if sid is None:
                 data = json.dumps({"type": cls.TYPE, "version": cls.VERSION,
@@ -73,13 +97,22 @@ class RecordingWriter:
 
     def write(self, topic: str, record: Record, seq: int | None = None, sent_ns: int | None = None,
               body: bytes | None = None) -> None:
-        """Append one record (``body``: its already-encoded msgpack body, to avoid re-encoding)."""
+        """Append one record (``body``: its already-encoded msgpack body, to avoid re-encoding).
+
+        A record :class:`RecordingReader` could not read back (not a record, a field of the
+        wrong type, dtype or shape, another type than the topic's) raises SchemaError and
+        writes nothing; it used to be written and dropped when read, counted in ``errors``."""
+        if body is None:
+            body = _checked_body(topic, record)
+        elif not isinstance(record, Record):
+            raise SchemaError(f"recording {topic!r}: {type(record).__name__} is not a record",
+                              "write records of streamer.messages (Joints3D, ActionLabel, ...)")
         cid = self._channel(topic, type(record))
         s = self._seq.get(topic, 0) if seq is None else seq
         self._seq[topic] = s + 1
         # MCAP times are uint64: a (bogus) negative stamp is logged at 0, the record keeps its own
         self._w.add_message(cid, log_time=max(0, int(record.stamp_ns)), publish_time=max(0, sent_ns or time.time_ns()),
-                            data=encode_body(record) if body is None else body, sequence=s & 0xFFFFFFFF)
+                            data=body, sequence=s & 0xFFFFFFFF)
         self._n += 1
         if self._n % self._flush_every == 0:
             self._f.flush()

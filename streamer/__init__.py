@@ -111,6 +111,8 @@ configure_kernel_cache(_Path(__file__).parent)
 
 
 def subscribe(*args, **kwargs):
-    """Iterate decoded records from a running pipeline; see :func:`streamer.runtime.subscribe.subscribe`."""
+    """Iterate decoded records from a running pipeline; see :func:`streamer.runtime.subscribe.subscribe`
+    (with ``config``, a topic of an output its node does not have is refused, as by ``streamer echo``)."""
+    from nodes import KINDS
     from streamer.runtime.subscribe import subscribe as _subscribe
-    return _subscribe(*args, **kwargs)
+    return _subscribe(*args, **{"kinds": KINDS, **kwargs})

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from streamer.cli import main
+from streamer.errors import ConfigError
 from streamer.skeleton import JOINT_NAMES
 
 REPO = Path(__file__).resolve().parents[1]
@@ -125,6 +126,7 @@ class Sub:
         pass
 s.subscribe = lambda *a, **k: Sub()
 from streamer.cli import main
+from streamer.errors import ConfigError
 sys.exit(main(["echo", "x/heartbeat", "--endpoint", "tcp://127.0.0.1:9"]))
 """
 
@@ -192,3 +194,10 @@ def test_an_abbreviated_option_is_refused_not_guessed(tmp_path, capsys, argv):
         main([a.format(d=tmp_path / "c") for a in argv])
     assert e.value.code == 2 and "unrecognized arguments" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+def test_streamer_subscribe_of_a_misspelt_output_is_refused(tmp_path):
+    """The documented Python API waited for ever on `recognise/label` (echo refused it, subscribe did not)."""
+    import streamer
+    with pytest.raises(ConfigError, match=r"node 'pose' has no output 'jionts'.*joints"):
+        streamer.subscribe(["pose/jionts"], config=REPO / "configs" / "live-oak.toml", run_dir=tmp_path / "run")

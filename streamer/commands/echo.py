@@ -29,9 +29,8 @@ def run(args: argparse.Namespace) -> int:
     from streamer.runtime.subscribe import subscribe
     if args.count is not None and args.count < 1:
         raise ConfigError(f"--count {args.count} must be ≥ 1")
-    if args.config:
-        _check_outputs(args.config, args.run_dir, args.topics)
-    sub = subscribe(args.topics, config=args.config, endpoint=args.endpoint,
+    from nodes import KINDS
+    sub = subscribe(args.topics, config=args.config, endpoint=args.endpoint, kinds=KINDS,
                     curve_server_public=args.curve_server_key, curve_client_secret=args.curve_client_key,
                     duration_s=args.seconds, run_dir=args.run_dir, stop_on_done=not args.keep_going)
     n = 0
@@ -52,23 +51,3 @@ def run(args: argparse.Namespace) -> int:
         if bad:
             print(f"echo: skipped malformed messages: {bad}", file=sys.stderr)
     return 0
-
-
-def _check_outputs(config: str, run_dir: str | None, topics: list[str]) -> None:
-    """A topic whose node has no such output is one line (a subscription to it would wait for
-    ever). Only when the config plans: one that does not here (a file made by the run) is not
-    held against the subscriber."""
-    from nodes import KINDS
-    from streamer.config import load_pipeline
-    from streamer.runtime.bindings import HEARTBEAT
-    from streamer.runtime.plan import validate
-    try:
-        plan = validate(load_pipeline(config), run_dir, kinds=KINDS)
-    except ConfigError:
-        return
-    outs = {n.id: [*n.outputs, HEARTBEAT] for n in plan.nodes}
-    for t in topics:
-        node, _, out = t.lstrip("=").partition("/")
-        if node in outs and out not in outs[node]:
-            raise ConfigError(f"node {node!r} has no output {out!r} (topic {t!r})",
-                              f"its outputs are: {', '.join(outs[node])}")

@@ -34,8 +34,9 @@ from streamer.config import Pipeline, load_pipeline
 from streamer.errors import ConfigError
 from streamer.messages import Record
 from streamer.runtime import transport
-from streamer.runtime.bindings import Binding
+from streamer.runtime.bindings import HEARTBEAT, Binding
 from streamer.runtime.inputs import InputSet
+from streamer.runtime.node import NodeKinds
 from streamer.runtime.wiring import producer_of
 
 log = logging.getLogger("streamer.subscribe")
@@ -59,6 +60,23 @@ def _key(value: Any, what: str) -> tuple[bytes, bytes | None]:
                           "pass a zmq.auth certificate file or a 40-character z85 key") from None
 
 
+def check_outputs(pipeline: Pipeline, run_dir: Path | None, topics: Iterable[str], kinds: NodeKinds) -> None:
+    """A topic whose node has no such output is one line (a subscription to it would wait for
+    ever). Only when the config plans: one that does not here (a file made by the run) is not
+    held against the subscriber."""
+    from streamer.runtime.plan import validate
+    try:
+        plan = validate(pipeline, run_dir, kinds=kinds)
+    except ConfigError:
+        return
+    outs = {n.id: [*n.outputs, HEARTBEAT] for n in plan.nodes}
+    for t in topics:
+        node, _, out = t.lstrip("=").partition("/")
+        if node in outs and out not in outs[node]:
+            raise ConfigError(f"node {node!r} has no output {out!r} (topic {t!r})",
+                              f"its outputs are: {', '.join(outs[node])}")
+
+
 class Subscription:
     """Iterator of ``(topic, header, record)``; also a context manager. See :func:`subscribe`."""
 
@@ -66,7 +84,8 @@ class Subscription:
                  endpoint: str | None = None, timeout_s: float | None = None,
                  curve_client_secret: Any = None, curve_server_public: Any = None,
                  stop_on_done: bool = True, duration_s: float | None = None,
-                 run_dir: str | Path | None = None, limits: Limits = DEFAULT_LIMITS, hwm: int = 10000):
+                 run_dir: str | Path | None = None, limits: Limits = DEFAULT_LIMITS, hwm: int = 10000,
+                 kinds: NodeKinds | None = None):
         topics = [topics] if isinstance(topics, str) else list(topics)
         if not topics:
             raise ConfigError("subscribe: no topics given", 'pass topics like "pose/joints"')
@@ -81,6 +100,8 @@ class Subscription:
             if any(e.startswith(f"ipc://{rd}/") for e in eps.values()):
                 transport.secure_run_dir(rd, create=False)   # nobody else's sockets
             ups = {t: producer_of(pl, t) for t in topics}
+            if kinds is not None:
+                check_outputs(pl, rd, topics, kinds)
             endpoints = {u: transport.connect_endpoint(pl.node(u), eps[u]) for u in set(ups.values())}
             secure = {u for u in endpoints if not transport.is_loopback(eps[u])}
             if secure:
@@ -209,7 +230,10 @@ def subscribe(topics: str | Iterable[str], *, config: str | Path | Pipeline | No
         CurveZMQ keys for a non-loopback endpoint: this client's ``.key_secret`` certificate
         (authorised on the server) and the pipeline's public key (a ``.key`` file or z85).
     **kwargs
-        ``stop_on_done`` (True), ``duration_s``, ``run_dir``, ``limits``, ``hwm``.
+        ``stop_on_done`` (True), ``duration_s``, ``run_dir``, ``limits``, ``hwm``; ``kinds``
+        (:class:`~streamer.runtime.node.NodeKinds`): with ``config``, a topic its node does not
+        publish is refused (ConfigError naming the node's outputs) instead of waited for
+        (``streamer.subscribe`` passes this project's ``nodes.KINDS``).
     """
     return Subscription(topics, config=config, endpoint=endpoint, timeout_s=timeout_s,
                         curve_client_secret=curve_client_secret, curve_server_public=curve_server_public,

@@ -394,3 +394,22 @@ def test_a_far_ahead_segment_costs_bounded_work(model, decoder):
     assert [(lab.label, lab.final, lab.end_frame - shift) for lab in again if lab.final] == \
         [(lab.label, lab.final, lab.end_frame) for lab in ref if lab.final]
     assert truth2
+
+
+def test_a_model_of_the_other_recogniser_or_a_wrong_record_is_a_typed_error():
+    """Recognizer(frames model) and FramesRecognizer(segments model) were AttributeErrors ('bank',
+    'means'), Recognizer.update(dict) too ('limb')."""
+    from pathlib import Path
+
+    from streamer.errors import ModelError, SchemaError
+    from streamer.recognise.frames.recognizer import FramesRecognizer
+    from streamer.recognise.model import load_model
+    from streamer.recognise.recognizer import Recognizer
+    cfg = Path(__file__).parents[1] / "configs"
+    frames, segments = load_model(cfg / "model-default.npz"), load_model(cfg / "model-descriptor.npz")
+    with pytest.raises(ModelError, match="FramesRecognizer"):
+        Recognizer(frames)
+    with pytest.raises(ModelError, match="Recognizer"):
+        FramesRecognizer(segments)
+    with pytest.raises(SchemaError, match="LimbSegment"):
+        Recognizer(segments).update({"limb": "l_arm"})

@@ -35,6 +35,7 @@ from collections import Counter
 
 import numpy as np
 
+from streamer.errors import ModelError, SchemaError
 from streamer.messages import ActionLabel, LimbSegment
 from streamer.recognise.decoders import DECODERS, STRATEGIES, DecoderParams
 from streamer.recognise.grammar import log_emissions, viterbi_step_sparse
@@ -61,6 +62,10 @@ class Recognizer:
 
     def __init__(self, model: Model, params: DecoderParams | None = None, *, provisional: bool = True,
                  stats: Counter | None = None, **overrides):
+        if not isinstance(model, Model):
+            raise ModelError(f"Recognizer takes a segment-based model, got {type(model).__name__}",
+                             "recognise a frames model (configs/model-default.npz) with "
+                             "streamer.recognise.frames.recognizer.FramesRecognizer, one skeleton per update()")
         self.model = model
         self.params = (params or model.decoder).with_overrides(**overrides)
         self.stats = stats if stats is not None else Counter()
@@ -83,6 +88,9 @@ class Recognizer:
         self.silent = False         # resting after a unit closed at a rest
 
     def update(self, seg: LimbSegment) -> list[ActionLabel]:
+        if not isinstance(seg, LimbSegment):
+            raise SchemaError(f"Recognizer.update takes a LimbSegment, got {type(seg).__name__}",
+                              "feed it the segments of streamer.segment.BodySegmenter (or the segment node)")
         limb = LIMB_INDEX.get(seg.limb)
         if limb is None:
             return []

@@ -35,7 +35,7 @@ from collections import Counter
 
 import numpy as np
 
-from streamer.errors import SchemaError
+from streamer.errors import ModelError, SchemaError
 from streamer.messages import ActionLabel
 from streamer.recognise.frames.decoder import FramesDecoder
 from streamer.recognise.frames.endpoints import StillEnds, action_span
@@ -136,6 +136,10 @@ class FramesRecognizer:
 
     def __init__(self, model: FramesModel, params: DecoderParams | None = None, *, provisional: bool = True,
                  stats: Counter | None = None, **overrides):
+        if not isinstance(model, FramesModel):
+            raise ModelError(f"FramesRecognizer takes a frames model, got {type(model).__name__}",
+                             "recognise a segment-based model (configs/model-descriptor.npz) with "
+                             "streamer.recognise.recognizer.Recognizer, fed the segment node's LimbSegments")
         self.model = model
         self.params = (params or model.decoder).with_overrides(**overrides)
         self.stats = stats if stats is not None else Counter()

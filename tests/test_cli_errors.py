@@ -201,3 +201,14 @@ def test_streamer_subscribe_of_a_misspelt_output_is_refused(tmp_path):
     import streamer
     with pytest.raises(ConfigError, match=r"node 'pose' has no output 'jionts'.*joints"):
         streamer.subscribe(["pose/jionts"], config=REPO / "configs" / "live-oak.toml", run_dir=tmp_path / "run")
+
+
+@pytest.mark.parametrize("kw, what", [({"topics": 5}, "topics"), ({"timeout_s": "1"}, "timeout_s"),
+                                      ({"duration_s": float("nan")}, "duration_s"), ({"hwm": -1}, "hwm")])
+def test_streamer_subscribe_of_wrong_arguments_is_refused(tmp_path, kw, what):
+    """They were a TypeError in the first poll, a NaN deadline, or zmq's 'Invalid argument'."""
+    import streamer
+    args = {"topics": ["pose/joints"], **kw}
+    with pytest.raises(ConfigError, match=what):
+        streamer.subscribe(args.pop("topics"), config=REPO / "configs" / "live-oak.toml", run_dir=tmp_path / "run",
+                           **args)

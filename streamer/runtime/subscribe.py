@@ -86,9 +86,14 @@ class Subscription:
                  stop_on_done: bool = True, duration_s: float | None = None,
                  run_dir: str | Path | None = None, limits: Limits = DEFAULT_LIMITS, hwm: int = 10000,
                  kinds: NodeKinds | None = None):
-        topics = [topics] if isinstance(topics, str) else list(topics)
-        if not topics:
-            raise ConfigError("subscribe: no topics given", 'pass topics like "pose/joints"')
+        topics = [topics] if isinstance(topics, str) else list(topics) if isinstance(topics, Iterable) else [topics]
+        if not topics or not all(isinstance(t, str) and t for t in topics):
+            raise ConfigError(f"subscribe: topics {topics!r} are not topics", 'pass topics like "pose/joints"')
+        for what, v in (("timeout_s", timeout_s), ("duration_s", duration_s)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int | float) or not v >= 0):
+                raise ConfigError(f"subscribe: {what} = {v!r}", "give seconds (a number ≥ 0) or None")
+        if isinstance(hwm, bool) or not isinstance(hwm, int) or not 1 <= hwm <= 10**7:
+            raise ConfigError(f"subscribe: hwm = {hwm!r}", "give a queue length (messages) in 1…10 000 000")
         if (config is None) == (endpoint is None):
             raise ConfigError("subscribe: pass exactly one of config= or endpoint=")
         curve = None

@@ -527,3 +527,13 @@ def test_update_refuses_a_wrong_frame_with_a_typed_error(joints, frame, stamp, w
     with pytest.raises(SchemaError, match=what):
         rec.update(joints, frame, stamp)
     assert rec.last_frame is None
+
+
+def test_features_refuse_joints_of_another_shape():
+    """FrameFeatures.update reshaped a transposed (3, 16) frame into wrong joints; batch took one frame as T = 1."""
+    f = FrameFeatures(30.0)
+    for bad, call in ((np.zeros((3, 16)), f.update), (np.zeros((15, 3)), f.update), (np.zeros((16, 3)), f.batch),
+                      (np.zeros((4, 3, 16)), f.batch)):
+        with pytest.raises(SchemaError, match="joints must be"):
+            call(bad)
+    assert f.n_frames == 0

@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from streamer.config import dataclass_from_dict
+from streamer.errors import SchemaError
 from streamer.recognise.frames.kernels import ring_push, ring_slope
 from streamer.recognise.frames.proportions import PARENT_ARRAY, canonical_pose, hold_joints
 from streamer.skeleton import JOINT_INDEX, N_JOINTS
@@ -227,6 +228,20 @@ def feature_batch(joints, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pe
                      blen, canon, med, out[t])
 
 
+def _frames(joints, shape: tuple, what: str) -> np.ndarray:
+    """``joints`` as float64 of ``shape`` (None: any length), or SchemaError (not a reshape of (3, 16))."""
+    try:
+        j = np.ascontiguousarray(joints, np.float64)
+    except (TypeError, ValueError):
+        j = None
+    if j is None or j.ndim != len(shape) or any(w is not None and w != n for w, n in zip(shape, j.shape)):
+        want = "(T, 16, 3)" if len(shape) == 3 else "(16, 3)"
+        raise SchemaError(f"FrameFeatures.{what}: joints must be {want} metres, got "
+                          f"{'not numbers' if j is None else f'shape {j.shape}'}",
+                          "joints in JOINT_NAMES order, NaN = missing (a clip's joints are (T, 16, 3))")
+    return j
+
+
 class FrameFeatures:
     """``update(joints (16, 3) m) -> (N_FEATURES,)``, ``reset()``; :meth:`batch` for clips.
 
@@ -264,12 +279,12 @@ class FrameFeatures:
 
     def update(self, joints: np.ndarray) -> np.ndarray:
         out = np.empty(N_FEATURES)
-        feature_step(np.ascontiguousarray(joints, np.float64).reshape(N_JOINTS, 3), *self._state(), out)
+        feature_step(_frames(joints, (N_JOINTS, 3), "update"), *self._state(), out)
         return out
 
     def batch(self, joints: np.ndarray) -> np.ndarray:
         """(T, 16, 3) → (T, N_FEATURES), continuing the stream."""
-        j = np.ascontiguousarray(joints, np.float64).reshape(-1, N_JOINTS, 3)
+        j = _frames(joints, (None, N_JOINTS, 3), "batch")
         out = np.empty((len(j), N_FEATURES))
         feature_batch(j, *self._state(), out)
         return out

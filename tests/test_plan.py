@@ -10,6 +10,7 @@ from nodes import KINDS
 from streamer.config import load_pipeline
 from streamer.errors import ConfigError
 from streamer.messages import FrameSet, Joints3D
+from streamer.runtime.params import Param
 from streamer.runtime.plan import format_plan, validate
 
 STREAMER = [sys.executable, "-m", "streamer.cli"]
@@ -342,3 +343,24 @@ def test_plan_checks_the_webcam_devices(tmp_path):
         with pytest.raises(ConfigError, match=r"'camera'\.params") as ei:
             validate(load_pipeline(tmp_path / "rec.toml"), tmp_path / "run", kinds=KINDS)
         assert part in str(ei.value), str(ei.value)
+
+
+@pytest.mark.parametrize("decl, what", [
+    ({"params": {"factor": Param(float, "one", "scale", min=0.0, max=9.0)}}, "the default of param 'factor'"),
+    ({"outputs": {"joints": dict}}, "output 'joints' is declared as"),
+    ({"inputs": {"joints": Joints3D}}, "input 'joints' is declared as"),
+])
+def test_a_custom_kind_with_bad_declarations_is_one_line(tmp_path, decl, what):
+    """A param default of another type passed `streamer plan`; an output declared as a non-record
+    was an AttributeError traceback in its printing."""
+    from streamer.runtime.node import Input, Node, NodeKinds
+
+    attrs = {"kind": "scaler", "inputs": {"joints": Input(Joints3D)}, "outputs": {"joints": Joints3D},
+             "params": {}, **decl}
+    custom = type("Scaler", (Node,), attrs)
+    kinds = NodeKinds(resolve=lambda k: custom if k == "scaler" else KINDS.resolve(k), entry="nodes")
+    cfg = tmp_path / "p.toml"
+    cfg.write_text('[[nodes]]\nid = "tick"\nkind = "ticker"\n[[nodes]]\nid = "s"\nkind = "scaler"\n'
+                   'inputs = { joints = "tick/out" }\n')
+    with pytest.raises(ConfigError, match=f"node 's'.kind: node kind 'scaler': {what}"):
+        validate(load_pipeline(cfg), tmp_path / "run", kinds=kinds)

@@ -18,7 +18,7 @@ from streamer.messages import Heartbeat, Record
 from streamer.runtime import transport
 from streamer.runtime.bindings import HEARTBEAT
 from streamer.runtime.node import POLICIES, Node, NodeKinds
-from streamer.runtime.plan_checks import check_endpoints, check_keys, check_node_shape, fail, levels, shown
+from streamer.runtime.plan_checks import check_endpoints, check_keys, check_node_shape, fail, kind_problem, levels, shown
 from streamer.runtime.wiring import check_served
 
 
@@ -100,6 +100,10 @@ def _resolve_io(pl: Pipeline, nc: NodeConfig, kinds: NodeKinds) -> tuple[type[No
         wiring = cls.input_topics(params, dict(nc.inputs))
     except StreamerError as e:       # e.g. a ModelError: the model file that decides the inputs is unreadable
         raise fail(pl, f"{where}.params", e.problem, e.remedy) from None
+    if (why := kind_problem(cls, specs, outs)) is not None:
+        raise fail(pl, f"{where}.kind", f"node kind {nc.kind!r}: {why}",
+                   f"fix the declarations of class {cls.__name__} (records: streamer.messages; Param, Input: "
+                   "streamer.runtime.node)")
     return cls, params, specs, outs, wiring
 
 

@@ -127,3 +127,26 @@ def check_endpoints(pl: Pipeline, nodes: list[PlannedNode], curve) -> None:
         raise fail(pl, "pipeline.security", e.problem, e.remedy) from None
 
 
+def kind_problem(cls, specs: dict, outs: dict) -> str | None:
+    """What is wrong with a node kind's own declarations (a custom kind's author's mistake), or
+    None: a param default of another type than its own, an output or input whose record is not a
+    record class (``streamer plan`` printed an AttributeError traceback)."""
+    from streamer.messages import Record
+    from streamer.runtime.node import Input
+    from streamer.runtime.params import _typed, _types
+    for name, spec in cls.params.items():
+        if spec.default is not None:
+            try:
+                _typed(spec.default, _types(spec.type))
+            except TypeError as e:
+                return f"the default of param {name!r} ({spec.default!r}) {e}"
+    def is_record(r) -> bool:
+        return isinstance(r, type) and issubclass(r, Record)
+    for name, rec in outs.items():
+        if not is_record(rec):
+            return f"output {name!r} is declared as {rec!r}, not a record class"
+    for name, spec in specs.items():
+        if not isinstance(spec, Input) or not (spec.record is None or is_record(spec.record)):
+            return f"input {name!r} is declared as {spec!r}, not Input(<record class>, policy)"
+    return None
+

@@ -22,7 +22,11 @@ def kinds() -> list[str]:
 def node_class(kind: str) -> type[Node]:
     if kind not in kinds():
         raise ConfigError(f"unknown node kind {kind!r}", f"known kinds: {', '.join(kinds())}")
-    mod = importlib.import_module(f"nodes.{kind}")
+    try:
+        mod = importlib.import_module(f"nodes.{kind}")
+    except SyntaxError as e:     # a kind being written: its file and line, not importlib's traceback
+        raise ConfigError(f"nodes/{kind}.py line {e.lineno}: {e.msg}: {(e.text or '').strip()!r}",
+                          f"fix the syntax of nodes/{kind}.py") from None
     found = [v for v in vars(mod).values()
              if isinstance(v, type) and issubclass(v, Node) and v is not Node and v.kind == kind]
     if len(found) != 1:

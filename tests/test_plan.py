@@ -364,3 +364,15 @@ def test_a_custom_kind_with_bad_declarations_is_one_line(tmp_path, decl, what):
                    'inputs = { joints = "tick/out" }\n')
     with pytest.raises(ConfigError, match=f"node 's'.kind: node kind 'scaler': {what}"):
         validate(load_pipeline(cfg), tmp_path / "run", kinds=kinds)
+
+
+def test_a_kind_with_a_syntax_error_is_one_line(monkeypatch):
+    """A node kind being written with a syntax error made `streamer plan` print importlib's traceback."""
+    import nodes
+
+    def broken(name):
+        raise SyntaxError("invalid syntax", ("nodes/scale.py", 8, 7, "def f(:\n"))
+    monkeypatch.setattr(nodes, "kinds", lambda: ["scale"])
+    monkeypatch.setattr(nodes.importlib, "import_module", broken)
+    with pytest.raises(ConfigError, match=r"nodes/scale.py line 8: invalid syntax: 'def f\(:'"):
+        nodes.node_class("scale")

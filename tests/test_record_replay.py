@@ -434,3 +434,13 @@ def test_writer_refuses_a_record_the_reader_would_drop(tmp_path, topic, record, 
             w.write(topic, made.get(record, record) if isinstance(record, str) else record)
     msgs, reader = read_all(tmp_path / "r.mcap")
     assert [m.record.frame_index for m in msgs] == [0] and reader.errors == 0
+
+
+def test_reader_takes_one_topic_as_a_string_and_says_which_topics_it_lacks(tmp_path, caplog):
+    """topics="pose/joints" was the set of its characters, and a misspelt topic read nothing without a word."""
+    make_recording(tmp_path / "r.mcap", n=3)
+    from streamer.io.recording import RecordingReader
+    assert [m.topic for m in RecordingReader(tmp_path / "r.mcap", topics="pose/joints")] == ["pose/joints"] * 3
+    with caplog.at_level(logging.WARNING, logger="streamer.io.recording"):
+        assert list(RecordingReader(tmp_path / "r.mcap", topics={"pose/joint"})) == []
+    assert "has no topic pose/joint (its topics: camera/frames, pose/heartbeat, pose/joints)" in caplog.text

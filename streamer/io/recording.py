@@ -167,14 +167,15 @@ class RecordingReader:
     After iteration, ``truncated`` is True if the file ended mid-record (a crash) and
     ``errors`` counts messages that did not decode (unknown type/version). Attachments and
     metadata seen so far are in ``attachments`` (name → bytes) and ``meta`` (dict). With
-    ``topics``, messages on other topics are skipped without decoding them. A truncation is
+    ``topics`` (a set, or one topic as a string), messages on other topics are skipped without
+    decoding them, and a topic the file does not hold is one warning at the end. A truncation is
     logged as one warning unless ``warn`` is False (a first look at a file read again later).
     """
 
-    def __init__(self, path: str | Path, topics: set[str] | None = None, warn: bool = True):
+    def __init__(self, path: str | Path, topics: set[str] | str | None = None, warn: bool = True):
         self.path = Path(path)
         self.warn = warn
-        self.only = set(topics) if topics is not None else None
+        self.only = {topics} if isinstance(topics, str) else set(topics) if topics is not None else None
         if not self.path.is_file():
             raise CaptureError(f"recording {str(self.path)!r} not found", "check the path")
         self.truncated = False
@@ -232,6 +233,10 @@ class RecordingReader:
                         continue
                     self.count += 1
                     yield RecordedMessage(ch.topic, rec, r.sequence, r.log_time, r.publish_time)
+        missing = sorted(self.only - {c.topic for c in channels.values()}) if self.only and not self.truncated else []
+        if missing and self.warn:
+            log.warning("recording %s has no topic %s (its topics: %s): nothing read from it", self.path,
+                        ", ".join(missing), ", ".join(sorted({c.topic for c in channels.values()})) or "none")
 
     def topics(self) -> dict[str, str]:
         """Topic → record type name, by scanning the file."""

@@ -9,16 +9,13 @@
     path = "sessions/take1.mcap"          # relative to the config file, or absolute
     topics = ["camera/frames", "pose/joints"]
 
-Inputs are the topics themselves (input name = topic, policy ``all``); each input's record type
-is the upstream output's. The pipeline config is stored as attachment ``pipeline.toml`` and every
-file named by a path param of a node in the pipeline (calibration, models) as
-``files/<path relative to the config dir>``; the calibration also as ``calibration.toml`` (for
-``calibration = "device"``, the one the DepthAI camera node read from its device). The file is
-created when the first record arrives (a pipeline whose cameras never deliver leaves none
-behind). Every message is flushed to the OS at once, so a crash of any process loses nothing
-already recorded; a full disk stops the recording with one error line, keeping what was written
-(records after it count ``error_not_recorded``). An existing file is never overwritten: a restarted recorder writes
-``take1-1.mcap``, ``take1-2.mcap``, ...
+Inputs are the topics themselves (input name = topic, policy ``all``, the upstream output's record type). Attachments:
+the pipeline config (``pipeline.toml``), every file a node's path param names (``files/<path relative to the config
+dir>``) and the calibration (``calibration.toml``; for ``calibration = "device"`` the one the DepthAI camera node
+read). The file is created at the first record (cameras that never deliver leave none) and flushed per message, so a
+crash loses nothing recorded; a full disk stops it with one error line, keeping what was written (later records:
+``error_not_recorded``); a record the file cannot hold is skipped (``unrecordable``). Never overwrites: a restart
+writes ``take1-1.mcap``, …
 """
 from __future__ import annotations
 
@@ -29,7 +26,7 @@ import time
 from pathlib import Path
 
 from streamer.capture.oak_calibration import device_calibration_cameras, device_calibration_path
-from streamer.errors import ConfigError
+from streamer.errors import ConfigError, SchemaError
 from streamer.io.attachments import create_new, pipeline_attachments
 from streamer.io.recording import RecordingWriter
 from streamer.runtime.node import Input, Node, Param
@@ -86,23 +83,26 @@ class Recorder(Node):
         self.log.info("recording %d topics to %s", len(self.p["topics"]), self.path)
 
     def on_input(self, name, record):
-        if not self.failed:
-            try:
-                if self.writer is None:
-                    self._start()
-                self.writer.write(name, record)
-                self.n_written += 1
-                self.count("recorded")
-                return ()
-            except OSError as e:   # a full disk, a file size limit: the part written is kept
-                self.failed = True
-                self.log.error("cannot write %s after %d messages: %s — free space on its disk (or raise the file "
-                               "size limit), then restart the pipeline (a new file is written beside it); the "
-                               "messages before are kept, what arrives now is not recorded (error_not_recorded)",
-                               getattr(self, "path", self.want), self.n_written, e.strerror or e)
-                if self.writer is not None and self.writer.abandon(remove=not self.n_written):
-                    self.writer = None              # it held no message: removed, not left behind empty
-        self.count("error_not_recorded")
+        if self.failed:
+            return self.count("error_not_recorded") or ()
+        try:
+            if self.writer is None:
+                self._start()
+            self.writer.write(name, record)
+            self.n_written += 1
+            self.count("recorded")
+        except SchemaError as e:   # a peer's record the file cannot hold (another type on the topic)
+            if not self.stats["unrecordable"]:
+                self.log.warning("%s: skipped (counted unrecordable)", e.problem)
+            self.count("unrecordable")
+        except OSError as e:   # a full disk, a file size limit: the part written is kept
+            self.failed = True
+            self.count("error_not_recorded")
+            self.log.error("cannot write %s after %d messages: %s — free space on its disk (or raise the file size limit), then "
+                           "restart the pipeline (a new file is written beside it); the messages before are kept, what arrives "
+                           "now is not recorded (error_not_recorded)", getattr(self, "path", self.want), self.n_written, e.strerror or e)
+            if self.writer is not None and self.writer.abandon(remove=not self.n_written):
+                self.writer = None              # it held no message: removed, not left behind empty
         return ()
 
     def close(self) -> None:

@@ -283,6 +283,23 @@ def test_two_recorders_starting_at_once_never_share_a_file(tmp_path, monkeypatch
     assert len(read_all(tmp_path / "take-1.mcap")[0]) == 5
 
 
+def test_a_record_the_file_cannot_hold_is_skipped_and_counted(tmp_path, caplog):
+    """A peer publishing another record type on a recorded topic: the writer's check (a record the
+    reader could not read back) raised out of the recorder's on_input for every such message."""
+    from nodes.recorder import Recorder
+    from streamer.messages import ActionLabel
+    from streamer.runtime.node import NodeContext, run_inline
+    ctx = NodeContext(node_id="rec", config_dir=tmp_path, run_dir=tmp_path, pipeline_text="")
+    odd = ActionLabel(stamp_ns=5, unit_index=0, start_frame=0, end_frame=1, start_ns=0, end_ns=1, label="x",
+                      final=True, classes=("x",), posterior=np.ones(1), log_likelihood=np.zeros(1))
+    with caplog.at_level("WARNING"):
+        run_inline(Recorder("rec", {"path": "t.mcap", "topics": ["pose/joints"]}, ctx),
+                   [("pose/joints", joints(0)), ("pose/joints", odd), ("pose/joints", odd), ("pose/joints", joints(1))])
+    assert len(read_all(tmp_path / "t.mcap")[0]) == 2 and ctx.stats["unrecordable"] == 2
+    assert [r.getMessage() for r in caplog.records].count(next(r.getMessage() for r in caplog.records
+                                                                if "unrecordable" in r.getMessage())) == 1
+
+
 def test_replayer_loops(tmp_path):
     import itertools
 

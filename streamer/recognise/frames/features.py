@@ -228,17 +228,17 @@ def feature_batch(joints, fps, alpha, idx, limbs, held, seen, yaw, sizes, st, pe
                      blen, canon, med, out[t])
 
 
-def _frames(joints, shape: tuple, what: str) -> np.ndarray:
-    """``joints`` as float64 of ``shape`` (None: any length), or SchemaError (not a reshape of (3, 16))."""
+def joints_array(joints, shape: tuple, where: str) -> np.ndarray:
+    """``joints`` as float64 of ``shape`` (None: any length), or SchemaError naming ``where``
+    (never a reshape: a transposed (3, 16) frame used to become wrong joints without a word)."""
     try:
         j = np.ascontiguousarray(joints, np.float64)
     except (TypeError, ValueError):
         j = None
     if j is None or j.ndim != len(shape) or any(w is not None and w != n for w, n in zip(shape, j.shape)):
         want = "(T, 16, 3)" if len(shape) == 3 else "(16, 3)"
-        raise SchemaError(f"FrameFeatures.{what}: joints must be {want} metres, got "
-                          f"{'not numbers' if j is None else f'shape {j.shape}'}",
-                          "joints in JOINT_NAMES order, NaN = missing (a clip's joints are (T, 16, 3))")
+        raise SchemaError(f"{where}: joints must be {want} metres, got {'not numbers' if j is None else f'shape {j.shape}'}",
+                          "joints in JOINT_NAMES order, NaN = missing (one frame is joints[t] of a (T, 16, 3) clip)")
     return j
 
 
@@ -279,12 +279,12 @@ class FrameFeatures:
 
     def update(self, joints: np.ndarray) -> np.ndarray:
         out = np.empty(N_FEATURES)
-        feature_step(_frames(joints, (N_JOINTS, 3), "update"), *self._state(), out)
+        feature_step(joints_array(joints, (N_JOINTS, 3), "FrameFeatures.update"), *self._state(), out)
         return out
 
     def batch(self, joints: np.ndarray) -> np.ndarray:
         """(T, 16, 3) → (T, N_FEATURES), continuing the stream."""
-        j = _frames(joints, (None, N_JOINTS, 3), "batch")
+        j = joints_array(joints, (None, N_JOINTS, 3), "FrameFeatures.batch")
         out = np.empty((len(j), N_FEATURES))
         feature_batch(j, *self._state(), out)
         return out

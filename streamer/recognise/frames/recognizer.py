@@ -39,7 +39,7 @@ from streamer.errors import ModelError, SchemaError
 from streamer.messages import ActionLabel
 from streamer.recognise.frames.decoder import FramesDecoder
 from streamer.recognise.frames.endpoints import StillEnds, action_span
-from streamer.recognise.frames.features import FrameFeatures, clip_features, observation_frames
+from streamer.recognise.frames.features import FrameFeatures, clip_features, joints_array, observation_frames
 from streamer.recognise.frames.filler import filler_loglik
 from streamer.recognise.frames.kernels import forward_loglik
 from streamer.recognise.frames.kernels import warm_up as kernels_warm_up
@@ -103,20 +103,6 @@ def _clip_loglik(model: FramesModel, joints: np.ndarray, filler: bool, span: tup
     return ll
 
 
-def _joints(joints) -> np.ndarray:
-    """One frame's joints as (16, 3) float64, or SchemaError (a transposed (3, 16) array used to
-    be reshaped into nonsense without a word)."""
-    try:
-        j = np.asarray(joints, np.float64)
-    except (TypeError, ValueError):
-        j = None
-    if j is None or j.shape != (N_JOINTS, 3):
-        got = "not numbers" if j is None else f"shape {j.shape}"
-        raise SchemaError(f"FramesRecognizer.update: joints must be ({N_JOINTS}, 3) metres, got {got}",
-                          "pass one frame, joints[t] of a (T, 16, 3) clip, in JOINT_NAMES order (NaN = missing)")
-    return j
-
-
 def _integer(v, what: str) -> int:
     if isinstance(v, bool) or not isinstance(v, int | np.integer):
         raise SchemaError(f"FramesRecognizer.update: {what} must be an integer, got {v!r}",
@@ -167,7 +153,7 @@ class FramesRecognizer:
 
     def update(self, joints: np.ndarray, frame: int, stamp_ns: int = 0) -> list[ActionLabel]:
         out: list[ActionLabel] = []
-        j = _joints(joints)
+        j = joints_array(joints, (N_JOINTS, 3), "FramesRecognizer.update")
         frame, stamp_ns = _integer(frame, "frame"), _integer(stamp_ns, "stamp_ns")
         if self.last_frame is not None:
             step = frame - self.last_frame
